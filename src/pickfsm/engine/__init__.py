@@ -16,6 +16,7 @@ from pickfsm.engine.machine import (
 from pickfsm.engine.state import (
     Action,
     Event,
+    EventLike,
     Guard,
     Passive,
     State,
@@ -27,7 +28,7 @@ from pickfsm.engine.state import (
 
 __all__ = [
     "DONE", "TIMEOUT", "Action", "Chart", "ChartBuilder", "ChartError", "ContextError",
-    "ContextView", "Event", "Guard", "Kind", "LivelockError", "Machine", "MachineFault",
+    "ContextView", "Event", "EventLike", "Guard", "Kind", "LivelockError", "Machine", "MachineFault",
     "ManualClock", "Passive", "SnapshotError", "State", "Transition", "TransitionRecord",
     "action", "guard", "keys", "transient",
 ]  # fmt: skip

@@ -524,6 +524,8 @@ def _entries(domain: Node, target: Node) -> list[Node]:
 
 def _domain(source: Node, target: Node) -> Node:
     """The innermost non-parallel state properly containing both ends (UML's LCA)."""
+    if source.parent is None:
+        return source  # a transition of the root: the root itself is never left
     target_ancestors = {a.id for a in _proper_ancestors(target)}
     for a in _proper_ancestors(source):
         if a.id in target_ancestors and a.kind is not Kind.PARALLEL:
@@ -548,6 +550,9 @@ def _compile_transition(
             close = difflib.get_close_matches(spec.target, by_name, n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
             problems.append(f"{where} -> {spec.target!r}: no such state{hint}")
+            return None
+        if target.parent is None:
+            problems.append(f"{where} -> {spec.target!r}: the root cannot be a target")
             return None
     t = CompiledTransition()
     t.source = source

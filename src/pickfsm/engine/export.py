@@ -49,6 +49,9 @@ def to_mermaid(chart: Chart, active: set[str]) -> str:
             return
         if node.is_final:
             lines.append(f"{indent}{_mermaid_id(node.name)} --> [*]")
+        else:
+            # Declared inside its block, or Mermaid puts it where an edge first names it.
+            lines.append(f"{indent}{_mermaid_id(node.name)}")
 
     block(chart.root, "    ")
     for t in chart.transitions:

@@ -12,7 +12,8 @@ Semantics (UML statecharts, run-to-completion):
   An event whose raiser was left by an earlier transition of the same tick is
   stale and dropped. An event no guard admits is dropped.
 - A transition exits every active state inside its domain innermost first
-  (`on_halt` for states the event did not come from, then `on_exit`), runs
+  (`on_halt` for states the event did not come from, which for an external
+  event is all of them, then `on_exit`), runs
   its action, then enters the target path outermost first and the target's
   default children. The exit and entry lists are computed when the chart is
   built; the machine keeps only flags and the active child of each composite.
@@ -51,7 +52,7 @@ class TransitionRecord(NamedTuple):
 
     def to_json(self) -> dict[str, Any]:
         return {
-            "t": self.t,
+            "t": round(self.t, 6),
             "from": self.source,
             "to": self.target,
             "event": self.event,
@@ -124,7 +125,10 @@ class Machine:
             if t.action_view is not None:
                 self._action_views[id(t)] = t.action_view(self._values, now_fn)
         self._tick_nodes = tuple(nd for nd in chart.nodes if nd.has_tick)
-        self._queue: deque[tuple[EventLike, Node | None]] = deque()
+        # Each queued event carries its raiser's exit count when it was raised: a
+        # raiser left since (even if re-entered in the same tick) makes it stale.
+        self._exits = [0] * n
+        self._queue: deque[tuple[EventLike, Node | None, int]] = deque()
         self._trace_on = trace
         self._trace: list[tuple[float, str, str, str, str, str]] = []
         self._listeners = tuple(listeners)
@@ -145,7 +149,7 @@ class Machine:
         self._started = True
         self._now = self._clock()
         root = self.chart.root
-        self._guarded(lambda: self._enter_all((root, *root.default_entry)))
+        self._guarded(lambda: (self._enter_all((root, *root.default_entry)), self._process()))
         return self
 
     def tick(self) -> None:
@@ -161,6 +165,7 @@ class Machine:
         """Deliver an external event now (processed to completion before returning).
 
         It is offered to the active leaves in document order, each bubbling out.
+        It comes from outside every state, so every state it leaves is halted.
         """
         if self._finished is not None:
             return
@@ -179,11 +184,25 @@ class Machine:
             if t is None:
                 self.dropped_events += 1
                 return
-            self._fire(t, leaf, event, reason)  # type: ignore[arg-type]
+            # No state raised it: every state it leaves is halted.
+            self._fire(t, leaf, event, reason, external=True)  # type: ignore[arg-type]
             if self._queue and self._finished is None:
                 self._process()
         except Exception as exc:
             self._on_exception(exc)
+
+    def add_listener(self, fn: Callable[[TransitionRecord], None]) -> None:
+        """Call fn with every transition record from now on (needs trace=True)."""
+        self._listeners = (*self._listeners, fn)
+
+    def abort(self, reason: str, event: str = "abort") -> None:
+        """Stop the run from outside (a backend fault, Ctrl-C): every exit action runs,
+        then the abort state is entered. Without an abort state it raises MachineFault."""
+        if self._finished is not None:
+            return
+        self._now = self._clock()
+        self.faults.append(reason)
+        self._go_abort(event, reason, "(outside)")
 
     @property
     def finished(self) -> bool:
@@ -253,38 +272,41 @@ class Machine:
                     node = nodes[nid]
                     q.append(
                         (Event(node.timeout_event, f"{node.name} timed out after {node.timeout} s"),
-                         node)
+                         node, self._exits[nid])
                     )  # fmt: skip
         active = self._active
         views = self._views
+        exits = self._exits
         for node in self._tick_nodes:
             if active[node.id]:
                 self._current = node.tag_tick
                 ev = node.behaviour.on_tick(views[node.id])
                 if ev is not None:
-                    q.append((ev, node))
+                    q.append((ev, node, exits[node.id]))
         self._process()
 
     def _process(self) -> None:
         q = self._queue
         active = self._active
+        exits = self._exits
         steps = 0
         while q:
-            ev, raiser = q.popleft()
-            if raiser is not None and not active[raiser.id]:
+            ev, raiser, stamp = q.popleft()
+            if raiser is not None and (not active[raiser.id] or exits[raiser.id] != stamp):
                 continue  # stale: its raiser was left earlier in this step
             if ev.__class__ is str:
                 name, reason = ev, ""
             else:
                 name, reason = ev.name, ev.reason  # type: ignore[union-attr]
-            if raiser is None:
+            external = raiser is None
+            if external:
                 t, raiser = self._offer_to_leaves(name)
             else:
                 t = self._select(raiser.resolve.get(name))
             if t is None:
                 self.dropped_events += 1
                 continue
-            self._fire(t, raiser, name, reason)  # type: ignore[arg-type]
+            self._fire(t, raiser, name, reason, external)  # type: ignore[arg-type]
             if self._finished is not None:
                 q.clear()
                 return
@@ -315,7 +337,9 @@ class Machine:
                 return t
         return None
 
-    def _fire(self, t: CompiledTransition, raiser: Node, event: str, reason: str) -> None:
+    def _fire(
+        self, t: CompiledTransition, raiser: Node, event: str, reason: str, external: bool = False
+    ) -> None:
         if t.consumes is not None or t.resets:
             counts = self._values[RETRIES_KEY]
             if t.consumes is not None:
@@ -354,7 +378,7 @@ class Machine:
             return
         child = self._active_child[t.domain.id]  # type: ignore[union-attr]
         if child is not None:
-            self._exit_subtree(child, raiser.id, False)
+            self._exit_subtree(child, -1 if external else raiser.id, False)
         if t.action is not None:
             self._current = t.tag_action
             t.action(self._action_views[id(t)])
@@ -377,7 +401,7 @@ class Machine:
                 self._current = n.tag_entry
                 ev = n.behaviour.on_entry(self._views[n.id])
                 if ev is not None:
-                    self._queue.append((ev, n))
+                    self._queue.append((ev, n, self._exits[n.id]))
             if n.is_final:
                 self._completed(n)
 
@@ -391,9 +415,9 @@ class Machine:
             if par.join == "any" or all(
                 (c := self._active_child[r.id]) is not None and c.is_final for r in par.children
             ):
-                self._queue.append((DONE, par))
+                self._queue.append((DONE, par, self._exits[par.id]))
         else:
-            self._queue.append((DONE, parent))
+            self._queue.append((DONE, parent, self._exits[parent.id]))
 
     def _exit_subtree(self, node: Node, raiser_id: int, safe: bool) -> None:
         """Exit `node` and every active state inside it, innermost first."""
@@ -413,8 +437,11 @@ class Machine:
                             self._exit_subtree(region, raiser_id, safe)
                 break
         for n in reversed(chain):
+            if not active[n.id]:
+                continue  # already left (its exit raised, or a transition action did)
             # Mark it left first, so a raising exit action is not retried by the abort.
             active[n.id] = False
+            self._exits[n.id] += 1
             active_child[n.id] = None
             if n.timeout is not None:
                 self._deadlines.pop(n.id, None)
@@ -450,6 +477,8 @@ class Machine:
     def _on_exception(self, exc: Exception) -> None:
         if isinstance(exc, LivelockError):
             raise exc
+        if isinstance(exc, MachineFault) and self.chart.abort_node is None:
+            raise exc  # a spent budget with nowhere to go: already says why
         state, phase = self._current
         reason = f"{type(exc).__name__} in {state}.{phase}: {exc}"
         if self.chart.abort_node is None:

@@ -1,0 +1,505 @@
+"""The fake cell's world: a Cartesian gantry, a pinhole camera, a soft gripper, objects, bins.
+
+A scripted world for unit tests and examples, fast enough for thousands of
+ticks a second. The arm is a gantry whose joints are the tool position and
+yaw (q = x, y, z, yaw), so kinematics are exact and trivial. The gripper is
+the linearised model of `pickfsm.proprioception.gripper_model` with the
+*true* parameters (the controller's nominal ones differ by the scenario's
+mismatch); it is simulated sample by sample at the proprioception rate and
+publishes P1, P2 and x_f with noise. What goes wrong is scripted in the
+scenario (see `scenario.py`) and applied physically: objects move, fingers
+meet nothing, forces fall. The world is the only place that knows the truth;
+`FakeOracle` exposes it to tests.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pickfsm.proprioception.gripper_model import GripperModel
+from pickfsm.types import BinSpec, Trajectory
+
+from .scenario import (
+    ArmFault,
+    CameraDropout,
+    DeviceError,
+    Displace,
+    Drop,
+    FakeBackendParams,
+    FakeObject,
+    FakeScenario,
+    PopOut,
+    ProprioNaN,
+    SqueezeOut,
+)
+
+GANTRY_JOINTS = ("x", "y", "z", "yaw")
+
+
+def tool_pose(q: np.ndarray) -> np.ndarray:
+    """T_base_tool of the gantry: tool at (x, y, z), pointing down, turned by yaw."""
+    x, y, z, yaw = (float(v) for v in q)
+    c, s = math.cos(yaw), math.sin(yaw)
+    T = np.eye(4)
+    # Rz(yaw) @ Rx(pi): tool z points down.
+    T[:3, :3] = np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])
+    T[:3, 3] = (x, y, z)
+    return T
+
+
+@dataclass
+class WorldObject:
+    id: int
+    spec: FakeObject
+    xy: np.ndarray
+    state: str = "table"  # table | held | bin:<name>
+    yaw: float = 0.0
+
+    @property
+    def half_width(self) -> float:
+        return self.spec.size_m[1] / 2.0
+
+    @property
+    def height(self) -> float:
+        return self.spec.size_m[2]
+
+    def centre(self, tool_z: float | None = None) -> np.ndarray:
+        z = self.height / 2.0 if tool_z is None else tool_z
+        return np.array([self.xy[0], self.xy[1], z])
+
+    def corners(self, tool_z: float | None = None) -> np.ndarray:
+        """The 8 corners of its oriented box (base frame)."""
+        length, width, height = self.spec.size_m
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        base_z = 0.0 if tool_z is None else tool_z - height / 2.0
+        pts = []
+        for dx in (-length / 2, length / 2):
+            for dy in (-width / 2, width / 2):
+                for z in (base_z, base_z + height):
+                    pts.append((self.xy[0] + c * dx - s * dy, self.xy[1] + s * dx + c * dy, z))
+        return np.array(pts)
+
+
+# Gripper modes
+OPEN, CLOSING, HOLDING, CLOSED, OPENING = "open", "closing", "holding", "closed", "opening"
+
+
+@dataclass
+class GripperSim:
+    model: GripperModel  # the true parameters
+    mode: str = OPEN
+    theta: float = 0.0
+    theta_dot: float = 0.0
+    theta_ddot: float = 0.0
+    force: float = 0.0  # true fingertip force on the object
+    residual: float = 0.0  # force decaying after the object left the fingers
+    f_cmd: float = 0.0
+    obj: WorldObject | None = None  # the object between the fingers
+    x_contact: float = 0.0
+    t_contact: float = -1.0
+    # A gradual slide-out: (start time, duration, xy at start, xy offset, force at start).
+    slide: tuple[float, float, np.ndarray, np.ndarray, float] | None = None
+
+    @property
+    def theta_max(self) -> float:
+        return self.model.x_open_m / self.model.r_x_m_per_rad
+
+    @property
+    def x_f(self) -> float:
+        return max(0.0, self.model.x_open_m - self.model.r_x_m_per_rad * self.theta)
+
+
+@dataclass
+class Schedule:
+    """Counters of the phases the world has seen, and which failures already fired."""
+
+    approaches: int = 0
+    grasps: int = 0
+    transports: int = 0
+    approach_t0: float = -1.0
+    approach_obj: WorldObject | None = None
+    transport_t0: float = -1.0
+    fired: set[int] = field(default_factory=set)
+
+
+class FakeWorld:
+    def __init__(
+        self,
+        scenario: FakeScenario,
+        params: FakeBackendParams,
+        nominal_gripper: GripperModel,
+        bins: list[BinSpec],
+        T_tool_cam: np.ndarray,
+        start_q: np.ndarray,
+        rng: np.random.Generator,
+    ) -> None:
+        self.params = params
+        self.rng = rng
+        self.t = 0.0
+        self.objects = [
+            WorldObject(i, o, np.array(o.position_m, dtype=float), yaw=o.yaw_rad)
+            for i, o in enumerate(scenario.objects)
+        ]
+        self.failures = list(scenario.failures)
+        self.bins = bins
+        self.T_tool_cam = np.asarray(T_tool_cam, dtype=float)
+        mismatch = scenario.gripper_mismatch
+        signs = rng.choice([-1.0, 1.0], size=3)
+        self.gripper = GripperSim(
+            nominal_gripper.scaled(
+                {
+                    "area_m2": 1 + signs[0] * mismatch,
+                    "k_a_n_per_m": 1 + signs[1] * mismatch,
+                    "r_x_m_per_rad": 1 + signs[2] * mismatch,
+                }
+            )
+        )
+        self.detection_noise_px = scenario.detection_noise_px
+        # Arm
+        self.q = np.asarray(start_q, dtype=float).copy()
+        self.qd = np.zeros(4)
+        self.traj: Trajectory | None = None
+        self.traj_t0 = 0.0
+        self.arm_fault: str | None = None
+        self.schedule = Schedule()
+        # Proprioception buffer (samples since the last read)
+        self._samples: list[tuple[float, float, float, float]] = []
+        self._noise: list[list[float]] = []
+        self._nan_windows = any(isinstance(f, ProprioNaN) for f in self.failures)
+        self._sample_period = 1.0 / params.proprio_rate_hz
+        self._next_sample_t = 0.0
+        self.true_force_log: list[tuple[float, float]] = []
+        self._slip_at = -1.0
+        self._squeeze_offset: tuple[float, float] = (0.0, 0.03)
+        self.pending_errors = {
+            i: f for i, f in enumerate(self.failures) if isinstance(f, DeviceError)
+        }
+
+    # ------------------------------------------------------------------ queries
+
+    def tool_pose(self) -> np.ndarray:
+        return tool_pose(self.q)
+
+    def camera_pose(self) -> np.ndarray:
+        return self.tool_pose() @ self.T_tool_cam
+
+    def on_table(self) -> list[WorldObject]:
+        return [o for o in self.objects if o.state == "table"]
+
+    def in_window(self, kind: type, t: float | None = None) -> bool:
+        t = self.t if t is None else t
+        for f in self.failures:
+            if isinstance(f, kind) and f.start_s <= t < f.start_s + f.duration_s:  # type: ignore[attr-defined]
+                return True
+        return False
+
+    def raise_if_due(self, device: str) -> None:
+        for i, f in list(self.pending_errors.items()):
+            if f.device == device and self.t >= f.at_s:
+                del self.pending_errors[i]
+                raise RuntimeError(f"{device}: {f.message}")
+
+    # ------------------------------------------------------------------ commands
+
+    def execute(self, traj: Trajectory) -> None:
+        if self.arm_fault is not None:
+            return
+        self.traj = traj
+        self.traj_t0 = self.t
+        end_xy = traj.q[-1][:2]
+        g = self.gripper
+        holding = g.mode == HOLDING and g.obj is not None
+        if holding:
+            if self.schedule.transport_t0 < 0:
+                self.schedule.transports += 1
+                self.schedule.transport_t0 = self.t
+                if g.f_cmd < g.obj.spec.hold_force_n:  # type: ignore[union-attr]
+                    # Too weak a grip for this object: it slips as soon as it is lifted.
+                    self._slip_at = self.t + 0.05
+            return
+        if g.mode in (OPEN, OPENING):
+            near = [o for o in self.on_table() if np.linalg.norm(o.xy - end_xy) < 0.03]
+            if near and traj.q[-1][2] < traj.q[0][2] + 1e-6:
+                target = min(near, key=lambda o: float(np.linalg.norm(o.xy - end_xy)))
+                if self.schedule.approach_obj is not target or self.schedule.approach_t0 < 0:
+                    self.schedule.approaches += 1
+                    self.schedule.approach_t0 = self.t
+                    self.schedule.approach_obj = target
+                return
+        self.schedule.approach_t0 = -1.0
+        self.schedule.approach_obj = None
+
+    def stop(self) -> None:
+        if self.traj is not None:
+            self.traj = None
+        self.qd = np.zeros(4)
+
+    def is_moving(self) -> bool:
+        return self.traj is not None
+
+    def close_gripper(self, force_n: float) -> None:
+        g = self.gripper
+        g.f_cmd = float(force_n)
+        if g.mode == HOLDING:
+            return
+        self.schedule.approach_t0 = -1.0
+        self.schedule.approach_obj = None
+        self.schedule.grasps += 1
+        g.mode = CLOSING
+        g.obj = self._object_between_fingers()
+
+    def open_gripper(self) -> None:
+        g = self.gripper
+        if g.mode == HOLDING and g.obj is not None:
+            self._release(g.obj)
+        g.obj = None
+        g.slide = None
+        g.force = 0.0
+        g.mode = OPENING
+        self.schedule.transport_t0 = -1.0
+
+    def _object_between_fingers(self) -> WorldObject | None:
+        tool = self.q[:3]
+        best = None
+        for o in self.on_table():
+            d = float(np.linalg.norm(o.xy - tool[:2]))
+            if d < 0.015 and 0.2 * o.height <= tool[2] <= o.height + 0.01:
+                if best is None or d < float(np.linalg.norm(best.xy - tool[:2])):
+                    best = o
+        return best
+
+    def _release(self, obj: WorldObject) -> None:
+        tool_xy = self.q[:2]
+        for b in self.bins:
+            if np.all(np.abs(tool_xy - b.position_base[:2]) <= self.params.bin_half_size_m):
+                obj.state = f"bin:{b.name}"
+                obj.xy = tool_xy.copy()
+                return
+        obj.state = "table"
+        obj.xy = tool_xy.copy()
+
+    def _lose_object(self, reason: str) -> None:
+        """The held or pinched object leaves the fingers; they keep closing."""
+        g = self.gripper
+        if g.obj is None:
+            return
+        obj = g.obj
+        obj.state = "table"
+        if reason != "pop":
+            obj.xy = self.q[:2].copy()
+        g.residual = g.force
+        g.force = 0.0
+        g.obj = None
+        g.slide = None
+        g.mode = CLOSING
+        self.schedule.transport_t0 = -1.0
+
+    # ------------------------------------------------------------------ time
+
+    def advance(self, dt: float) -> None:
+        t_end = self.t + dt
+        self._apply_failures()
+        self._move_arm(t_end)
+        n = int(math.floor((t_end - self._next_sample_t) / self._sample_period + 1e-9)) + 1
+        if n > 0:
+            self._noise = self.rng.normal(0.0, 1.0, (n, 3)).tolist()
+            for _ in range(n):
+                self._gripper_sample(self._next_sample_t)
+                self._next_sample_t += self._sample_period
+        self.t = t_end
+
+    def _move_arm(self, t: float) -> None:
+        if self.traj is None:
+            return
+        q, qd = self.traj.sample(t - self.traj_t0)
+        self.q, self.qd = q, qd
+        if t - self.traj_t0 >= self.traj.duration:
+            self.traj = None
+            self.qd = np.zeros(4)
+        g = self.gripper
+        if g.mode == HOLDING and g.obj is not None and g.obj.state == "held":
+            g.obj.xy = self.q[:2].copy()
+
+    def _apply_failures(self) -> None:
+        s = self.schedule
+        g = self.gripper
+        for i, f in enumerate(self.failures):
+            if i in s.fired:
+                continue
+            if isinstance(f, Displace):
+                if s.approaches == f.attempt and s.approach_t0 >= 0 and s.approach_obj is not None:
+                    if self.t - s.approach_t0 >= f.after_s and s.approach_obj.state == "table":
+                        s.approach_obj.xy = s.approach_obj.xy + np.array(f.offset_m)
+                        s.fired.add(i)
+            elif isinstance(f, PopOut):
+                if (s.grasps == f.attempt and g.mode == HOLDING and g.obj is not None
+                        and g.t_contact >= 0 and self.t - g.t_contact >= f.after_s):  # fmt: skip
+                    s.fired.add(i)
+                    if f.over_s > 0:
+                        g.slide = (self.t, f.over_s, g.obj.xy.copy(), np.array(f.offset_m), g.force)
+                    else:
+                        obj = g.obj
+                        self._lose_object("pop")
+                        obj.xy = obj.xy + np.array(f.offset_m)
+            elif isinstance(f, Drop):
+                if (s.transports == f.attempt and s.transport_t0 >= 0 and g.obj is not None
+                        and self.t - s.transport_t0 >= f.after_s):  # fmt: skip
+                    self._lose_object("drop")
+                    s.fired.add(i)
+            elif isinstance(f, ArmFault):
+                if self.t >= f.at_s:
+                    self.arm_fault = f.message
+                    self.stop()
+                    s.fired.add(i)
+        if self._slip_at >= 0 and self.t >= self._slip_at:
+            self._slip_at = -1.0
+            self._lose_object("slip")
+
+    def _gripper_sample(self, t: float) -> None:
+        g = self.gripper
+        m = g.model
+        h = self._sample_period
+        w = self.params.closing_speed_rad_s
+        prev_dot = g.theta_dot
+        if g.mode == CLOSING:
+            g.theta_dot += (w - g.theta_dot) * min(1.0, h / 0.02)
+            g.theta += g.theta_dot * h
+            obj = g.obj
+            if obj is not None and g.x_f <= obj.half_width:
+                if self._squeeze_out_now():
+                    obj.xy = obj.xy + np.array(self._squeeze_offset)
+                    g.obj = None
+                else:
+                    g.mode = HOLDING
+                    g.theta = (m.x_open_m - obj.half_width) / m.r_x_m_per_rad
+                    g.theta_dot = 0.0
+                    g.x_contact = obj.half_width
+                    g.t_contact = t
+                    obj.state = "held"
+            if g.mode == CLOSING and g.x_f <= 0.0:
+                g.theta, g.theta_dot, g.mode = g.theta_max, 0.0, CLOSED
+            g.residual *= math.exp(-h / 0.002)
+        elif g.mode == HOLDING:
+            obj = g.obj
+            assert obj is not None
+            if obj.spec.soft:
+                # A soft object yields: the fingers keep moving while the force builds.
+                k = obj.spec.stiffness_n_per_m
+                target_x = max(0.0, g.x_contact - g.f_cmd / k)
+                x = g.x_f
+                if x > target_x:
+                    x = max(target_x, x - m.r_x_m_per_rad * w * 0.3 * h)
+                    g.theta = (m.x_open_m - x) / m.r_x_m_per_rad
+                    g.theta_dot = w * 0.3
+                else:
+                    g.theta_dot = 0.0
+                g.force = k * (g.x_contact - g.x_f)
+            elif g.slide is not None:
+                t0, over, xy0, offset, f0 = g.slide
+                frac = min(1.0, (t - t0) / over)
+                g.force = f0 * (1.0 - frac)
+                obj.xy = xy0 + frac * offset
+                if frac >= 1.0:
+                    g.slide = None
+                    self._lose_object("pop")
+            else:
+                tau = self.params.force_time_constant_s
+                g.force += (g.f_cmd - g.force) * min(1.0, h / tau)
+                g.theta_dot = 0.0
+        elif g.mode == OPENING:
+            g.theta_dot = -w
+            g.theta = max(0.0, g.theta - w * h)
+            g.force = 0.0
+            g.residual = 0.0
+            if g.theta <= 0.0:
+                g.theta, g.theta_dot, g.mode = 0.0, 0.0, OPEN
+        else:
+            g.theta_dot = 0.0
+            g.residual *= math.exp(-h / 0.002)
+        g.theta_ddot = (g.theta_dot - prev_dot) / h
+        self._publish(t)
+
+    def _squeeze_out_now(self) -> bool:
+        s = self.schedule
+        for i, f in enumerate(self.failures):
+            if isinstance(f, SqueezeOut) and i not in s.fired and s.grasps == f.attempt:
+                s.fired.add(i)
+                self._squeeze_offset = f.offset_m
+                return True
+        return False
+
+    def _publish(self, t: float) -> None:
+        g = self.gripper
+        m = g.model
+        p = self.params
+        f_true = g.force + g.residual
+        x_f = g.x_f
+        # The actuator also accelerates and drags the link: seen as force by a static model.
+        dyn_torque = m.inertia_kg_m2 * g.theta_ddot + p.damping_n_m_s * g.theta_dot
+        p2 = m.p2_kpa
+        # The static balance of gripper_model, inlined (this runs at 1 kHz).
+        y = m.r_y_m_per_rad * (m.x_open_m - x_f) / m.r_x_m_per_rad
+        f_a = m.k_a_n_per_m * y + f_true * m.r_x_m_per_rad / m.r_y_m_per_rad + dyn_torque / m.r_y_m_per_rad
+        p1 = p2 + f_a / (m.area_m2 * 1e3)
+        n0, n1, n2 = self._noise.pop()
+        if self._nan_windows and self.in_window(ProprioNaN, t):
+            self._samples.append((t, math.nan, math.nan, math.nan))
+        else:
+            self._samples.append((
+                t,
+                p1 + p.pressure_noise_kpa * n0,
+                p2 + p.pressure_noise_kpa * n1,
+                max(0.0, x_f + p.position_noise_m * n2),
+            ))  # fmt: skip
+        self.true_force_log.append((t, f_true))
+
+    def take_samples(self) -> np.ndarray:
+        if not self._samples:
+            return np.zeros((0, 4))
+        out = np.array(self._samples, dtype=float)
+        self._samples.clear()
+        return out
+
+    def camera_dropout_now(self) -> bool:
+        return self.in_window(CameraDropout)
+
+
+@dataclass(frozen=True)
+class ObjectTruth:
+    id: int
+    category: str
+    state: str
+    xy: tuple[float, float]
+
+
+class FakeOracle:
+    """Ground truth of the fake world, for tests and evaluators only."""
+
+    def __init__(self, world: FakeWorld) -> None:
+        self._w = world
+
+    def objects(self) -> list[ObjectTruth]:
+        return [
+            ObjectTruth(o.id, o.spec.category, o.state, (float(o.xy[0]), float(o.xy[1])))
+            for o in self._w.objects
+        ]
+
+    def correct_bin(self) -> int:
+        """Objects that lie in a bin that takes their category."""
+        ok = 0
+        for o in self._w.objects:
+            if o.state.startswith("bin:"):
+                name = o.state[4:]
+                b = next(b for b in self._w.bins if b.name == name)
+                ok += o.spec.category in b.categories
+        return ok
+
+    def contact_force(self) -> float:
+        g = self._w.gripper
+        return g.force + g.residual
+
+    def true_force_log(self) -> np.ndarray:
+        return np.array(self._w.true_force_log)

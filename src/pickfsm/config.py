@@ -1,0 +1,412 @@
+"""Mission and cell files: YAML read with `yaml.safe_load`, validated by pydantic.
+
+Nothing in a file is evaluated or imported: components are named, and the
+names are looked up in the registry. Every problem becomes one line with its
+dotted path (`components.contact.sigma_n: must be > 0`), collected in a
+ConfigError; the CLI prints them and exits 2.
+
+A mission names its cell (a path relative to the mission file, or the cell
+inline). The cell's `components` are defaults that the mission's own
+`components` override key by key (or replace, when the mission names another
+component for the slot).
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import typing
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from pickfsm.proprioception.gripper_model import GripperModel
+from pickfsm.registry import ComponentInfo, Registry, UnknownComponent
+
+# Mission slot -> registry kind, and the component used when nobody names one.
+SLOTS: dict[str, str] = {
+    "detector": "detector",
+    "pose": "pose_estimator",
+    "tracker": "tracker",
+    "contact": "contact_estimator",
+    "fusion": "failure_fusion",
+    "selector": "target_selector",
+    "planner": "motion_planner",
+}
+DEFAULT_COMPONENTS: dict[str, str] = {
+    "contact": "quasistatic",
+    "fusion": "paper",
+    "selector": "optimization",
+}
+
+
+class ConfigError(Exception):
+    def __init__(self, problems: list[str]) -> None:
+        self.problems = problems
+        super().__init__("\n".join(problems))
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class ComponentSpec(BaseModel):
+    """`name:` picks a registered component; the other keys are its parameters."""
+
+    model_config = ConfigDict(extra="allow", frozen=True)
+    name: str
+
+    @property
+    def params(self) -> dict[str, Any]:
+        return dict(self.model_extra or {})
+
+
+Matrix4 = tuple[
+    tuple[float, float, float, float],
+    tuple[float, float, float, float],
+    tuple[float, float, float, float],
+    tuple[float, float, float, float],
+]
+IDENTITY4: Matrix4 = ((1, 0, 0, 0), (0, 1, 0, 0), (0, 0, 1, 0), (0, 0, 0, 1))
+
+
+class RobotConfig(Strict):
+    urdf: str | None = Field(None, description="arm URDF (relative to the cell file); None: backend default")
+    tool_frame: str | None = None
+    camera_q: tuple[float, ...] | None = Field(
+        None, description="joint configuration of the survey (image-acquisition) pose"
+    )
+
+
+class CameraConfig(Strict):
+    width: int = Field(640, gt=0)
+    height: int = Field(480, gt=0)
+    fx: float = Field(615.0, gt=0)
+    fy: float = Field(615.0, gt=0)
+    cx: float = 320.0
+    cy: float = 240.0
+    rate_hz: float = Field(30.0, gt=0)
+    T_flange_cam: Matrix4 = IDENTITY4
+
+
+class CellConfig(Strict):
+    version: Literal[1] = 1
+    name: str
+    description: str = ""
+    backend: ComponentSpec
+    robot: RobotConfig = RobotConfig()
+    camera: CameraConfig = CameraConfig()
+    gripper: GripperModel = GripperModel()
+    components: dict[str, ComponentSpec] = Field(default_factory=dict)
+
+
+class BinConfig(Strict):
+    position_m: tuple[float, float, float]
+    categories: tuple[str, ...] = Field(min_length=1)
+
+
+class RetryBudgets(Strict):
+    """How many times each recovery edge may be taken for one object."""
+
+    relocate: int = Field(5, ge=0, description="phase 1: target moved while approaching")
+    grasp: int = Field(3, ge=0, description="phase 2: grasp failed")
+    pick: int = Field(3, ge=0, description="phase 3: contact lost while lifting or moving")
+    reset: int = Field(3, ge=0, description="target lost / not found again / camera gone")
+
+
+class GraspPolicy(Strict):
+    """Commanded grasp force: seed 000 §4.3.3 starts at 4 N and retries at 8 N."""
+
+    initial_force_n: float = Field(4.0, gt=0)
+    force_step_n: float = Field(4.0, ge=0)
+    max_force_n: float = Field(12.0, gt=0)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> GraspPolicy:
+        if self.initial_force_n > self.max_force_n:
+            raise ValueError("initial_force_n must be <= max_force_n")
+        return self
+
+
+class MonitorConfig(Strict):
+    moved_m: float = Field(0.012, gt=0, description="phase 1: target displacement that counts as moved")
+    lost_frames: int = Field(6, ge=1, description="phase 1: frames without the target before 'lost'")
+    verify_s: float = Field(0.3, gt=0, description="phase 2: observation window after contact")
+    grasp_timeout_s: float = Field(4.0, gt=0, description="close without contact or closure")
+    release_timeout_s: float = Field(2.0, gt=0)
+    motion_timeout_s: float = Field(30.0, gt=0, description="no motion segment may take longer")
+    survey_timeout_s: float = Field(3.0, gt=0, description="no usable frame for this long: reset")
+    relocate_radius_m: float = Field(0.08, gt=0, description="re-detection search radius")
+    relocate_view_height_m: float = Field(0.2, gt=0, description="tool height from which to look again")
+
+
+class MissionLimits(Strict):
+    max_sim_time_s: float = Field(900.0, gt=0, description="watchdog: abort after this much sim time")
+    tick_s: float = Field(0.01, gt=0, description="control period")
+
+
+class MissionConfig(Strict):
+    version: Literal[1] = 1
+    name: str
+    description: str = ""
+    cell: CellConfig
+    scenario: dict[str, Any] = Field(default_factory=dict)
+    components: dict[str, ComponentSpec] = Field(default_factory=dict)
+    bins: dict[str, BinConfig] = Field(min_length=1)
+    retries: RetryBudgets = RetryBudgets()
+    grasp: GraspPolicy = GraspPolicy()
+    monitors: MonitorConfig = MonitorConfig()
+    limits: MissionLimits = MissionLimits()
+
+
+@dataclass(frozen=True)
+class ResolvedComponent:
+    info: ComponentInfo
+    params: BaseModel
+
+
+@dataclass(frozen=True)
+class LoadedMission:
+    path: Path | None
+    config: MissionConfig
+    backend: ResolvedComponent
+    scenario: BaseModel | None
+    components: dict[str, ResolvedComponent]
+    cell_dir: Path
+
+
+# ----------------------------------------------------------------------- loading
+
+
+def read_yaml(path: Path) -> Any:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError([f"{path}: no such file"]) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError([f"{path}: cannot read: {exc}"]) from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark
+        where = f"{path}:{mark.line + 1}:{mark.column + 1}" if mark else str(path)
+        raise ConfigError([f"{where}: YAML syntax error: {exc.problem}"]) from None
+    except yaml.YAMLError as exc:
+        raise ConfigError([f"{path}: YAML error: {exc}"]) from None
+
+
+def load_mission(path: str | Path, registry: Registry) -> LoadedMission:
+    path = Path(path)
+    data = read_yaml(path)
+    return mission_from_data(data, registry, path=path)
+
+
+def mission_from_data(
+    data: Any, registry: Registry, *, path: Path | None = None, overrides: dict[str, Any] | None = None
+) -> LoadedMission:
+    where = str(path) if path else "mission"
+    if not isinstance(data, dict):
+        raise ConfigError([f"{where}: the top level must be a mapping of keys, not {_kind(data)}"])
+    data = copy.deepcopy(data)
+    base = path.parent if path else Path.cwd()
+    cell_dir = base
+    cell = data.get("cell")
+    if isinstance(cell, str):
+        cell_path = (base / cell).resolve()
+        cell_data = read_yaml(cell_path)
+        if not isinstance(cell_data, dict):
+            raise ConfigError([f"{cell_path}: the top level must be a mapping, not {_kind(cell_data)}"])
+        data["cell"] = cell_data
+        cell_dir = cell_path.parent
+    if overrides:
+        for dotted, value in overrides.items():
+            _set_dotted(data, dotted, value)
+    if isinstance(data.get("cell"), dict):
+        data["components"] = _merge_components(
+            data["cell"].get("components") or {}, data.get("components") or {}
+        )
+    try:
+        config = MissionConfig.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(format_errors(exc, MissionConfig)) from None
+
+    problems: list[str] = []
+    backend = _resolve(registry, "backend", "cell.backend", config.cell.backend, problems)
+    scenario = None
+    if backend is not None:
+        model = backend.info.scenario
+        if model is not None:
+            try:
+                scenario = model.model_validate(config.scenario)
+            except ValidationError as exc:
+                problems.extend(format_errors(exc, model, prefix="scenario"))
+        elif config.scenario:
+            problems.append(f"scenario: backend {backend.info.name!r} takes no scenario")
+    components: dict[str, ResolvedComponent] = {}
+    for slot in config.components:
+        if slot not in SLOTS:
+            problems.append(_unknown_key(f"components.{slot}", slot, list(SLOTS)))
+    for slot, kind in SLOTS.items():
+        spec = config.components.get(slot)
+        if spec is None:
+            if slot in DEFAULT_COMPONENTS:
+                spec = ComponentSpec(name=DEFAULT_COMPONENTS[slot])
+            else:
+                known = ", ".join(registry.names(kind))
+                problems.append(f"components.{slot}: required (choose one of: {known})")
+                continue
+        r = _resolve(registry, kind, f"components.{slot}", spec, problems)
+        if r is not None:
+            components[slot] = r
+    if scenario is not None and hasattr(scenario, "problems"):
+        problems.extend(scenario.problems(config))
+    if problems:
+        raise ConfigError(problems)
+    assert backend is not None
+    return LoadedMission(path, config, backend, scenario, components, cell_dir)
+
+
+def _resolve(
+    registry: Registry, kind: str, where: str, spec: ComponentSpec, problems: list[str]
+) -> ResolvedComponent | None:
+    try:
+        info = registry.get(kind, spec.name)
+    except UnknownComponent as exc:
+        problems.append(f"{where}.name: {exc}")
+        return None
+    try:
+        params = info.params.model_validate(spec.params)
+    except ValidationError as exc:
+        problems.extend(format_errors(exc, info.params, prefix=where))
+        return None
+    return ResolvedComponent(info, params)
+
+
+def _merge_components(cell: dict[str, Any], mission: dict[str, Any]) -> dict[str, Any]:
+    if not isinstance(cell, dict) or not isinstance(mission, dict):
+        return mission if mission else cell
+    out = copy.deepcopy(cell)
+    for slot, spec in mission.items():
+        base = out.get(slot)
+        if isinstance(spec, dict) and isinstance(base, dict) and spec.get("name", base.get("name")) == base.get("name"):
+            out[slot] = {**base, **spec}
+        else:
+            out[slot] = spec
+    return out
+
+
+def _set_dotted(data: dict[str, Any], dotted: str, value: Any) -> None:
+    keys = dotted.split(".")
+    node = data
+    for k in keys[:-1]:
+        nxt = node.get(k)
+        if not isinstance(nxt, dict):
+            nxt = {}
+            node[k] = nxt
+        node = nxt
+    node[keys[-1]] = value
+
+
+# ----------------------------------------------------------------------- messages
+
+
+def _kind(value: Any) -> str:
+    return {list: "a list", str: "a string", type(None): "empty"}.get(type(value), type(value).__name__)
+
+
+def _loc(prefix: str, loc: tuple[Any, ...]) -> str:
+    parts = [prefix] if prefix else []
+    for item in loc:
+        if isinstance(item, int):
+            parts[-1:] = [f"{parts[-1]}[{item}]"] if parts else [f"[{item}]"]
+        else:
+            parts.append(str(item))
+    return ".".join(parts) or "(top level)"
+
+
+def _fields_at(model: type[BaseModel], loc: tuple[Any, ...]) -> list[str] | None:
+    """The field names a model allows at `loc` (for did-you-mean on unknown keys)."""
+    current: Any = model
+    for item in loc:
+        if isinstance(current, type) and issubclass(current, BaseModel):
+            field = current.model_fields.get(str(item))
+            if field is None:
+                return None
+            current = field.annotation
+            continue
+        origin = typing.get_origin(current)
+        args = typing.get_args(current)
+        if origin is dict and len(args) == 2:
+            current = args[1]
+        elif origin in (list, tuple) and args:
+            current = args[0]
+        elif args:
+            models = [a for a in args if isinstance(a, type) and issubclass(a, BaseModel)]
+            if not models:
+                return None
+            current = models[0]
+            if str(item) in current.model_fields:
+                current = current.model_fields[str(item)].annotation
+        else:
+            return None
+    if isinstance(current, type) and issubclass(current, BaseModel):
+        return list(current.model_fields)
+    return None
+
+
+def _unknown_key(where: str, key: str, allowed: list[str]) -> str:
+    close = difflib.get_close_matches(key, allowed, n=1)
+    hint = f"did you mean {close[0]!r}? " if close else ""
+    return f"{where}: unknown key ({hint}allowed: {', '.join(allowed)})"
+
+
+def format_errors(exc: ValidationError, model: type[BaseModel], prefix: str = "") -> list[str]:
+    lines = []
+    for err in exc.errors():
+        loc = tuple(err["loc"])
+        where = _loc(prefix, loc)
+        kind = err["type"]
+        ctx = err.get("ctx", {})
+        value = err.get("input")
+        if kind == "extra_forbidden":
+            allowed = _fields_at(model, loc[:-1]) or []
+            lines.append(_unknown_key(where, str(loc[-1]), allowed) if allowed else f"{where}: unknown key")
+            continue
+        if kind == "missing":
+            msg = "required key missing"
+        elif kind == "greater_than":
+            msg = f"must be > {ctx.get('gt')}"
+        elif kind == "greater_than_equal":
+            msg = f"must be >= {ctx.get('ge')}"
+        elif kind == "less_than":
+            msg = f"must be < {ctx.get('lt')}"
+        elif kind == "less_than_equal":
+            msg = f"must be <= {ctx.get('le')}"
+        elif kind in ("float_parsing", "float_type"):
+            msg = f"expected a number, got {_show(value)}"
+        elif kind in ("int_parsing", "int_type", "int_from_float"):
+            msg = f"expected an integer, got {_show(value)}"
+        elif kind in ("string_type",):
+            msg = f"expected a string, got {_show(value)}"
+        elif kind in ("bool_parsing", "bool_type"):
+            msg = f"expected true or false, got {_show(value)}"
+        elif kind in ("dict_type", "model_type", "model_attributes_type"):
+            msg = f"expected a mapping, got {_show(value)}"
+        elif kind in ("list_type", "tuple_type"):
+            msg = f"expected a list, got {_show(value)}"
+        elif kind == "value_error":
+            msg = str(ctx.get("error", err["msg"]))
+        else:
+            msg = err["msg"][0].lower() + err["msg"][1:]
+        lines.append(f"{where}: {msg}")
+    return lines
+
+
+def _show(value: Any) -> str:
+    if isinstance(value, (dict, list)):
+        return _kind(value)
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."

@@ -1,0 +1,172 @@
+"""Assembling and running a mission: backend + components + chart + machine, in sim time.
+
+    loaded = load_mission("examples/fake_recovery.yaml", load_registry())
+    run = MissionRun(loaded, seed=0)
+    summary = run.run()
+
+Each control period the backend advances by `limits.tick_s`, then the machine
+ticks (run-to-completion). The chart's watchdog (`limits.max_sim_time_s`) and
+the retry budgets guarantee the loop ends; a backend that raises while
+stepping aborts the machine (every exit action runs) and the run ends.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Iterable
+from dataclasses import replace
+from pathlib import Path
+from typing import IO, Any
+
+from pickfsm.build import BuildContext, bins_from_config
+from pickfsm.config import LoadedMission, MissionConfig
+from pickfsm.engine import Chart, Machine, TransitionRecord
+from pickfsm.states import FAILURE_PHASE, CellServices, build_pick_place_chart
+
+
+class _Unavailable:
+    """Stands in for devices and components when a chart is built only to be checked or drawn."""
+
+    def __init__(self, what: str) -> None:
+        self._what = what
+
+    def __getattr__(self, name: str) -> Any:
+        raise RuntimeError(f"{self._what} is not available: the chart was built for inspection only")
+
+
+def chart_for_inspection(config: MissionConfig) -> Chart:
+    """The mission's chart, with no backend started (for `validate` and `graph`)."""
+    names = ("camera", "proprio", "arm", "gripper", "detector", "pose", "tracker", "contact",
+             "fusion", "selector", "planner")  # fmt: skip
+    services = CellServices(
+        **{n: _Unavailable(n) for n in names},  # type: ignore[arg-type]
+        bins=bins_from_config(config),
+        settings=config,
+    )
+    return build_pick_place_chart(services)
+
+
+class MissionRun:
+    def __init__(
+        self,
+        loaded: LoadedMission,
+        *,
+        seed: int = 0,
+        listeners: Iterable[Callable[[TransitionRecord], None]] = (),
+    ) -> None:
+        self.loaded = loaded
+        self.config = loaded.config
+        self.seed = seed
+        build = BuildContext(
+            mission=loaded.config,
+            cell_dir=loaded.cell_dir,
+            scenario=loaded.scenario,
+            bins=bins_from_config(loaded.config),
+            seed=seed,
+        )
+        self.backend = loaded.backend.info.factory(loaded.backend.params, build)
+        try:
+            build = replace(build, backend=self.backend)
+            comp = {slot: rc.info.factory(rc.params, build) for slot, rc in loaded.components.items()}
+            self.services = CellServices(
+                camera=self.backend.camera,
+                proprio=self.backend.proprio,
+                arm=self.backend.arm,
+                gripper=self.backend.gripper,
+                bins=build.bins,
+                settings=loaded.config,
+                **comp,
+            )
+            self.chart = build_pick_place_chart(self.services)
+            self.machine = Machine(
+                self.chart,
+                clock=self.backend.clock,
+                initial={"grasp_force_n": loaded.config.grasp.initial_force_n},
+                listeners=[*listeners],
+            )
+        except Exception:
+            self.backend.close()
+            raise
+        self.ticks = 0
+
+    def run(self, on_tick: Callable[[MissionRun], None] | None = None) -> dict[str, Any]:
+        """Run to a final state; the backend is closed whatever happens."""
+        m = self.machine
+        dt = self.config.limits.tick_s
+        # The watchdog is the chart's; this bound only guards against a clock that stops.
+        max_ticks = int(self.config.limits.max_sim_time_s / dt) + 1000
+        try:
+            m.start()
+            while not m.finished and self.ticks < max_ticks:
+                try:
+                    self.backend.step(dt)
+                except Exception as exc:  # noqa: BLE001 - a failing backend is a safe stop
+                    m.abort(f"backend step failed: {type(exc).__name__}: {exc}", event="backend_fault")
+                    break
+                m.tick()
+                self.ticks += 1
+                if on_tick is not None:
+                    on_tick(self)
+            if not m.finished:
+                m.abort(f"sim clock did not reach the watchdog within {max_ticks} ticks")
+        except KeyboardInterrupt:
+            m.abort("interrupted (Ctrl-C)", event="interrupt")
+            raise
+        finally:
+            self.backend.close()
+        return self.summary()
+
+    def summary(self) -> dict[str, Any]:
+        m = self.machine
+        trace = m.trace
+        phases = {"phase1": 0, "phase2": 0, "phase3": 0}
+        recoveries = pending = 0
+        for rec in trace:
+            phase = FAILURE_PHASE.get(rec.event)
+            if phase is not None:
+                phases[f"phase{phase}"] += 1
+                pending += 1
+            elif rec.event == "released":
+                recoveries += pending
+                pending = 0
+        placed = m.context["placed"]
+        out: dict[str, Any] = {
+            "mission": self.config.name,
+            "seed": self.seed,
+            "backend": self.loaded.backend.info.name,
+            "final_state": m.final_state,
+            "objects": _call(self.backend, "object_count"),
+            "placed": len(placed),
+            "failures_detected": phases,
+            "recoveries": recoveries,
+            "sim_time_s": round(m.now, 6),
+            "per_object": [
+                {"category": p.category, "bin": p.bin_name, "cycle_time_s": round(p.cycle_time_s, 3),
+                 "attempts": p.attempts, "t": round(p.t, 3)}
+                for p in placed
+            ],  # fmt: skip
+            "transitions": len(trace),
+        }
+        if m.final_state == (self.chart.abort_node.name if self.chart.abort_node else None) and trace:
+            out["abort_reason"] = trace[-1].reason
+        if m.faults:
+            out["faults"] = list(m.faults)
+        extra = _call(self.backend, "evaluation")
+        if isinstance(extra, dict):
+            out.update(extra)
+        return out
+
+
+def _call(obj: Any, name: str) -> Any:
+    fn = getattr(obj, name, None)
+    return fn() if callable(fn) else None
+
+
+def write_trace(trace: Iterable[TransitionRecord], stream: IO[str]) -> None:
+    for rec in trace:
+        stream.write(json.dumps(rec.to_json(), ensure_ascii=False) + "\n")
+
+
+def save_trace(trace: Iterable[TransitionRecord], path: str | Path) -> None:
+    with open(path, "w", encoding="utf-8") as f:
+        write_trace(trace, f)

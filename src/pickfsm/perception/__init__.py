@@ -1,0 +1,1 @@
+"""Perception components: detectors, 3D pose recovery, trackers."""

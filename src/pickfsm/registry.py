@@ -1,0 +1,123 @@
+"""The one registry through which a mission file names every pluggable component.
+
+A mission can name only components registered here; nothing in a file is ever
+imported or evaluated. pickfsm registers its own components; other packages
+add theirs through the `pickfsm` entry-point group, whose entries point at a
+function `register(registry: Registry) -> None`:
+
+    [project.entry-points.pickfsm]
+    mycell = "mycell.pickfsm_plugin:register"
+
+A registry is an ordinary object; `load_registry()` builds a fresh one each
+call, so tests can extend their own without touching anybody else's.
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from importlib.metadata import entry_points
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict
+
+ENTRY_POINT_GROUP = "pickfsm"
+
+# Kinds of components, and the key each is configured under in a mission file.
+KINDS: dict[str, str] = {
+    "backend": "cell.backend",
+    "detector": "components.detector",
+    "pose_estimator": "components.pose",
+    "tracker": "components.tracker",
+    "contact_estimator": "components.contact",
+    "failure_fusion": "components.fusion",
+    "target_selector": "components.selector",
+    "motion_planner": "components.planner",
+}
+
+
+class NoParams(BaseModel):
+    """Parameters of a component that takes none."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+@dataclass(frozen=True)
+class ComponentInfo:
+    kind: str
+    name: str
+    factory: Callable[..., Any]  # factory(params, build) -> component
+    params: type[BaseModel]
+    summary: str
+    # Backends only: the model of the mission's `scenario` section.
+    scenario: type[BaseModel] | None = None
+    source: str = "pickfsm"
+
+
+class UnknownComponent(LookupError):
+    def __init__(self, kind: str, name: str, known: list[str]) -> None:
+        self.kind, self.name, self.known = kind, name, known
+        close = difflib.get_close_matches(name, known, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        label = kind.replace("_", " ")
+        super().__init__(
+            f"unknown {label} {name!r}{hint}; known: {', '.join(known) or '(none)'}"
+        )
+
+
+class Registry:
+    def __init__(self) -> None:
+        self._items: dict[tuple[str, str], ComponentInfo] = {}
+        self.load_errors: list[str] = []
+
+    def add(
+        self,
+        kind: str,
+        name: str,
+        factory: Callable[..., Any],
+        params: type[BaseModel] = NoParams,
+        summary: str = "",
+        *,
+        scenario: type[BaseModel] | None = None,
+        source: str = "pickfsm",
+    ) -> None:
+        if kind not in KINDS:
+            raise ValueError(f"unknown component kind {kind!r}; kinds: {', '.join(KINDS)}")
+        if (kind, name) in self._items:
+            raise ValueError(f"{kind} {name!r} is registered twice")
+        self._items[(kind, name)] = ComponentInfo(
+            kind, name, factory, params, summary, scenario, source
+        )
+
+    def get(self, kind: str, name: str) -> ComponentInfo:
+        try:
+            return self._items[(kind, name)]
+        except KeyError:
+            raise UnknownComponent(kind, name, self.names(kind)) from None
+
+    def names(self, kind: str) -> list[str]:
+        return sorted(n for k, n in self._items if k == kind)
+
+    def __iter__(self) -> Iterator[ComponentInfo]:
+        return iter(sorted(self._items.values(), key=lambda c: (c.kind, c.name)))
+
+    def __contains__(self, key: tuple[str, str]) -> bool:
+        return key in self._items
+
+
+def load_registry(*, plugins: bool = True) -> Registry:
+    """pickfsm's own components plus those of installed plugins."""
+    from pickfsm import builtin_components
+
+    registry = Registry()
+    builtin_components.register(registry)
+    if plugins:
+        for ep in entry_points(group=ENTRY_POINT_GROUP):
+            if ep.value == "pickfsm.builtin_components:register":
+                continue
+            try:
+                ep.load()(registry)
+            except Exception as exc:  # noqa: BLE001 - a broken plugin must not stop the CLI
+                registry.load_errors.append(f"plugin {ep.name!r} ({ep.value}): {exc}")
+    return registry

@@ -1,0 +1,142 @@
+"""Touching: close and detect contact, verify the grasp (phase 2), hold it (phase 3), release.
+
+Every decision here is taken from the contact estimator's reading, which the
+Cell supervisor refreshes each tick from the gripper's pressures and finger
+position. A reading that is not `valid` (all samples NaN, or none) is never
+decided on: the state waits, and its timeout is the safe way out.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pickfsm.engine import ContextView, Event, EventLike, State, keys
+from pickfsm.types import PlacedRecord, box_center
+
+from .services import CellServices
+
+
+class Close(State):
+    """Close with the commanded force; contact when F_g > σ (eq. 11).
+
+    Full closure (x_f at the collision point) without contact is a grasp
+    failure: the object was squeezed out or never between the fingers.
+    """
+
+    outcomes = ("contact", "grasp_failed")
+    reads = keys("contact", "track", "target", "grasp_force_n")
+    writes = keys("f_max_n", "track_box0")
+
+    def __init__(self, services: CellServices) -> None:
+        self.s = services
+
+    def on_entry(self, ctx: ContextView) -> EventLike:
+        self.s.contact.reset()
+        ctx.f_max_n = 0.0
+        track = ctx.track
+        ctx.track_box0 = track.box if track is not None and track.box is not None else ctx.target.detection.box
+        self.s.gripper.close(ctx.grasp_force_n)
+        return None
+
+    def on_tick(self, ctx: ContextView) -> EventLike:
+        r = ctx.contact
+        if r is None or not r.valid:
+            return None
+        ctx.f_max_n = max(ctx.f_max_n, r.f_g_max_n)
+        sigma = self.s.contact.sigma_n
+        if r.contact:
+            return Event("contact", f"F_g {r.f_g_max_n:.2f} N > σ {sigma} N")
+        if r.x_f_m <= self.s.settings.cell.gripper.closed_x_f_m:
+            return Event("grasp_failed", f"fingers closed (x_f {1000 * r.x_f_m:.1f} mm) without contact: "
+                                         f"F_g max {ctx.f_max_n:.2f} N <= σ {sigma} N")  # fmt: skip
+        return None
+
+
+class Verify(State):
+    """Phase 2: did the grasp hold? Contact loss (eq. 12), or μ* > μ0 (eq. 13–16)
+    after `monitors.verify_s` of observation."""
+
+    outcomes = ("verified", "grasp_failed")
+    reads = keys("contact", "track", "track_box0")
+    writes = keys("f_max_n", "mu_star")
+
+    def __init__(self, services: CellServices) -> None:
+        self.s = services
+        self._t0 = 0.0
+
+    def on_entry(self, ctx: ContextView) -> EventLike:
+        self._t0 = ctx.now
+        return None
+
+    def on_tick(self, ctx: ContextView) -> EventLike:
+        r = ctx.contact
+        if r is None or not r.valid:
+            return None
+        ctx.f_max_n = max(ctx.f_max_n, r.f_g_max_n)
+        c = self.s.contact
+        if r.contact_lost:
+            return Event("grasp_failed", f"contact lost while grasping: ΔF_g({c.k}T) = "
+                                         f"{r.delta_min_n:.2f} N < -Δ {c.delta_n} N")  # fmt: skip
+        if ctx.now - self._t0 < self.s.settings.monitors.verify_s:
+            return None
+        box0 = ctx.track_box0
+        track = ctx.track
+        if track is None or track.box is None:
+            moved = float("inf")  # the target left the tracker: the visual cue says failure
+        else:
+            moved = float(np.linalg.norm(box_center(track.box) - box_center(box0)))
+        mu = self.s.fusion.probability(r.f_g_n, ctx.f_max_n, moved, (box0[2], box0[3]))
+        ctx.mu_star = mu
+        detail = f"μ* {mu:.2f} (F_g {r.f_g_n:.2f} of F_max {ctx.f_max_n:.2f} N, moved {moved:.0f} px)"
+        if mu > self.s.fusion.mu0:
+            return Event("grasp_failed", f"{detail} > μ0 {self.s.fusion.mu0}")
+        return Event("verified", f"{detail} <= μ0 {self.s.fusion.mu0}")
+
+
+class HoldMonitor(State):
+    """Phase 3: while lifting and moving, a sudden drop of F_g (eq. 12) is a pick-up failure."""
+
+    outcomes = ("contact_lost",)
+    reads = keys("contact", "grasp_force_n")
+    writes = keys("last_position")
+
+    def __init__(self, services: CellServices) -> None:
+        self.s = services
+
+    def on_tick(self, ctx: ContextView) -> EventLike:
+        r = ctx.contact
+        if r is None or not r.valid or not r.contact_lost:
+            return None
+        tool = self.s.planner.forward(self.s.arm.joint_state().q)[:3, 3]
+        # The object falls from under the hand: look for it there.
+        ctx.last_position = np.array([tool[0], tool[1], 0.0])
+        c = self.s.contact
+        return Event("contact_lost", f"ΔF_g({c.k}T) = {r.delta_min_n:.2f} N < -Δ {c.delta_n} N "
+                                     f"with {ctx.grasp_force_n:.1f} N commanded")  # fmt: skip
+
+
+class Release(State):
+    """Open over the bin; the release is verified when F_g falls below σ."""
+
+    outcomes = ("released",)
+    reads = keys("contact", "target", "plan", "cycle_start_s", "attempts")
+    writes = keys("placed")
+
+    def __init__(self, services: CellServices) -> None:
+        self.s = services
+
+    def on_entry(self, ctx: ContextView) -> EventLike:
+        self.s.gripper.open()
+        return None
+
+    def on_tick(self, ctx: ContextView) -> EventLike:
+        r = ctx.contact
+        if r is None or not r.valid or r.f_g_n >= self.s.contact.sigma_n:
+            return None
+        target = ctx.target
+        start = ctx.cycle_start_s if ctx.cycle_start_s is not None else ctx.now
+        record = PlacedRecord(ctx.now, target.id, target.category, ctx.plan.bin_name, ctx.now - start,
+                              ctx.attempts)  # fmt: skip
+        ctx.placed = [*ctx.placed, record]
+        return Event("released", f"{target.category} in bin {ctx.plan.bin_name} after "
+                                 f"{record.cycle_time_s:.1f} s ({ctx.attempts} attempts)")  # fmt: skip

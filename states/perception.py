@@ -1,0 +1,217 @@
+"""Seeing: survey the scene, select a target, watch it (phase 1), find it again."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pickfsm.engine import ContextView, Event, EventLike, State, keys
+from pickfsm.protocols import PlanningError
+from pickfsm.types import Candidate, Frame, PickPlacePlan, box_center
+
+from .services import CellServices
+
+
+def fresh_frame(ctx: ContextView, since: float) -> Frame | None:
+    """The latest frame if it was taken at or after `since` (the camera pose must be current)."""
+    frame = ctx.frame
+    if frame is None or frame.stamp < since:
+        return None
+    return frame
+
+
+class Survey(State):
+    """Detect candidates from the camera pose: class, box, score, 3D grasp pose."""
+
+    outcomes = ("surveyed",)
+    reads = keys("frame")
+    writes = keys("candidates")
+
+    def __init__(self, services: CellServices) -> None:
+        self.s = services
+        self._since = 0.0
+
+    def on_entry(self, ctx: ContextView) -> EventLike:
+        self._since = ctx.now
+        return None
+
+    def on_tick(self, ctx: ContextView) -> EventLike:
+        frame = fresh_frame(ctx, self._since)
+        if frame is None:
+            return None
+        detections = self.s.detector.detect(frame)
+        ctx.candidates = self.s.pose.estimate(frame, detections)
+        return Event("surveyed", f"{len(detections)} detections, {len(ctx.candidates)} with a 3D pose")
+
+
+def plan_candidates(
+    s: CellServices, q: np.ndarray, candidates: list[Candidate]
+) -> tuple[list[Candidate], list[PickPlacePlan], list[str]]:
+    """The feasible candidates (seed 001 §3.3 constraints) with their plans, and why the rest are not."""
+    feasible, plans, rejected = [], [], []
+    for c in candidates:
+        if c.score < s.selector.s_min:
+            rejected.append(f"#{c.id} {c.category}: confidence {c.score:.2f} < s_min {s.selector.s_min}")
+            continue
+        bin_spec = s.bin_for(c.category)
+        if bin_spec is None:
+            rejected.append(f"#{c.id} {c.category}: no bin takes this category")
+            continue
+        try:
+            plans.append(s.planner.plan_pick_place(q, c, bin_spec))
+        except PlanningError as exc:
+            rejected.append(f"#{c.id} {c.category}: {exc}")
+            continue
+        feasible.append(c)
+    return feasible, plans, rejected
+
+
+class Select(State):
+    """Pick the next target: argmin J_i over the feasible candidates (or a baseline rule)."""
+
+    outcomes = ("selected", "none_left")
+    reads = keys("candidates")
+    writes = keys("target", "plan", "last_position", "cycle_start_s", "attempts")
+
+    def __init__(self, services: CellServices) -> None:
+        self.s = services
+
+    def on_entry(self, ctx: ContextView) -> EventLike:
+        q = self.s.arm.joint_state().q
+        feasible, plans, rejected = plan_candidates(self.s, q, ctx.candidates)
+        neighbours = np.array([c.position_base for c in ctx.candidates]).reshape(-1, 3)
+        i = self.s.selector.select(feasible, plans, neighbours)
+        if i is None:
+            why = f"{len(ctx.candidates)} candidates, none feasible"
+            return Event("none_left", why + (": " + "; ".join(rejected) if rejected else ""))
+        target = feasible[i]
+        ctx.target, ctx.plan = target, plans[i]
+        ctx.last_position = np.asarray(target.position_base, dtype=float)
+        if ctx.cycle_start_s is None:
+            ctx.cycle_start_s = ctx.now
+        ctx.attempts = ctx.attempts + 1
+        return Event("selected", f"#{target.id} {target.category} (score {target.score:.2f}) "
+                                 f"of {len(feasible)} feasible")  # fmt: skip
+
+
+class TargetWatch(State):
+    """Phase 1: while approaching, has the target moved, or is it lost?
+
+    The camera moves with the hand, so the tracked box is compared with where
+    the target *should* appear now: its 3D position projected through the
+    current frame's pose. The pixel gap is turned into metres at the target's
+    depth and compared with `monitors.moved_m`.
+    """
+
+    outcomes = ("moved", "lost")
+    reads = keys("frame", "target")
+    writes = keys("track")
+
+    def __init__(self, services: CellServices) -> None:
+        self.s = services
+        self._seq = -1
+        self._lost = 0
+        self._no_frame_since = 0.0
+
+    def on_entry(self, ctx: ContextView) -> EventLike:
+        frame, target = ctx.frame, ctx.target
+        self._lost = 0
+        self._no_frame_since = ctx.now
+        if frame is None or target is None:
+            return Event("lost", "no frame to start tracking from")
+        self.s.tracker.init(frame.rgb, target.detection.box)
+        self._seq = frame.seq
+        return None
+
+    def on_tick(self, ctx: ContextView) -> EventLike:
+        mon = self.s.settings.monitors
+        frame = ctx.frame
+        if frame is None or frame.seq == self._seq:
+            if ctx.now - self._no_frame_since > mon.survey_timeout_s:
+                return Event("lost", f"no camera frame for {mon.survey_timeout_s} s")
+            return None
+        self._seq = frame.seq
+        self._no_frame_since = ctx.now
+        res = self.s.tracker.update(frame.rgb)
+        ctx.track = res
+        if res.lost or res.box is None:
+            self._lost += 1
+            if self._lost >= mon.lost_frames:
+                return Event("lost", f"tracker lost the target for {self._lost} frames (PSR {res.psr:.1f})")
+            return None
+        self._lost = 0
+        moved = displacement_m(frame, ctx.target.position_base, res.box)
+        if moved is not None and moved > mon.moved_m:
+            return Event("moved", f"target {1000 * moved:.0f} mm from where it was detected "
+                                  f"(> {1000 * mon.moved_m:.0f} mm, PSR {res.psr:.1f})")  # fmt: skip
+        return None
+
+
+def displacement_m(frame: Frame, p_base: np.ndarray, box: tuple[float, float, float, float]) -> float | None:
+    """How far (m, at the target's depth) the tracked box centre is from the projected target."""
+    expected = frame.project(p_base)
+    if expected is None:
+        return None
+    T_cam_base = np.linalg.inv(frame.T_base_cam)
+    depth = float((T_cam_base[:3, :3] @ p_base + T_cam_base[:3, 3])[2])
+    gap_px = float(np.linalg.norm(box_center(box) - expected))
+    return gap_px * depth / float(frame.K[0, 0])
+
+
+class GraspWatch(State):
+    """Keeps the tracker on the target while the fingers close (the visual cue of phase 2)."""
+
+    reads = keys("frame")
+    writes = keys("track")
+
+    def __init__(self, services: CellServices) -> None:
+        self.s = services
+        self._seq = -1
+
+    def on_tick(self, ctx: ContextView) -> EventLike:
+        frame = ctx.frame
+        if frame is not None and frame.seq != self._seq:
+            self._seq = frame.seq
+            ctx.track = self.s.tracker.update(frame.rgb)
+        return None
+
+
+class Redetect(State):
+    """Relocation: look again near where the target was; found -> approach it again."""
+
+    outcomes = ("found", "not_found")
+    reads = keys("frame")
+    writes = keys("candidates", "target", "plan", "attempts", "last_position")
+
+    def __init__(self, services: CellServices) -> None:
+        self.s = services
+        self._since = 0.0
+
+    def on_entry(self, ctx: ContextView) -> EventLike:
+        self._since = ctx.now
+        return None
+
+    def on_tick(self, ctx: ContextView) -> EventLike:
+        frame = fresh_frame(ctx, self._since)
+        if frame is None:
+            return None
+        candidates = self.s.pose.estimate(frame, self.s.detector.detect(frame))
+        ctx.candidates = candidates
+        radius = self.s.settings.monitors.relocate_radius_m
+        last = ctx.last_position
+        near = [
+            c for c in candidates
+            if last is not None and np.linalg.norm((c.position_base - last)[:2]) <= radius
+        ]  # fmt: skip
+        if not near:
+            return Event("not_found", f"nothing within {1000 * radius:.0f} mm of the last position "
+                                      f"({len(candidates)} detections in view)")  # fmt: skip
+        q = self.s.arm.joint_state().q
+        near.sort(key=lambda c: float(np.linalg.norm((c.position_base - last)[:2])))
+        feasible, plans, rejected = plan_candidates(self.s, q, near)
+        if not feasible:
+            return Event("not_found", "found again but not graspable: " + "; ".join(rejected))
+        ctx.target, ctx.plan = feasible[0], plans[0]
+        ctx.attempts = ctx.attempts + 1
+        ctx.last_position = np.asarray(feasible[0].position_base, dtype=float)
+        gap = float(np.linalg.norm((feasible[0].position_base - last)[:2]))
+        return Event("found", f"{feasible[0].category} {1000 * gap:.0f} mm from its last position")

@@ -1,0 +1,68 @@
+"""The Cell's own behaviour (sensing and the arm watchdog), the safe stop, and transition actions."""
+
+from __future__ import annotations
+
+from pickfsm.engine import ContextView, Event, EventLike, State, action, keys
+
+from .services import CellServices
+
+
+class CellSupervisor(State):
+    """Runs first every tick (outermost state): reads the sensors once for everybody.
+
+    The contact estimator sees every proprioceptive sample, whatever state is
+    active, so its history is continuous; the latest frame and the latest
+    reading go into the context. An arm that reports a fault raises `arm_fault`.
+    """
+
+    outcomes = ("arm_fault",)
+    writes = keys("frame", "contact")
+
+    def __init__(self, services: CellServices) -> None:
+        self.s = services
+
+    def on_tick(self, ctx: ContextView) -> EventLike:
+        fault = self.s.arm.joint_state().fault
+        if fault:
+            return Event("arm_fault", fault)
+        ctx.contact = self.s.contact.update(self.s.proprio.read())
+        frame = self.s.camera.capture()
+        if frame is not None:
+            ctx.frame = frame
+        return None
+
+
+class SafeStop(State):
+    """Aborted: stop the arm where it is. The gripper keeps its grip (opening could drop a part)."""
+
+    def __init__(self, services: CellServices) -> None:
+        self.s = services
+
+    def on_entry(self, ctx: ContextView) -> EventLike:
+        self.s.arm.stop()
+        return None
+
+
+def raise_grasp_force(services: CellServices):  # type: ignore[no-untyped-def]
+    """Pick-up failure: retry with a firmer grip (seed 000 §4.3.3: 4 N, then 8 N)."""
+    policy = services.settings.grasp
+
+    @action(reads=["grasp_force_n"], writes=["grasp_force_n"])
+    def raise_force(ctx: ContextView) -> None:
+        ctx.grasp_force_n = min(ctx.grasp_force_n + policy.force_step_n, policy.max_force_n)
+
+    return raise_force
+
+
+def next_object(services: CellServices):  # type: ignore[no-untyped-def]
+    """After a placement: the next object starts again from the initial force."""
+    policy = services.settings.grasp
+
+    @action(writes=["grasp_force_n", "target", "cycle_start_s", "attempts"])
+    def reset(ctx: ContextView) -> None:
+        ctx.grasp_force_n = policy.initial_force_n
+        ctx.target = None
+        ctx.cycle_start_s = None
+        ctx.attempts = 0
+
+    return reset
