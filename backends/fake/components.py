@@ -99,6 +99,6 @@ class FakeTracker:
             return TrackResult(None, 2.0, occluded=False, lost=True)
         n = self._rng.normal(0.0, self._p.noise_px, 2)
         tool = self._w.q
-        covered = float(np.linalg.norm(obj.xy - tool[:2])) < 0.03 and tool[2] < 0.12
+        covered = bool(float(np.linalg.norm(obj.xy - tool[:2])) < 0.03 and tool[2] < 0.12)
         return TrackResult((box[0] + n[0], box[1] + n[1], box[2], box[3]), 5.0 if covered else 12.0,
                            occluded=covered, lost=False)  # fmt: skip

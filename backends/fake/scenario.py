@@ -130,6 +130,7 @@ class FakeBackendParams(_Strict):
     closing_speed_rad_s: float = Field(1.2, gt=0, description="finger link speed when closing freely")
     force_time_constant_s: float = Field(0.05, gt=0, description="rise of the grip force after contact")
     damping_n_m_s: float = Field(0.01, ge=0, description="link damping (seen as force in free motion)")
+    pneumatic_time_constant_s: float = Field(0.005, gt=0, description="lag of the bellows pressure")
     pressure_noise_kpa: float = Field(0.2, ge=0)
     position_noise_m: float = Field(2e-5, ge=0)
     bin_half_size_m: float = Field(0.12, gt=0)

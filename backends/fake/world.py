@@ -94,6 +94,7 @@ class GripperSim:
     theta: float = 0.0
     theta_dot: float = 0.0
     theta_ddot: float = 0.0
+    theta_dot_lagged: float = 0.0
     force: float = 0.0  # true fingertip force on the object
     residual: float = 0.0  # force decaying after the object left the fingers
     f_cmd: float = 0.0
@@ -363,7 +364,6 @@ class FakeWorld:
         m = g.model
         h = self._sample_period
         w = self.params.closing_speed_rad_s
-        prev_dot = g.theta_dot
         if g.mode == CLOSING:
             g.theta_dot += (w - g.theta_dot) * min(1.0, h / 0.02)
             g.theta += g.theta_dot * h
@@ -387,16 +387,21 @@ class FakeWorld:
             assert obj is not None
             if obj.spec.soft:
                 # A soft object yields: the fingers keep moving while the force builds.
+                # It compresses up to 40 % of its width, then it is solid.
                 k = obj.spec.stiffness_n_per_m
-                target_x = max(0.0, g.x_contact - g.f_cmd / k)
+                x_solid = 0.6 * g.x_contact
+                target_x = max(x_solid, g.x_contact - g.f_cmd / k)
                 x = g.x_f
                 if x > target_x:
                     x = max(target_x, x - m.r_x_m_per_rad * w * 0.3 * h)
                     g.theta = (m.x_open_m - x) / m.r_x_m_per_rad
                     g.theta_dot = w * 0.3
+                    g.force = k * (g.x_contact - x)
                 else:
                     g.theta_dot = 0.0
-                g.force = k * (g.x_contact - g.x_f)
+                    solid = k * (g.x_contact - x_solid)
+                    target_f = g.f_cmd if x <= x_solid + 1e-9 else solid
+                    g.force += (target_f - g.force) * min(1.0, h / self.params.force_time_constant_s)
             elif g.slide is not None:
                 t0, over, xy0, offset, f0 = g.slide
                 frac = min(1.0, (t - t0) / over)
@@ -419,7 +424,12 @@ class FakeWorld:
         else:
             g.theta_dot = 0.0
             g.residual *= math.exp(-h / 0.002)
-        g.theta_ddot = (g.theta_dot - prev_dot) / h
+        # The bellows pressure cannot jump: the actuator's dynamic load reaches the
+        # sensors through a first-order lag (pneumatic time constant).
+        lag = min(1.0, h / self.params.pneumatic_time_constant_s)
+        prev_f = g.theta_dot_lagged
+        g.theta_dot_lagged += (g.theta_dot - g.theta_dot_lagged) * lag
+        g.theta_ddot = (g.theta_dot_lagged - prev_f) / h
         self._publish(t)
 
     def _squeeze_out_now(self) -> bool:
@@ -438,7 +448,7 @@ class FakeWorld:
         f_true = g.force + g.residual
         x_f = g.x_f
         # The actuator also accelerates and drags the link: seen as force by a static model.
-        dyn_torque = m.inertia_kg_m2 * g.theta_ddot + p.damping_n_m_s * g.theta_dot
+        dyn_torque = m.inertia_kg_m2 * g.theta_ddot + p.damping_n_m_s * g.theta_dot_lagged
         p2 = m.p2_kpa
         # The static balance of gripper_model, inlined (this runs at 1 kHz).
         y = m.r_y_m_per_rad * (m.x_open_m - x_f) / m.r_x_m_per_rad

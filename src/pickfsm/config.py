@@ -397,6 +397,10 @@ def format_errors(exc: ValidationError, model: type[BaseModel], prefix: str = ""
             msg = f"expected a mapping, got {_show(value)}"
         elif kind in ("list_type", "tuple_type"):
             msg = f"expected a list, got {_show(value)}"
+        elif kind == "union_tag_invalid":
+            msg = f"unknown {ctx.get('discriminator', 'kind').strip(chr(39))} {ctx.get('tag')!r} (one of: {ctx.get('expected_tags')})"
+        elif kind == "union_tag_not_found":
+            msg = f"needs a {ctx.get('discriminator', 'kind').strip(chr(39))} key"
         elif kind == "value_error":
             msg = str(ctx.get("error", err["msg"]))
         else:
