@@ -159,9 +159,9 @@ def validate(files: tuple[str, ...]) -> None:
 @click.option("--summary", "summary_path", type=click.Path(dir_okay=False), help="write the summary as JSON")
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
               help="override a mission value, e.g. --set components.contact.sigma_n=0.9")
-@click.option("--log-format", type=click.Choice(["auto", "json", "console", "off"]), default="off",
-              show_default=True, help="log every transition to stderr (auto: JSON unless a terminal)")
-@click.option("--quiet", "-q", is_flag=True, help="print no summary")
+@click.option("--log-format", type=click.Choice(["auto", "json", "console", "off"]), default="auto",
+              show_default=True, help="one log event per transition on stderr (auto: JSON unless a terminal)")
+@click.option("--quiet", "-q", is_flag=True, help="print neither the summary nor the log")
 def run(file: str, seed: int, trace_path: str | None, summary_path: str | None, sets: tuple[str, ...],
         log_format: str, quiet: bool) -> None:  # fmt: skip
     """Run a mission to its end and print what happened.
@@ -181,7 +181,7 @@ def run(file: str, seed: int, trace_path: str | None, summary_path: str | None, 
     except (ValueError, OSError) as exc:
         _fail([f"{file}: cannot set up the cell: {exc}"])
         return
-    if log_format != "off":
+    if log_format != "off" and not quiet:
         logger = make_logger(fmt=log_format, mission=loaded.config.name, seed=seed)
         mission.machine.add_listener(transition_listener(logger, mission.chart))
     progress = _progress(mission, quiet)

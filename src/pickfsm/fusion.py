@@ -41,7 +41,8 @@ def _logistic(z: float) -> float:
 
 def proprioceptive_failure_probability(f_g_n: float, f_max_n: float, alpha: float) -> float:
     """μ_p of eq. 13."""
-    return _logistic(alpha * ((f_g_n - f_max_n) ** 2 - f_g_n**2))
+    # (F_g − F_max)² − F_g² = F_max·(F_max − 2F_g): the same z, without squaring huge forces.
+    return _logistic(alpha * f_max_n * (f_max_n - 2.0 * f_g_n))
 
 
 def visual_failure_probability(displacement_px: float, a_px: float, b_px: float, beta: float) -> float:

@@ -27,7 +27,12 @@ def make_logger(stream: IO[str] | None = None, fmt: str = "auto", **bind: Any) -
     )
     logger = structlog.wrap_logger(
         structlog.PrintLogger(file=stream),
-        processors=[structlog.processors.add_log_level, renderer],
+        # structlog's message key is "event"; ours carries the chart event's name.
+        processors=[
+            structlog.processors.add_log_level,
+            structlog.processors.EventRenamer("msg", replace_by="_event"),
+            renderer,
+        ],
         wrapper_class=structlog.make_filtering_bound_logger(20),
     )
     return logger.bind(**bind)
@@ -42,7 +47,8 @@ def transition_listener(logger: Any, chart: Chart) -> Callable[[TransitionRecord
             t=round(rec.t, 6),
             state=paths.get(rec.target, rec.target),
             reason=rec.reason,
-            **{"from": rec.source, "to": rec.target, "event": rec.event},
+            _event=rec.event,
+            **{"from": rec.source, "to": rec.target},
         )
 
     return log

@@ -138,6 +138,7 @@ class Machine:
         self._finished: str | None = None
         self._current: tuple[str, str] = ("", "")
         self.faults: list[str] = []
+        self.listener_errors: list[str] = []
         self.dropped_events = 0
 
     # ------------------------------------------------------------------ public
@@ -368,9 +369,7 @@ class Machine:
             )
             self._trace.append(rec)
             if self._listeners:
-                r = TransitionRecord(*rec)
-                for fn in self._listeners:
-                    fn(r)
+                self._notify(rec)
         if target is None:
             if t.action is not None:
                 self._current = t.tag_action
@@ -383,6 +382,16 @@ class Machine:
             self._current = t.tag_action
             t.action(self._action_views[id(t)])
         self._enter_all(t.entries)
+
+    def _notify(self, rec: tuple[float, str, str, str, str, str]) -> None:
+        """Tell the listeners. A failing listener (a full disk, a broken log sink)
+        must not stop the cell: its error is recorded and the run goes on."""
+        r = TransitionRecord(*rec)
+        for fn in self._listeners:
+            try:
+                fn(r)
+            except Exception as exc:  # noqa: BLE001
+                self.listener_errors.append(f"{type(exc).__name__} in listener {fn!r}: {exc}")
 
     def _enter_all(self, entries: Iterable[Node]) -> None:
         active = self._active
@@ -495,8 +504,7 @@ class Machine:
         if self._trace_on:
             rec = (self._now, source, abort.name, event, reason, root.name)
             self._trace.append(rec)
-            for fn in self._listeners:
-                fn(TransitionRecord(*rec))
+            self._notify(rec)
         child = self._active_child[root.id]
         if child is not None:
             self._exit_subtree(child, -1, True)

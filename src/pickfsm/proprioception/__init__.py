@@ -1,0 +1,1 @@
+"""Proprioception of the soft gripper: its model, the fingertip force, contact and contact loss."""
