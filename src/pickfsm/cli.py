@@ -31,10 +31,14 @@ EXIT_ABORTED = 1
 EXIT_BAD_INPUT = 2
 
 
-def _fail(problems: list[str]) -> None:
+def _fail(problems: list[str], where: str | None = None) -> None:
     for line in problems:
-        click.echo(f"error: {line}", err=True)
+        click.echo(f"error: {where}: {line}" if where else f"error: {line}", err=True)
     sys.exit(EXIT_BAD_INPUT)
+
+
+def _fail_config(exc: ConfigError, path: str) -> None:
+    _fail(exc.problems, None if exc.located else path)
 
 
 def _registry() -> Registry:
@@ -60,12 +64,10 @@ def _parse_sets(values: tuple[str, ...]) -> dict[str, Any]:
 def _load(path: str, registry: Registry, sets: tuple[str, ...] = ()) -> LoadedMission:
     overrides = _parse_sets(sets)
     try:
-        if overrides:
-            data = read_yaml(Path(path))
-            return mission_from_data(data, registry, path=Path(path), overrides=overrides)
-        return load_mission(path, registry)
+        data = read_yaml(Path(path))
+        return mission_from_data(data, registry, path=Path(path), overrides=overrides)
     except ConfigError as exc:
-        _fail(exc.problems)
+        _fail_config(exc, path)
         raise  # unreachable
 
 
@@ -78,31 +80,37 @@ def main() -> None:
 # ----------------------------------------------------------------------- validate
 
 
-def _validate_cell(path: Path, data: dict[str, Any], registry: Registry) -> list[str]:
+def _validate_cell(data: dict[str, Any], registry: Registry) -> list[str]:
     from pydantic import ValidationError
 
+    problems: list[str] = []
     try:
-        cell = CellConfig.model_validate(data)
+        CellConfig.model_validate(data)
     except ValidationError as exc:
-        return format_errors(exc, CellConfig)
-    problems = []
-    specs = [("backend", "backend", cell.backend)] + [
-        (f"components.{slot}", SLOTS.get(slot, ""), spec) for slot, spec in cell.components.items()
+        problems.extend(format_errors(exc, CellConfig))
+    # The components are checked from the raw data, so their problems show up
+    # in the same run as the schema's.
+    comps = data.get("components")
+    specs = [("backend", "backend", data.get("backend"))] + [
+        (f"components.{slot}", SLOTS.get(slot, ""), spec)
+        for slot, spec in (comps.items() if isinstance(comps, dict) else [])
     ]
     for where, kind, spec in specs:
+        if not isinstance(spec, dict) or not isinstance(spec.get("name"), str):
+            continue  # already reported by the schema
         if kind == "":
             problems.append(f"{where}: unknown component slot (slots: {', '.join(SLOTS)})")
             continue
         try:
-            info = registry.get(kind, spec.name)
+            info = registry.get(kind, spec["name"])
         except UnknownComponent as exc:
             problems.append(f"{where}.name: {exc}")
             continue
         try:
-            info.params.model_validate(spec.params)
+            info.params.model_validate({k: v for k, v in spec.items() if k != "name"})
         except ValidationError as exc:
             problems.extend(format_errors(exc, info.params, prefix=where))
-    return problems
+    return list(dict.fromkeys(problems))
 
 
 @main.command()
@@ -125,10 +133,10 @@ def validate(files: tuple[str, ...]) -> None:
         except ConfigError as exc:
             bad = True
             for line in exc.problems:
-                click.echo(f"error: {line}", err=True)
+                click.echo(f"error: {line}", err=True)  # they name their file
             continue
         if isinstance(data, dict) and "cell" not in data and "backend" in data:
-            problems = _validate_cell(path, data, registry)
+            problems = _validate_cell(data, registry)
             what = "cell"
         else:
             try:
@@ -176,7 +184,7 @@ def run(file: str, seed: int, trace_path: str | None, summary_path: str | None, 
     try:
         mission = MissionRun(loaded, seed=seed)
     except ConfigError as exc:
-        _fail(exc.problems)
+        _fail_config(exc, file)
         return
     except (ValueError, OSError) as exc:
         _fail([f"{file}: cannot set up the cell: {exc}"])

@@ -44,9 +44,17 @@ DEFAULT_COMPONENTS: dict[str, str] = {
 
 
 class ConfigError(Exception):
-    def __init__(self, problems: list[str]) -> None:
-        self.problems = problems
-        super().__init__("\n".join(problems))
+    """Problems with a file, one line each. `located`: the lines already name their file."""
+
+    def __init__(self, problems: list[str], *, located: bool = False) -> None:
+        # One problem, one line: keys and values from a file may hold control characters.
+        self.problems = [_printable(p) for p in problems]
+        self.located = located
+        super().__init__("\n".join(self.problems))
+
+
+def _printable(text: str) -> str:
+    return "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in text)
 
 
 class Strict(BaseModel):
@@ -185,17 +193,17 @@ def read_yaml(path: Path) -> Any:
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise ConfigError([f"{path}: no such file"]) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError([f"{path}: cannot read: {exc}"]) from None
+        raise ConfigError([f"{path}: no such file"], located=True) from None
+    except (OSError, ValueError) as exc:  # ValueError: undecodable bytes, NUL in the name
+        raise ConfigError([f"{path}: cannot read: {exc}"], located=True) from None
     try:
         return yaml.safe_load(text)
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark
         where = f"{path}:{mark.line + 1}:{mark.column + 1}" if mark else str(path)
-        raise ConfigError([f"{where}: YAML syntax error: {exc.problem}"]) from None
+        raise ConfigError([f"{where}: YAML syntax error: {exc.problem}"], located=True) from None
     except yaml.YAMLError as exc:
-        raise ConfigError([f"{path}: YAML error: {exc}"]) from None
+        raise ConfigError([f"{path}: YAML error: {exc}"], located=True) from None
 
 
 def load_mission(path: str | Path, registry: Registry) -> LoadedMission:
@@ -207,18 +215,22 @@ def load_mission(path: str | Path, registry: Registry) -> LoadedMission:
 def mission_from_data(
     data: Any, registry: Registry, *, path: Path | None = None, overrides: dict[str, Any] | None = None
 ) -> LoadedMission:
-    where = str(path) if path else "mission"
     if not isinstance(data, dict):
-        raise ConfigError([f"{where}: the top level must be a mapping of keys, not {_kind(data)}"])
+        raise ConfigError([f"(top level): must be a mapping of keys, not {_kind(data)}"])
     data = copy.deepcopy(data)
     base = path.parent if path else Path.cwd()
     cell_dir = base
     cell = data.get("cell")
     if isinstance(cell, str):
-        cell_path = (base / cell).resolve()
-        cell_data = read_yaml(cell_path)
+        try:
+            cell_path = (base / cell).resolve()
+            cell_data = read_yaml(cell_path)
+        except (OSError, ValueError) as exc:
+            raise ConfigError([f"cell: cannot use {cell!r}: {exc}"]) from None
+        except ConfigError as exc:
+            raise ConfigError([f"cell: {line}" for line in exc.problems]) from None
         if not isinstance(cell_data, dict):
-            raise ConfigError([f"{cell_path}: the top level must be a mapping, not {_kind(cell_data)}"])
+            raise ConfigError([f"cell: {cell_path}: the top level must be a mapping, not {_kind(cell_data)}"])
         data["cell"] = cell_data
         cell_dir = cell_path.parent
     if overrides:
@@ -299,15 +311,36 @@ def _merge_components(cell: dict[str, Any], mission: dict[str, Any]) -> dict[str
 
 
 def _set_dotted(data: dict[str, Any], dotted: str, value: Any) -> None:
+    """data["a"]["b"][0]["c"] = value for "a.b.0.c" (missing mappings are created)."""
     keys = dotted.split(".")
-    node = data
+    node: Any = data
     for k in keys[:-1]:
+        if isinstance(node, list):
+            node = _list_item(node, k, dotted)
+            continue
         nxt = node.get(k)
-        if not isinstance(nxt, dict):
+        if not isinstance(nxt, (dict, list)):
             nxt = {}
             node[k] = nxt
         node = nxt
-    node[keys[-1]] = value
+    last = keys[-1]
+    if isinstance(node, list):
+        node[_list_index(node, last, dotted)] = value
+    else:
+        node[last] = value
+
+
+def _list_index(node: list[Any], key: str, dotted: str) -> int:
+    if not key.lstrip("-").isdigit() or not -len(node) <= int(key) < len(node):
+        raise ConfigError([f"--set {dotted}: {key!r} is not an index of a list of {len(node)}"])
+    return int(key)
+
+
+def _list_item(node: list[Any], key: str, dotted: str) -> Any:
+    item = node[_list_index(node, key, dotted)]
+    if not isinstance(item, (dict, list)):
+        raise ConfigError([f"--set {dotted}: item {key} is not a mapping or a list"])
+    return item
 
 
 # ----------------------------------------------------------------------- messages
@@ -378,13 +411,13 @@ def format_errors(exc: ValidationError, model: type[BaseModel], prefix: str = ""
         if kind == "missing":
             msg = "required key missing"
         elif kind == "greater_than":
-            msg = f"must be > {ctx.get('gt')}"
+            msg = f"must be > {_num(ctx.get('gt'))}"
         elif kind == "greater_than_equal":
-            msg = f"must be >= {ctx.get('ge')}"
+            msg = f"must be >= {_num(ctx.get('ge'))}"
         elif kind == "less_than":
-            msg = f"must be < {ctx.get('lt')}"
+            msg = f"must be < {_num(ctx.get('lt'))}"
         elif kind == "less_than_equal":
-            msg = f"must be <= {ctx.get('le')}"
+            msg = f"must be <= {_num(ctx.get('le'))}"
         elif kind in ("float_parsing", "float_type"):
             msg = f"expected a number, got {_show(value)}"
         elif kind in ("int_parsing", "int_type", "int_from_float"):
@@ -398,7 +431,9 @@ def format_errors(exc: ValidationError, model: type[BaseModel], prefix: str = ""
         elif kind in ("list_type", "tuple_type"):
             msg = f"expected a list, got {_show(value)}"
         elif kind == "union_tag_invalid":
-            msg = f"unknown {ctx.get('discriminator', 'kind').strip(chr(39))} {ctx.get('tag')!r} (one of: {ctx.get('expected_tags')})"
+            key = str(ctx.get("discriminator", "kind")).strip("'")
+            where = f"{where}.{key}"
+            msg = f"unknown {key} {ctx.get('tag')!r} (one of: {ctx.get('expected_tags')})"
         elif kind == "union_tag_not_found":
             msg = f"needs a {ctx.get('discriminator', 'kind').strip(chr(39))} key"
         elif kind == "value_error":
@@ -407,6 +442,12 @@ def format_errors(exc: ValidationError, model: type[BaseModel], prefix: str = ""
             msg = err["msg"][0].lower() + err["msg"][1:]
         lines.append(f"{where}: {msg}")
     return lines
+
+
+def _num(value: Any) -> str:
+    if isinstance(value, float) and value.is_integer():
+        return str(int(value))
+    return str(value)
 
 
 def _show(value: Any) -> str:
