@@ -11,9 +11,18 @@ from __future__ import annotations
 import numpy as np
 
 from pickfsm.engine import ContextView, Event, EventLike, State, keys
-from pickfsm.types import PlacedRecord, box_center
+from pickfsm.types import ContactReading, PlacedRecord, box_center
 
 from .services import CellServices
+
+
+def grasp_reading(ctx: ContextView) -> ContactReading | None:
+    """The latest reading if it can be decided on, with F_max kept up to date."""
+    r = ctx.contact
+    if r is None or not r.valid:
+        return None
+    ctx.f_max_n = max(ctx.f_max_n, r.f_g_max_n)
+    return r
 
 
 class Close(State):
@@ -39,10 +48,9 @@ class Close(State):
         return None
 
     def on_tick(self, ctx: ContextView) -> EventLike:
-        r = ctx.contact
-        if r is None or not r.valid:
+        r = grasp_reading(ctx)
+        if r is None:
             return None
-        ctx.f_max_n = max(ctx.f_max_n, r.f_g_max_n)
         sigma = self.s.contact.sigma_n
         if r.contact:
             return Event("contact", f"F_g {r.f_g_max_n:.2f} N > σ {sigma} N")
@@ -69,10 +77,9 @@ class Verify(State):
         return None
 
     def on_tick(self, ctx: ContextView) -> EventLike:
-        r = ctx.contact
-        if r is None or not r.valid:
+        r = grasp_reading(ctx)
+        if r is None:
             return None
-        ctx.f_max_n = max(ctx.f_max_n, r.f_g_max_n)
         c = self.s.contact
         if r.contact_lost:
             return Event("grasp_failed", f"contact lost while grasping: ΔF_g({c.k}T) = "

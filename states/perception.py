@@ -19,10 +19,9 @@ def fresh_frame(ctx: ContextView, since: float) -> Frame | None:
     return frame
 
 
-class Survey(State):
-    """Detect candidates from the camera pose: class, box, score, 3D grasp pose."""
+class _FreshLook(State):
+    """Detect once, in the first frame taken after entry (so the camera is where it should be)."""
 
-    outcomes = ("surveyed",)
     reads = keys("frame")
     writes = keys("candidates")
 
@@ -40,7 +39,19 @@ class Survey(State):
             return None
         detections = self.s.detector.detect(frame)
         ctx.candidates = self.s.pose.estimate(frame, detections)
-        return Event("surveyed", f"{len(detections)} detections, {len(ctx.candidates)} with a 3D pose")
+        return self.looked(ctx, len(detections))
+
+    def looked(self, ctx: ContextView, detections: int) -> EventLike:
+        raise NotImplementedError
+
+
+class Survey(_FreshLook):
+    """Detect candidates from the camera pose: class, box, score, 3D grasp pose."""
+
+    outcomes = ("surveyed",)
+
+    def looked(self, ctx: ContextView, detections: int) -> EventLike:
+        return Event("surveyed", f"{detections} detections, {len(ctx.candidates)} with a 3D pose")
 
 
 def plan_candidates(
@@ -175,36 +186,22 @@ class GraspWatch(State):
         return None
 
 
-class Redetect(State):
+class Redetect(_FreshLook):
     """Relocation: look again near where the target was; found -> approach it again."""
 
     outcomes = ("found", "not_found")
-    reads = keys("frame")
     writes = keys("candidates", "target", "plan", "attempts", "last_position")
 
-    def __init__(self, services: CellServices) -> None:
-        self.s = services
-        self._since = 0.0
-
-    def on_entry(self, ctx: ContextView) -> EventLike:
-        self._since = ctx.now
-        return None
-
-    def on_tick(self, ctx: ContextView) -> EventLike:
-        frame = fresh_frame(ctx, self._since)
-        if frame is None:
-            return None
-        candidates = self.s.pose.estimate(frame, self.s.detector.detect(frame))
-        ctx.candidates = candidates
+    def looked(self, ctx: ContextView, detections: int) -> EventLike:
         radius = self.s.settings.monitors.relocate_radius_m
         last = ctx.last_position
         near = [
-            c for c in candidates
+            c for c in ctx.candidates
             if last is not None and np.linalg.norm((c.position_base - last)[:2]) <= radius
         ]  # fmt: skip
         if not near:
             return Event("not_found", f"nothing within {1000 * radius:.0f} mm of the last position "
-                                      f"({len(candidates)} detections in view)")  # fmt: skip
+                                      f"({detections} detections in view)")  # fmt: skip
         q = self.s.arm.joint_state().q
         near.sort(key=lambda c: float(np.linalg.norm((c.position_base - last)[:2])))
         feasible, plans, rejected = plan_candidates(self.s, q, near)
