@@ -167,12 +167,10 @@ class FakeWorld:
         self.arm_fault: str | None = None
         self.schedule = Schedule()
         # Proprioception buffer (samples since the last read)
-        self._samples: list[tuple[float, float, float, float]] = []
-        self._noise: list[list[float]] = []
-        self._nan_windows = any(isinstance(f, ProprioNaN) for f in self.failures)
+        self._samples: list[np.ndarray] = []
+        self._truth: list[np.ndarray] = []
         self._sample_period = 1.0 / params.proprio_rate_hz
         self._next_sample_t = 0.0
-        self.true_force_log: list[tuple[float, float]] = []
         self._slip_at = -1.0
         self._squeeze_offset: tuple[float, float] = (0.0, 0.03)
         self.pending_errors = {
@@ -306,11 +304,24 @@ class FakeWorld:
         self._move_arm(t_end)
         n = int(math.floor((t_end - self._next_sample_t) / self._sample_period + 1e-9)) + 1
         if n > 0:
-            self._noise = self.rng.normal(0.0, 1.0, (n, 3)).tolist()
-            for _ in range(n):
-                self._gripper_sample(self._next_sample_t)
-                self._next_sample_t += self._sample_period
+            times = self._next_sample_t + self._sample_period * np.arange(n)
+            if self._steady():
+                # Nothing moves and no force changes: one sample stands for all.
+                clean = np.tile(self._gripper_sample(float(times[0])), (n, 1))
+            else:
+                clean = np.array([self._gripper_sample(float(t)) for t in times])
+            self._publish(times, clean)
+            self._next_sample_t = float(times[-1]) + self._sample_period
         self.t = t_end
+
+    def _steady(self) -> bool:
+        g = self.gripper
+        if g.theta_dot_lagged != 0.0 or g.residual != 0.0:
+            return False
+        if g.mode in (OPEN, CLOSED):
+            return True
+        return (g.mode == HOLDING and g.slide is None and g.obj is not None
+                and not g.obj.spec.soft and g.force == g.f_cmd)  # fmt: skip
 
     def _move_arm(self, t: float) -> None:
         if self.traj is None:
@@ -359,7 +370,8 @@ class FakeWorld:
             self._slip_at = -1.0
             self._lose_object("slip")
 
-    def _gripper_sample(self, t: float) -> None:
+    def _gripper_sample(self, t: float) -> tuple[float, float, float, float]:
+        """Advance the gripper by one sample period; the noise-free (P1, P2, x_f, F_true)."""
         g = self.gripper
         m = g.model
         h = self._sample_period
@@ -430,7 +442,14 @@ class FakeWorld:
         prev_f = g.theta_dot_lagged
         g.theta_dot_lagged += (g.theta_dot - g.theta_dot_lagged) * lag
         g.theta_ddot = (g.theta_dot_lagged - prev_f) / h
-        self._publish(t)
+        # Decays that have run their course end exactly (so the steady state is recognised).
+        if abs(g.theta_dot_lagged - g.theta_dot) < 1e-9:
+            g.theta_dot_lagged = g.theta_dot
+        if g.residual < 1e-9:
+            g.residual = 0.0
+        if g.mode == HOLDING and abs(g.force - g.f_cmd) < 1e-6 and g.slide is None:
+            g.force = g.f_cmd if g.obj is not None and not g.obj.spec.soft else g.force
+        return self._clean_sample()
 
     def _squeeze_out_now(self) -> bool:
         s = self.schedule
@@ -441,37 +460,43 @@ class FakeWorld:
                 return True
         return False
 
-    def _publish(self, t: float) -> None:
+    def _clean_sample(self) -> tuple[float, float, float, float]:
         g = self.gripper
         m = g.model
-        p = self.params
         f_true = g.force + g.residual
         x_f = g.x_f
         # The actuator also accelerates and drags the link: seen as force by a static model.
-        dyn_torque = m.inertia_kg_m2 * g.theta_ddot + p.damping_n_m_s * g.theta_dot_lagged
-        p2 = m.p2_kpa
+        dyn_torque = m.inertia_kg_m2 * g.theta_ddot + self.params.damping_n_m_s * g.theta_dot_lagged
         # The static balance of gripper_model, inlined (this runs at 1 kHz).
         y = m.r_y_m_per_rad * (m.x_open_m - x_f) / m.r_x_m_per_rad
         f_a = m.k_a_n_per_m * y + f_true * m.r_x_m_per_rad / m.r_y_m_per_rad + dyn_torque / m.r_y_m_per_rad
-        p1 = p2 + f_a / (m.area_m2 * 1e3)
-        n0, n1, n2 = self._noise.pop()
-        if self._nan_windows and self.in_window(ProprioNaN, t):
-            self._samples.append((t, math.nan, math.nan, math.nan))
-        else:
-            self._samples.append((
-                t,
-                p1 + p.pressure_noise_kpa * n0,
-                p2 + p.pressure_noise_kpa * n1,
-                max(0.0, x_f + p.position_noise_m * n2),
-            ))  # fmt: skip
-        self.true_force_log.append((t, f_true))
+        return (m.p2_kpa + f_a / (m.area_m2 * 1e3), m.p2_kpa, x_f, f_true)
+
+    def _publish(self, times: np.ndarray, clean: np.ndarray) -> None:
+        """Add sensor noise (and dropouts) to a block of samples and queue them for reading."""
+        p = self.params
+        noise = self.rng.normal(0.0, 1.0, (len(times), 3))
+        out = np.empty((len(times), 4))
+        out[:, 0] = times
+        out[:, 1] = clean[:, 0] + p.pressure_noise_kpa * noise[:, 0]
+        out[:, 2] = clean[:, 1] + p.pressure_noise_kpa * noise[:, 1]
+        out[:, 3] = np.maximum(0.0, clean[:, 2] + p.position_noise_m * noise[:, 2])
+        for f in self.failures:
+            if isinstance(f, ProprioNaN):
+                out[(times >= f.start_s) & (times < f.start_s + f.duration_s), 1:] = np.nan
+        self._samples.append(out)
+        self._truth.append(np.column_stack([times, clean[:, 3]]))
 
     def take_samples(self) -> np.ndarray:
         if not self._samples:
             return np.zeros((0, 4))
-        out = np.array(self._samples, dtype=float)
+        out = np.concatenate(self._samples) if len(self._samples) > 1 else self._samples[0]
         self._samples.clear()
         return out
+
+    def true_force_log(self) -> np.ndarray:
+        """(t, true fingertip force) of every published sample (oracle only)."""
+        return np.concatenate(self._truth) if self._truth else np.zeros((0, 2))
 
     def camera_dropout_now(self) -> bool:
         return self.in_window(CameraDropout)
@@ -512,4 +537,4 @@ class FakeOracle:
         return g.force + g.residual
 
     def true_force_log(self) -> np.ndarray:
-        return np.array(self._w.true_force_log)
+        return self._w.true_force_log()
