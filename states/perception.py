@@ -55,9 +55,12 @@ class Survey(_FreshLook):
 
 
 def plan_candidates(
-    s: CellServices, q: np.ndarray, candidates: list[Candidate]
+    s: CellServices, q: np.ndarray, candidates: list[Candidate], scene: list[Candidate] | None = None
 ) -> tuple[list[Candidate], list[PickPlacePlan], list[str]]:
-    """The feasible candidates (seed 001 §3.3 constraints) with their plans, and why the rest are not."""
+    """The feasible candidates (seed 001 §3.3 constraints) with their plans, and why the rest are not.
+
+    `scene`: every detected object (the obstacles); defaults to the candidates."""
+    scene = candidates if scene is None else scene
     feasible, plans, rejected = [], [], []
     for c in candidates:
         if c.score < s.selector.s_min:
@@ -68,7 +71,8 @@ def plan_candidates(
             rejected.append(f"#{c.id} {c.category}: no bin takes this category")
             continue
         try:
-            plans.append(s.planner.plan_pick_place(q, c, bin_spec))
+            others = [o for o in scene if o is not c]
+            plans.append(s.planner.plan_pick_place(q, c, bin_spec, others))
         except PlanningError as exc:
             rejected.append(f"#{c.id} {c.category}: {exc}")
             continue
@@ -204,7 +208,7 @@ class Redetect(_FreshLook):
                                       f"({detections} detections in view)")  # fmt: skip
         q = self.s.arm.joint_state().q
         near.sort(key=lambda c: float(np.linalg.norm((c.position_base - last)[:2])))
-        feasible, plans, rejected = plan_candidates(self.s, q, near)
+        feasible, plans, rejected = plan_candidates(self.s, q, near, ctx.candidates)
         if not feasible:
             return Event("not_found", "found again but not graspable: " + "; ".join(rejected))
         ctx.target, ctx.plan = feasible[0], plans[0]

@@ -9,6 +9,8 @@ Cartesian speed limit. The workspace box is the reachability check.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -69,7 +71,9 @@ class GantryPlanner:
                              np.array([self.p.cartesian_acc_m_s2]))  # fmt: skip
         return quintic_trajectory(q0, q1, T, GANTRY_JOINTS, dt=self.p.dt_s, label=label)
 
-    def plan_pick_place(self, q_start: np.ndarray, candidate: Candidate, bin_spec: BinSpec) -> PickPlacePlan:
+    def plan_pick_place(
+        self, q_start: np.ndarray, candidate: Candidate, bin_spec: BinSpec, others: Sequence[Candidate] = ()
+    ) -> PickPlacePlan:
         q_start = np.asarray(q_start, dtype=float)
         g = np.asarray(candidate.position_base, dtype=float)
         if not np.all(np.isfinite(g)):

@@ -146,9 +146,14 @@ class MotionPlanner(Protocol):
         ...
 
     def plan_pick_place(
-        self, q_start: np.ndarray, candidate: Candidate, bin_spec: BinSpec
+        self,
+        q_start: np.ndarray,
+        candidate: Candidate,
+        bin_spec: BinSpec,
+        others: Sequence[Candidate] = (),
     ) -> PickPlacePlan:
-        """The five segments for `candidate`; raises PlanningError when infeasible."""
+        """The five segments for `candidate`; raises PlanningError (saying why) when
+        infeasible. `others` are the other detected objects, obstacles to keep clear of."""
         ...
 
     def plan_joint_move(self, q_start: np.ndarray, q_goal: np.ndarray) -> Trajectory: ...

@@ -1,0 +1,1 @@
+"""Hand-eye calibration (seed 001 §3.2.1)."""

@@ -1,0 +1,1 @@
+"""Kinematics and motion planning: Pinocchio/placo IK, the five-segment trajectory, feasibility."""
