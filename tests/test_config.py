@@ -121,7 +121,9 @@ def test_missing_key():
 def test_a_missing_component_slot_lists_the_choices():
     cell = copy.deepcopy(CELL)
     del cell["components"]["detector"]
-    assert problems_of(minimal(cell=cell)) == ["components.detector: required (choose one of: fake)"]
+    known = ", ".join(REGISTRY.names("detector"))
+    assert "fake" in known
+    assert problems_of(minimal(cell=cell)) == [f"components.detector: required (choose one of: {known})"]
 
 
 def test_bad_yaml_syntax_gives_line_and_column(tmp_path):
@@ -154,7 +156,10 @@ def test_unknown_component_lists_the_known_ones():
 def test_unknown_backend():
     cell = copy.deepcopy(CELL)
     cell["backend"] = {"name": "fak"}
-    assert problems_of(minimal(cell=cell)) == ["cell.backend.name: unknown backend 'fak' (did you mean 'fake'?); known: fake"]
+    known = ", ".join(REGISTRY.names("backend"))
+    assert problems_of(minimal(cell=cell)) == [
+        f"cell.backend.name: unknown backend 'fak' (did you mean 'fake'?); known: {known}"
+    ]
 
 
 def test_value_out_of_range():

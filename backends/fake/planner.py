@@ -75,7 +75,7 @@ class GantryPlanner:
         self, q_start: np.ndarray, candidate: Candidate, bin_spec: BinSpec, others: Sequence[Candidate] = ()
     ) -> PickPlacePlan:
         q_start = np.asarray(q_start, dtype=float)
-        g = np.asarray(candidate.position_base, dtype=float)
+        g = np.asarray(candidate.T_base_grasp, dtype=float)[:3, 3]
         if not np.all(np.isfinite(g)):
             raise PlanningError(f"grasp point {g.tolist()} is not finite")
         yaw = float(candidate.psi_rad)

@@ -1,18 +1,13 @@
 """What a fake cell holds and what goes wrong in it, as read from a mission's `scenario`.
 
-Failures are scripted against the phases the fake world itself observes from
-the commands it receives (an arm motion towards an object with an empty open
-gripper is an approach; a close command starts a grasp; an arm motion while
-holding is a transport), never against the controller's states. `attempt`
-counts occurrences of that phase over the whole mission, from 1.
+The failure vocabulary is shared with the other simulated backends (`backends/failures.py`).
 """
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
-
 from pydantic import BaseModel, ConfigDict, Field
 
+from pickfsm.backends.failures import Failure
 from pickfsm.registry import NoParams
 
 
@@ -33,77 +28,7 @@ class FakeObject(_Strict):
     stiffness_n_per_m: float = Field(400.0, gt=0, description="contact stiffness of a soft object")
 
 
-class Displace(_Strict):
-    """Target pushed while the gripper approaches (phase 1): a small push is 'moved',
-    a push out of the close-range view is 'lost'."""
-
-    kind: Literal["displace"]
-    attempt: int = Field(1, ge=1)
-    after_s: float = Field(0.3, ge=0)
-    offset_m: tuple[float, float] = (0.03, 0.0)
-
-
-class SqueezeOut(_Strict):
-    """The object slides out between the closing fingers: full closure, no contact."""
-
-    kind: Literal["squeeze_out"]
-    attempt: int = Field(1, ge=1)
-    offset_m: tuple[float, float] = (0.0, 0.03)
-
-
-class PopOut(_Strict):
-    """Pinched, then popped away `after_s` after contact (seed 000 Fig. 10B).
-
-    With `over_s` > 0 it slides out gradually instead: the force fades and the
-    object drifts over that time, too slowly for the contact-loss test, so only
-    the fused visual-proprioceptive check (eq. 13–16) catches it."""
-
-    kind: Literal["pop_out"]
-    attempt: int = Field(1, ge=1)
-    after_s: float = Field(0.12, ge=0)
-    over_s: float = Field(0.0, ge=0)
-    offset_m: tuple[float, float] = (0.04, 0.0)
-
-
-class Drop(_Strict):
-    """The held object falls during the `attempt`-th transport (an external knock)."""
-
-    kind: Literal["drop"]
-    attempt: int = Field(1, ge=1)
-    after_s: float = Field(0.5, ge=0)
-
-
-class CameraDropout(_Strict):
-    kind: Literal["camera_dropout"]
-    start_s: float = Field(ge=0)
-    duration_s: float = Field(gt=0)
-
-
-class ProprioNaN(_Strict):
-    kind: Literal["proprio_nan"]
-    start_s: float = Field(ge=0)
-    duration_s: float = Field(gt=0)
-
-
-class ArmFault(_Strict):
-    kind: Literal["arm_fault"]
-    at_s: float = Field(ge=0)
-    message: str = "joint 3 over-current"
-
-
-class DeviceError(_Strict):
-    """A driver call that raises once, at its first use after `at_s`."""
-
-    kind: Literal["device_error"]
-    at_s: float = Field(ge=0)
-    device: Literal["camera", "proprio", "arm", "gripper"]
-    message: str = "driver error"
-
-
-Failure = Annotated[
-    Displace | SqueezeOut | PopOut | Drop | CameraDropout | ProprioNaN | ArmFault | DeviceError,
-    Field(discriminator="kind"),
-]
+UNSUPPORTED = ("disturbance",)
 
 
 class FakeScenario(_Strict):
@@ -117,12 +42,19 @@ class FakeScenario(_Strict):
     def problems(self, mission: object) -> list[str]:
         bins = getattr(mission, "bins", {})
         sorted_into = {c for b in bins.values() for c in b.categories}
-        return [
+        out = [
             f"scenario.objects[{i}].category: {o.category!r} has no bin "
             f"(bins take: {', '.join(sorted(sorted_into))})"
             for i, o in enumerate(self.objects)
             if o.category not in sorted_into
         ]
+        out += [
+            f"scenario.failures[{i}].kind: {f.kind!r} is not simulated by the fake backend "
+            "(use drop or displace)"
+            for i, f in enumerate(self.failures)
+            if f.kind in UNSUPPORTED
+        ]
+        return out
 
 
 class FakeBackendParams(_Strict):

@@ -22,19 +22,19 @@ import numpy as np
 from pickfsm.proprioception.gripper_model import GripperModel
 from pickfsm.types import BinSpec, Trajectory
 
-from .scenario import (
+from pickfsm.backends.failures import (
     ArmFault,
     CameraDropout,
     DeviceError,
     Displace,
     Drop,
-    FakeBackendParams,
-    FakeObject,
-    FakeScenario,
+    PhaseWatcher,
     PopOut,
     ProprioNaN,
     SqueezeOut,
 )
+
+from .scenario import FakeBackendParams, FakeObject, FakeScenario
 
 GANTRY_JOINTS = ("x", "y", "z", "yaw")
 
@@ -113,19 +113,6 @@ class GripperSim:
         return max(0.0, self.model.x_open_m - self.model.r_x_m_per_rad * self.theta)
 
 
-@dataclass
-class Schedule:
-    """Counters of the phases the world has seen, and which failures already fired."""
-
-    approaches: int = 0
-    grasps: int = 0
-    transports: int = 0
-    approach_t0: float = -1.0
-    approach_obj: WorldObject | None = None
-    transport_t0: float = -1.0
-    fired: set[int] = field(default_factory=set)
-
-
 class FakeWorld:
     def __init__(
         self,
@@ -165,7 +152,7 @@ class FakeWorld:
         self.traj: Trajectory | None = None
         self.traj_t0 = 0.0
         self.arm_fault: str | None = None
-        self.schedule = Schedule()
+        self.schedule = PhaseWatcher()
         # Proprioception buffer (samples since the last read)
         self._samples: list[np.ndarray] = []
         self._truth: list[np.ndarray] = []
@@ -212,24 +199,16 @@ class FakeWorld:
         g = self.gripper
         holding = g.mode == HOLDING and g.obj is not None
         if holding:
-            if self.schedule.transport_t0 < 0:
-                self.schedule.transports += 1
-                self.schedule.transport_t0 = self.t
-                if g.f_cmd < g.obj.spec.hold_force_n:  # type: ignore[union-attr]
-                    # Too weak a grip for this object: it slips as soon as it is lifted.
-                    self._slip_at = self.t + 0.05
+            if self.schedule.transport(self.t) and g.f_cmd < g.obj.spec.hold_force_n:  # type: ignore[union-attr]
+                # Too weak a grip for this object: it slips as soon as it is lifted.
+                self._slip_at = self.t + 0.05
             return
-        if g.mode in (OPEN, OPENING):
+        target = None
+        if g.mode in (OPEN, OPENING) and traj.q[-1][2] < traj.q[0][2] + 1e-6:
             near = [o for o in self.on_table() if np.linalg.norm(o.xy - end_xy) < 0.03]
-            if near and traj.q[-1][2] < traj.q[0][2] + 1e-6:
+            if near:
                 target = min(near, key=lambda o: float(np.linalg.norm(o.xy - end_xy)))
-                if self.schedule.approach_obj is not target or self.schedule.approach_t0 < 0:
-                    self.schedule.approaches += 1
-                    self.schedule.approach_t0 = self.t
-                    self.schedule.approach_obj = target
-                return
-        self.schedule.approach_t0 = -1.0
-        self.schedule.approach_obj = None
+        self.schedule.approach(target, self.t)
 
     def stop(self) -> None:
         if self.traj is not None:
@@ -244,9 +223,7 @@ class FakeWorld:
         g.f_cmd = float(force_n)
         if g.mode == HOLDING:
             return
-        self.schedule.approach_t0 = -1.0
-        self.schedule.approach_obj = None
-        self.schedule.grasps += 1
+        self.schedule.grasp()
         g.mode = CLOSING
         g.obj = self._object_between_fingers()
 
@@ -258,7 +235,7 @@ class FakeWorld:
         g.slide = None
         g.force = 0.0
         g.mode = OPENING
-        self.schedule.transport_t0 = -1.0
+        self.schedule.released()
 
     def _object_between_fingers(self) -> WorldObject | None:
         tool = self.q[:3]
@@ -294,7 +271,7 @@ class FakeWorld:
         g.obj = None
         g.slide = None
         g.mode = CLOSING
-        self.schedule.transport_t0 = -1.0
+        self.schedule.released()
 
     # ------------------------------------------------------------------ time
 
@@ -342,7 +319,7 @@ class FakeWorld:
             if i in s.fired:
                 continue
             if isinstance(f, Displace):
-                if s.approaches == f.attempt and s.approach_t0 >= 0 and s.approach_obj is not None:
+                if s.in_approach(f.attempt):
                     if self.t - s.approach_t0 >= f.after_s and s.approach_obj.state == "table":
                         s.approach_obj.xy = s.approach_obj.xy + np.array(f.offset_m)
                         s.fired.add(i)
@@ -357,8 +334,7 @@ class FakeWorld:
                         self._lose_object("pop")
                         obj.xy = obj.xy + np.array(f.offset_m)
             elif isinstance(f, Drop):
-                if (s.transports == f.attempt and s.transport_t0 >= 0 and g.obj is not None
-                        and self.t - s.transport_t0 >= f.after_s):  # fmt: skip
+                if s.in_transport(f.attempt) and g.obj is not None and self.t - s.transport_t0 >= f.after_s:
                     self._lose_object("drop")
                     s.fired.add(i)
             elif isinstance(f, ArmFault):

@@ -25,6 +25,18 @@ def _table_plane(params: Any, build: Any) -> Any:
     return TablePlanePoseEstimator(params)
 
 
+def _depth_detector(params: Any, build: Any) -> Any:
+    from pickfsm.perception.depth_segmentation import DepthSegmentationDetector
+
+    return DepthSegmentationDetector(params)
+
+
+def _depth_pose(params: Any, build: Any) -> Any:
+    from pickfsm.perception.depth_segmentation import DepthPoseEstimator
+
+    return DepthPoseEstimator(params)
+
+
 def _selector(kind: str) -> Any:
     def make(params: Any, build: Any) -> Any:
         from pickfsm import selection
@@ -42,6 +54,7 @@ def _selector(kind: str) -> Any:
 
 def register(registry: Registry) -> None:
     from pickfsm.fusion import FusionParams
+    from pickfsm.perception.depth_segmentation import DepthSegmentationParams
     from pickfsm.perception.table_plane import TablePlaneParams
     from pickfsm.proprioception.contact import ContactThresholds
     from pickfsm.selection import OptimizationParams, SelectorParams
@@ -52,6 +65,10 @@ def register(registry: Registry) -> None:
                  "μ* = (1−λ)μ_p + λμ_v > μ0 (seed 000 eq. 13–16)")
     registry.add("pose_estimator", "table_plane", _table_plane, TablePlaneParams,
                  "pixel ray meets the table plane (no depth needed)")
+    registry.add("detector", "depth_segmentation", _depth_detector, DepthSegmentationParams,
+                 "objects segmented from the table plane by depth and colour, sized into categories")
+    registry.add("pose_estimator", "depth", _depth_pose, DepthSegmentationParams,
+                 "grasp point and ψ from the depth region under each box (min-area rectangle)")
     registry.add("target_selector", "optimization", _selector("optimization"), OptimizationParams,
                  "min J_i over feasible candidates (seed 001 §3.3)")
     registry.add("target_selector", "random", _selector("random"), SelectorParams,
@@ -61,6 +78,7 @@ def register(registry: Registry) -> None:
     registry.add("target_selector", "nearest", _selector("nearest"), SelectorParams,
                  "nearest target first (Table 6 baseline)")
 
-    from pickfsm.backends import fake
+    from pickfsm.backends import fake, pybullet
 
     fake.register(registry)
+    pybullet.register(registry)

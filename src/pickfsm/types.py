@@ -61,7 +61,13 @@ class CameraIntrinsics:
 
 @dataclass(frozen=True)
 class Frame:
-    """One camera capture: RGB, optional depth, intrinsics and the camera pose at capture."""
+    """One camera capture: RGB, optional depth, intrinsics and the robot state at capture.
+
+    T_base_cam comes from the arm's kinematics and the (calibrated) camera mount;
+    T_base_tool and the gripper opening (x_f) let perception tell the robot's
+    own fingers from the scene (a self filter). Both are robot readings a real
+    cell stamps on its frames, not knowledge of the scene.
+    """
 
     rgb: ImageArray
     depth: ImageArray | None
@@ -69,6 +75,8 @@ class Frame:
     T_base_cam: FloatArray
     stamp: float
     seq: int = 0
+    T_base_tool: FloatArray | None = None
+    gripper_opening_m: float | None = None
 
     @property
     def width(self) -> int:
@@ -142,9 +150,11 @@ class Candidate:
 
     id: int
     detection: Detection
-    position_base: FloatArray  # grasp point p_i^B (m)
+    position_base: FloatArray  # grasp point p_i^g on the object (base frame, m)
     psi_rad: float  # in-plane angle of the object's major axis about the vertical
-    T_base_grasp: FloatArray  # grasp pose G_i = (p_i^g, R_i^g)
+    # The tool pose that grasps it, G_i = (p, R); p may sit above the grasp point
+    # when the fingertips would otherwise strike the table.
+    T_base_grasp: FloatArray
     category: str
     upright: bool = False
     size_m: tuple[float, float] = (0.0, 0.0)  # estimated length, diameter

@@ -1,0 +1,147 @@
+"""The failure vocabulary of the simulated backends, and the phase watcher that times it.
+
+Failures are scripted against the phases the *world* observes from the
+commands it receives, never against the controller's states: an arm motion
+that ends near an object while the gripper is open and empty is an approach,
+a close command starts a grasp, an arm motion while holding is a transport.
+`attempt` counts occurrences of that phase over the whole mission, from 1.
+Each backend applies them as physically as it can.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Displace(_Strict):
+    """Target pushed while the gripper approaches (phase 1): a small push is 'moved',
+    a push out of the close-range view is 'lost'."""
+
+    kind: Literal["displace"]
+    attempt: int = Field(1, ge=1)
+    after_s: float = Field(0.3, ge=0)
+    offset_m: tuple[float, float] = (0.03, 0.0)
+
+
+class SqueezeOut(_Strict):
+    """The object slides out between the closing fingers: full closure, no contact."""
+
+    kind: Literal["squeeze_out"]
+    attempt: int = Field(1, ge=1)
+    offset_m: tuple[float, float] = (0.0, 0.03)
+
+
+class PopOut(_Strict):
+    """Pinched, then popped away `after_s` after contact (seed 000 Fig. 10B).
+
+    With `over_s` > 0 it slides out gradually instead: the force fades and the
+    object drifts over that time, too slowly for the contact-loss test, so only
+    the fused visual-proprioceptive check (eq. 13–16) catches it."""
+
+    kind: Literal["pop_out"]
+    attempt: int = Field(1, ge=1)
+    after_s: float = Field(0.12, ge=0)
+    over_s: float = Field(0.0, ge=0)
+    offset_m: tuple[float, float] = (0.04, 0.0)
+
+
+class Drop(_Strict):
+    """The held object falls during the `attempt`-th transport (an external knock)."""
+
+    kind: Literal["drop"]
+    attempt: int = Field(1, ge=1)
+    after_s: float = Field(0.5, ge=0)
+
+
+class CameraDropout(_Strict):
+    kind: Literal["camera_dropout"]
+    start_s: float = Field(ge=0)
+    duration_s: float = Field(gt=0)
+
+
+class ProprioNaN(_Strict):
+    kind: Literal["proprio_nan"]
+    start_s: float = Field(ge=0)
+    duration_s: float = Field(gt=0)
+
+
+class ArmFault(_Strict):
+    kind: Literal["arm_fault"]
+    at_s: float = Field(ge=0)
+    message: str = "joint 3 over-current"
+
+
+class DeviceError(_Strict):
+    """A driver call that raises once, at its first use after `at_s`."""
+
+    kind: Literal["device_error"]
+    at_s: float = Field(ge=0)
+    device: Literal["camera", "proprio", "arm", "gripper"]
+    message: str = "driver error"
+
+
+class Disturbance(_Strict):
+    """An external push on the object nearest the tool, at a time (a collision, a knock)."""
+
+    kind: Literal["disturbance"]
+    at_s: float = Field(ge=0)
+    force_n: tuple[float, float, float] = (0.0, 0.0, -20.0)
+    duration_s: float = Field(0.05, gt=0)
+
+
+Failure = Annotated[
+    Displace | SqueezeOut | PopOut | Drop | CameraDropout | ProprioNaN | ArmFault | DeviceError
+    | Disturbance,
+    Field(discriminator="kind"),
+]
+
+
+@dataclass
+class PhaseWatcher:
+    """Counts the phases the world sees and remembers when the current one began."""
+
+    approaches: int = 0
+    grasps: int = 0
+    transports: int = 0
+    approach_t0: float = -1.0
+    approach_obj: Any = None
+    transport_t0: float = -1.0
+    fired: set[int] = field(default_factory=set)
+
+    def approach(self, obj: Any, t: float) -> None:
+        """An arm motion towards `obj` with the gripper open and empty (None: something else)."""
+        if obj is None:
+            self.approach_t0, self.approach_obj = -1.0, None
+        elif self.approach_obj is not obj or self.approach_t0 < 0:
+            self.approaches += 1
+            self.approach_t0, self.approach_obj = t, obj
+
+    def grasp(self) -> None:
+        self.approach_t0, self.approach_obj = -1.0, None
+        self.grasps += 1
+
+    def transport(self, t: float) -> bool:
+        """An arm motion while holding; True when it starts a new transport."""
+        if self.transport_t0 >= 0:
+            return False
+        self.transports += 1
+        self.transport_t0 = t
+        return True
+
+    def released(self) -> None:
+        self.transport_t0 = -1.0
+
+    def in_approach(self, attempt: int) -> bool:
+        return self.approaches == attempt and self.approach_t0 >= 0 and self.approach_obj is not None
+
+    def in_transport(self, attempt: int) -> bool:
+        return self.transports == attempt and self.transport_t0 >= 0
+
+

@@ -1,0 +1,114 @@
+"""The eye-in-hand RGB-D camera: pinhole rendering from K and T_base_cam, and a D435-like depth model.
+
+pybullet renders with OpenGL conventions (camera looking down −z, y up, image
+row 0 at the top); the camera frame here is the optical (OpenCV) one: z
+forward, x right, y down. The projection matrix is built from the intrinsics
+so that pixel (u, v) = K·p/z exactly, and the depth buffer is linearised to
+metres along the optical axis.
+
+Depth noise (`DepthNoise`): Gaussian error growing with the square of the
+distance, as stereo depth does; no depth outside the working range, on
+surfaces seen at grazing angles, beside depth edges (the stereo matcher's
+occlusion band), and on a fraction of the metal surfaces (specular highlights
+defeat the matcher), in blobs rather than single pixels. Invalid depth is NaN.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet as pb
+
+from .scenario import DepthNoise
+
+NEAR_M = 0.02
+FAR_M = 4.0
+# OpenCV optical frame -> OpenGL camera frame.
+CV_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])
+
+
+def projection_matrix(K: np.ndarray, width: int, height: int, near: float = NEAR_M, far: float = FAR_M) -> list[float]:
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    P = np.array(
+        [
+            [2 * fx / width, 0.0, 1 - 2 * cx / width, 0.0],
+            [0.0, 2 * fy / height, 2 * cy / height - 1, 0.0],
+            [0.0, 0.0, -(far + near) / (far - near), -2 * far * near / (far - near)],
+            [0.0, 0.0, -1.0, 0.0],
+        ]
+    )
+    return P.T.reshape(-1).tolist()  # column-major for OpenGL
+
+
+def view_matrix(T_base_cam: np.ndarray) -> list[float]:
+    T_gl_base = np.linalg.inv(T_base_cam @ CV_TO_GL)
+    return T_gl_base.T.reshape(-1).tolist()
+
+
+def linear_depth(buffer: np.ndarray, near: float = NEAR_M, far: float = FAR_M) -> np.ndarray:
+    return (far * near / (far - (far - near) * buffer)).astype(np.float32)
+
+
+class RenderedView:
+    """One render: colour, true depth, segmentation (the last two for the noise model and the oracle)."""
+
+    def __init__(self, rgb: np.ndarray, depth_true: np.ndarray, seg: np.ndarray) -> None:
+        self.rgb = rgb
+        self.depth_true = depth_true
+        self.seg = seg
+
+
+def render(
+    client: int, K: np.ndarray, size: tuple[int, int], T_base_cam: np.ndarray, renderer: int
+) -> RenderedView:
+    w, h = size
+    _, _, rgba, depth, seg = pb.getCameraImage(
+        w, h, view_matrix(T_base_cam), projection_matrix(K, w, h),
+        renderer=renderer, flags=pb.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
+        lightDirection=[0.3, -0.4, 1.0], shadow=1, physicsClientId=client,
+    )  # fmt: skip
+    rgba = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)
+    depth = linear_depth(np.asarray(depth, dtype=np.float32).reshape(h, w))
+    return RenderedView(np.ascontiguousarray(rgba[:, :, :3]), depth, np.asarray(seg).reshape(h, w))
+
+
+def noisy_depth(
+    depth: np.ndarray,
+    K: np.ndarray,
+    metal: np.ndarray,
+    model: DepthNoise,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """The depth a stereo camera would report for the true depth `depth` (metres)."""
+    h, w = depth.shape
+    z = depth.astype(np.float64)
+    out = z + rng.normal(0.0, 1.0, z.shape) * model.k_per_m * z * z
+    invalid = (z < model.min_range_m) | (z > model.max_range_m)
+    # Surface normals from the true depth: grazing surfaces return nothing.
+    fx, fy = K[0, 0], K[1, 1]
+    dzdu = np.gradient(z, axis=1) * fx / np.maximum(z, 1e-6)
+    dzdv = np.gradient(z, axis=0) * fy / np.maximum(z, 1e-6)
+    cos_incidence = 1.0 / np.sqrt(1.0 + dzdu**2 + dzdv**2)
+    invalid |= cos_incidence < np.cos(np.radians(model.grazing_deg))
+    # Depth edges: the band next to a jump is occluded for one of the two imagers.
+    jump = np.zeros_like(z, dtype=bool)
+    jump[:, 1:] |= np.abs(np.diff(z, axis=1)) > model.edge_jump_m
+    jump[:, :-1] |= np.abs(np.diff(z, axis=1)) > model.edge_jump_m
+    jump[1:, :] |= np.abs(np.diff(z, axis=0)) > model.edge_jump_m
+    jump[:-1, :] |= np.abs(np.diff(z, axis=0)) > model.edge_jump_m
+    invalid |= jump
+    # Specular metal: correlated holes (coarse random field, upsampled).
+    if model.specular_dropout > 0 and metal.any():
+        coarse = rng.random((max(1, h // 6), max(1, w // 6)))
+        field = np.kron(coarse, np.ones((6, 6)))[:h, :w]
+        if field.shape != z.shape:
+            field = np.pad(field, ((0, h - field.shape[0]), (0, w - field.shape[1])), mode="edge")
+        invalid |= metal & (field < model.specular_dropout)
+    out[invalid] = np.nan
+    return out.astype(np.float32)
+
+
+def noisy_rgb(rgb: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarray:
+    if sigma <= 0:
+        return rgb
+    noisy = rgb.astype(np.int16) + np.round(rng.normal(0.0, sigma, rgb.shape)).astype(np.int16)
+    return np.clip(noisy, 0, 255).astype(np.uint8)

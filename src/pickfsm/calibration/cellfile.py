@@ -1,0 +1,155 @@
+"""Read the camera intrinsics from a cell config; write `camera.T_flange_cam` back into it.
+
+The write keeps the rest of the file as it was, comments included: the
+`T_flange_cam:` block under the top-level `camera:` block is replaced in the
+text (or added at the end of that block), and the result is checked by
+parsing it with `yaml.safe_load` and comparing it with the intended data.
+When the file's layout is not one this edit understands (flow-style
+`camera: {...}`, anchors, ...), it falls back to `yaml.safe_dump` of the whole
+file, which keeps every value but drops the comments; the caller is told which.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+import re
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from pydantic import ValidationError
+
+from pickfsm.config import CameraConfig, ConfigError, format_errors, read_yaml
+from pickfsm.types import CameraIntrinsics
+
+
+class CellFileError(ValueError):
+    """A cell file that cannot be read or written; one line per problem."""
+
+    def __init__(self, problems: list[str]) -> None:
+        self.problems = problems
+        super().__init__("\n".join(problems))
+
+
+def _load(path: Path) -> dict[str, Any]:
+    try:
+        data = read_yaml(path)
+    except ConfigError as exc:
+        raise CellFileError(exc.problems) from None
+    if not isinstance(data, dict):
+        raise CellFileError([f"{path}: a cell config must be a mapping of keys"])
+    return data
+
+
+def read_intrinsics(path: str | Path) -> CameraIntrinsics:
+    """The `camera:` section's width, height, fx, fy, cx, cy (validated like the cell schema)."""
+    path = Path(path)
+    data = _load(path)
+    camera = data.get("camera")
+    if not isinstance(camera, dict):
+        raise CellFileError([f"{path}: camera: missing (needs fx, fy, cx, cy)"])
+    try:
+        cfg = CameraConfig.model_validate(camera)
+    except ValidationError as exc:
+        raise CellFileError([f"{path}: {line}" for line in format_errors(exc, CameraConfig, prefix="camera")]) from None
+    return CameraIntrinsics(cfg.width, cfg.height, cfg.fx, cfg.fy, cfg.cx, cfg.cy)
+
+
+def read_T_flange_cam(path: str | Path) -> np.ndarray:
+    data = _load(Path(path))
+    return np.asarray(data["camera"]["T_flange_cam"], dtype=np.float64)
+
+
+def _matrix_rows(T: np.ndarray) -> list[list[float]]:
+    return [[float(f"{v:.12g}") + 0.0 for v in row] for row in np.asarray(T, dtype=np.float64)]
+
+
+def write_T_flange_cam(path: str | Path, T: np.ndarray) -> bool:
+    """Set camera.T_flange_cam in the cell file at `path`. True when comments were kept."""
+    path = Path(path)
+    T = np.asarray(T, dtype=np.float64)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise CellFileError([f"T_flange_cam must be a finite 4x4 matrix, got shape {T.shape}"])
+    data = _load(path)
+    camera = data.get("camera", {})
+    if camera is None:
+        camera = {}
+    if not isinstance(camera, dict):
+        raise CellFileError([f"{path}: camera: must be a mapping"])
+    rows = _matrix_rows(T)
+    wanted = copy.deepcopy(data)
+    wanted.setdefault("camera", {})
+    if wanted["camera"] is None:
+        wanted["camera"] = {}
+    wanted["camera"]["T_flange_cam"] = rows
+    text = path.read_text(encoding="utf-8")
+    edited = _edit_text(text, rows)
+    kept = False
+    if edited is not None:
+        try:
+            kept = yaml.safe_load(edited) == wanted
+        except yaml.YAMLError:
+            kept = False
+    if not kept:
+        edited = yaml.safe_dump(wanted, sort_keys=False, default_flow_style=None)
+    _atomic_write(path, edited)
+    return kept
+
+
+def _edit_text(text: str, rows: list[list[float]]) -> str | None:
+    lines = text.splitlines(keepends=True)
+    newline = "\r\n" if text.endswith("\r\n") or "\r\n" in text[:200] else "\n"
+    content = [i for i, ln in enumerate(lines) if ln.strip() and not ln.lstrip().startswith("#")]
+
+    def indent(i: int) -> int:
+        return len(lines[i]) - len(lines[i].lstrip(" "))
+
+    cam = next((i for i in content if re.match(r"camera\s*:\s*(#.*)?$", lines[i].rstrip("\r\n"))), None)
+    if cam is None:
+        return None
+    body = []
+    for i in content:
+        if i <= cam:
+            continue
+        if indent(i) == 0:
+            break
+        body.append(i)
+    if not body:
+        return None
+    child = indent(body[0])
+    if any(indent(i) < child for i in body):
+        return None
+    pad = " " * child
+    block = [f"{pad}T_flange_cam:{newline}"] + [
+        f"{pad}  - {yaml.safe_dump(row, default_flow_style=True).strip()}{newline}" for row in rows
+    ]
+    key = next((i for i in body if indent(i) == child and re.match(r"T_flange_cam\s*:", lines[i].lstrip())), None)
+    if key is None:
+        at = body[-1] + 1
+        return "".join(lines[:at]) + ("" if lines[body[-1]].endswith(("\n", "\r")) else newline) + "".join(
+            block
+        ) + "".join(lines[at:])
+    end = key
+    for i in body:
+        if i <= key:
+            continue
+        sequence_item = indent(i) == child and lines[i].lstrip().startswith("- ")
+        if indent(i) > child or sequence_item:
+            end = i
+        else:
+            break
+    return "".join(lines[:key]) + "".join(block) + "".join(lines[end + 1 :])
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

@@ -1,0 +1,91 @@
+"""Parameters of the URDF-arm motion planner (pydantic only: cheap to import for a registry)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+PANDA_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
+PANDA_READY = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)
+# Survey pose: the tool 0.35 m above (0.50, 0.00), pointing down, hand axes along the base axes
+# (the flange, and a camera on it, ~0.46 m above the table). IK of that pose from PANDA_READY.
+PANDA_CAMERA_Q = (0.0, -0.1598, 0.0, -2.1894, 0.0, 2.0296, 0.7854)
+# Franka Panda datasheet limits (rad/s, rad/s², rad/s³), before speed_scale.
+PANDA_V_MAX = (2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61)
+PANDA_A_MAX = (15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0)
+PANDA_J_MAX = (7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0)
+
+
+class ArmPlannerParams(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    urdf: str | None = Field(None, description="arm URDF (relative to the cell file); None: the cell's robot.urdf, "
+                                               "else the Franka Panda of pybullet_data")  # fmt: skip
+    package_dirs: tuple[str, ...] = Field((), description="extra folders to resolve package:// meshes")
+    tool_frame: str = Field("panda_grasptarget", description="fingertip centre, z along the approach")
+    flange_frame: str = "panda_link8"
+    joint_names: tuple[str, ...] = PANDA_JOINTS
+    locked_joints: dict[str, float] = Field(
+        default_factory=lambda: {"panda_finger_joint1": 0.04, "panda_finger_joint2": 0.04},
+        description="joints that are not planned and their fixed values (the fingers, open)",
+    )
+    seed_q: tuple[float, ...] = Field(PANDA_READY, description="posture the IK redundancy is pulled toward")
+    camera_q: tuple[float, ...] = Field(PANDA_CAMERA_Q, description="survey pose (cell robot.camera_q overrides)")
+
+    pregrasp_height_m: float = Field(0.10, gt=0, description="pre-grasp pose above the grasp point")
+    lift_height_m: float = Field(0.12, gt=0, description="lift pose above the grasp point")
+    bin_height_m: float = Field(0.25, gt=0, description="transfer pose above the bin floor")
+    release_height_m: float = Field(0.06, gt=0, description="release pose above the bin floor")
+
+    v_max_rad_s: tuple[float, ...] = PANDA_V_MAX
+    a_max_rad_s2: tuple[float, ...] = PANDA_A_MAX
+    j_max_rad_s3: tuple[float, ...] = PANDA_J_MAX
+    speed_scale: float = Field(0.3, gt=0, le=1, description="fraction of the joint limits planned for")
+    cartesian_speed_m_s: float = Field(0.15, gt=0)
+    cartesian_acc_m_s2: float = Field(0.5, gt=0)
+    profile: Literal["quintic", "ruckig"] = Field("quintic", description="joint-space segments")
+    dt_s: float = Field(0.01, gt=0, description="trajectory sample period")
+
+    line_step_m: float = Field(0.005, gt=0, description="IK sample spacing along Cartesian segments")
+    max_joint_step_rad: float = Field(0.1, gt=0, description="continuity bound between line samples")
+    ik_tol_pos_m: float = Field(1e-4, gt=0)
+    ik_tol_rot_deg: float = Field(0.05, gt=0)
+    ik_max_iters: int = Field(40, ge=1, description="placo solves per key pose")
+    ik_line_iters: int = Field(10, ge=1, description="placo solves per warm-started line sample")
+    posture_weight: float = Field(1e-4, ge=0)
+    joint_limit_margin_rad: float = Field(0.0, ge=0, description="keep IK this far inside the joint limits")
+
+    table_z_m: float = 0.0
+    workspace_radius_m: tuple[float, float] = Field(
+        (0.12, 0.80), description="grasp points this far from the base axis (horizontally) may be reachable"
+    )
+    workspace_z_max_m: float = Field(0.60, description="highest grasp point above the table")
+    d_min_m: float = Field(0.01, ge=0, description="clearance to the table, bins and other objects")
+    check_step_rad: float = Field(0.02, gt=0, description="joint-space spacing of clearance checks")
+    bin_size_m: tuple[float, float, float] = Field((0.16, 0.16, 0.08), description="outer x, y, wall height")
+    bin_wall_m: float = Field(0.005, gt=0)
+    object_radius_m: float = Field(0.015, gt=0, description="other objects of unknown size: cylinder radius")
+    object_height_m: float = Field(0.02, gt=0, description="other objects of unknown size: cylinder height")
+    contact_links: tuple[str, ...] = Field(
+        ("panda_leftfinger", "panda_rightfinger"), description="bodies that may touch the table at the grasp"
+    )
+    grasp_zone_m: float = Field(0.03, ge=0, description="tool height above the grasp where they may")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> ArmPlannerParams:
+        n = len(self.joint_names)
+        for name in ("seed_q", "camera_q", "v_max_rad_s", "a_max_rad_s2", "j_max_rad_s3"):
+            if len(getattr(self, name)) != n:
+                raise ValueError(f"{name} needs {n} values (one per joint), got {len(getattr(self, name))}")
+        for name in ("v_max_rad_s", "a_max_rad_s2", "j_max_rad_s3"):
+            if min(getattr(self, name)) <= 0:
+                raise ValueError(f"{name} must be > 0")
+        if self.release_height_m >= self.bin_height_m:
+            raise ValueError("release_height_m must be below bin_height_m")
+        lo, hi = self.workspace_radius_m
+        if not 0 <= lo < hi:
+            raise ValueError("workspace_radius_m must be (min, max) with 0 <= min < max")
+        if 2 * self.bin_wall_m >= min(self.bin_size_m[:2]):
+            raise ValueError("bin_wall_m is too thick for bin_size_m")
+        return self
