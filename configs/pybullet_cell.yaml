@@ -36,6 +36,10 @@ gripper:                               # nominal model; the simulated one differ
   p2_kpa: 20.0
   closed_x_f_m: 0.0008
 components:
+  detector: {name: depth_segmentation}
+  pose: {name: depth}
+  tracker: {name: template}
   contact: {name: quasistatic, sigma_n: 0.8, delta_n: 0.75, k: 3}
   fusion: {name: paper}
   selector: {name: optimization}
+  planner: {name: placo}

@@ -52,11 +52,12 @@ class Close(State):
         if r is None:
             return None
         sigma = self.s.contact.sigma_n
-        if r.contact:
-            return Event("contact", f"F_g {r.f_g_max_n:.2f} N > σ {sigma} N")
+        # Checked first: fingers that meet press on each other, which reads as force too.
         if r.x_f_m <= self.s.settings.cell.gripper.closed_x_f_m:
             return Event("grasp_failed", f"fingers closed (x_f {1000 * r.x_f_m:.1f} mm) without contact: "
-                                         f"F_g max {ctx.f_max_n:.2f} N <= σ {sigma} N")  # fmt: skip
+                                         "nothing between them")  # fmt: skip
+        if r.contact:
+            return Event("contact", f"F_g {r.f_g_max_n:.2f} N > σ {sigma} N")
         return None
 
 
@@ -84,6 +85,8 @@ class Verify(State):
         if r.contact_lost:
             return Event("grasp_failed", f"contact lost while grasping: ΔF_g({c.k}T) = "
                                          f"{r.delta_min_n:.2f} N < -Δ {c.delta_n} N")  # fmt: skip
+        if r.x_f_m <= self.s.settings.cell.gripper.closed_x_f_m:
+            return Event("grasp_failed", f"fingers closed (x_f {1000 * r.x_f_m:.1f} mm): the part slipped out")
         if ctx.now - self._t0 < self.s.settings.monitors.verify_s:
             return None
         box0 = ctx.track_box0
@@ -101,7 +104,8 @@ class Verify(State):
 
 
 class HoldMonitor(State):
-    """Phase 3: while lifting and moving, a sudden drop of F_g (eq. 12) is a pick-up failure."""
+    """Phase 3: while lifting and moving, a sudden drop of F_g (eq. 12) is a pick-up failure;
+    so are fingers that have closed completely (the part slipped out slowly)."""
 
     outcomes = ("contact_lost",)
     reads = keys("contact", "grasp_force_n")
@@ -112,14 +116,20 @@ class HoldMonitor(State):
 
     def on_tick(self, ctx: ContextView) -> EventLike:
         r = ctx.contact
-        if r is None or not r.valid or not r.contact_lost:
+        if r is None or not r.valid:
+            return None
+        closed = r.x_f_m <= self.s.settings.cell.gripper.closed_x_f_m
+        if not r.contact_lost and not closed:
             return None
         tool = self.s.planner.forward(self.s.arm.joint_state().q)[:3, 3]
         # The object falls from under the hand: look for it there.
         ctx.last_position = np.array([tool[0], tool[1], 0.0])
         c = self.s.contact
-        return Event("contact_lost", f"ΔF_g({c.k}T) = {r.delta_min_n:.2f} N < -Δ {c.delta_n} N "
-                                     f"with {ctx.grasp_force_n:.1f} N commanded")  # fmt: skip
+        if r.contact_lost:
+            why = f"ΔF_g({c.k}T) = {r.delta_min_n:.2f} N < -Δ {c.delta_n} N"
+        else:  # a slow slip that eq. 12 does not see ends with the fingers closed
+            why = f"fingers closed (x_f {1000 * r.x_f_m:.1f} mm)"
+        return Event("contact_lost", f"{why} with {ctx.grasp_force_n:.1f} N commanded")
 
 
 class Release(State):

@@ -5,15 +5,24 @@ from __future__ import annotations
 import numpy as np
 
 from pickfsm.engine import ContextView, Event, EventLike, State, keys
+from pickfsm.perception.table_plane import pixel_ray
 from pickfsm.protocols import PlanningError
 from pickfsm.types import Candidate, Frame, PickPlacePlan, box_center
 
 from .services import CellServices
 
 
-def fresh_frame(ctx: ContextView, since: float) -> Frame | None:
+def look(s: CellServices, ctx: ContextView) -> Frame | None:
+    """Take the camera's latest frame into the context (None: it gave none this time)."""
+    frame = s.camera.capture()
+    if frame is not None:
+        ctx.frame = frame
+    return frame
+
+
+def fresh_frame(s: CellServices, ctx: ContextView, since: float) -> Frame | None:
     """The latest frame if it was taken at or after `since` (the camera pose must be current)."""
-    frame = ctx.frame
+    frame = look(s, ctx)
     if frame is None or frame.stamp < since:
         return None
     return frame
@@ -22,8 +31,7 @@ def fresh_frame(ctx: ContextView, since: float) -> Frame | None:
 class _FreshLook(State):
     """Detect once, in the first frame taken after entry (so the camera is where it should be)."""
 
-    reads = keys("frame")
-    writes = keys("candidates")
+    writes = keys("frame", "candidates")
 
     def __init__(self, services: CellServices) -> None:
         self.s = services
@@ -34,7 +42,7 @@ class _FreshLook(State):
         return None
 
     def on_tick(self, ctx: ContextView) -> EventLike:
-        frame = fresh_frame(ctx, self._since)
+        frame = fresh_frame(self.s, ctx, self._since)
         if frame is None:
             return None
         detections = self.s.detector.detect(frame)
@@ -112,20 +120,25 @@ class TargetWatch(State):
     """Phase 1: while approaching, has the target moved, or is it lost?
 
     The camera moves with the hand, so the tracked box is compared with where
-    the target *should* appear now: its 3D position projected through the
-    current frame's pose. The pixel gap is turned into metres at the target's
-    depth and compared with `monitors.moved_m`.
+    the target *should* appear now. The anchor is the 3D point seen at the
+    centre of the initial box, at the target's depth (the point on that
+    pixel's ray closest to the target's grasp point); each frame it is
+    projected through the frame's camera pose, and the gap to the tracked
+    box centre is turned into metres at the anchor's depth and compared with
+    `monitors.moved_m`. While the tracker reports the target occluded its box
+    is a guess, and no decision is taken from it.
     """
 
     outcomes = ("moved", "lost")
-    reads = keys("frame", "target")
-    writes = keys("track")
+    reads = keys("target")
+    writes = keys("frame", "track")
 
     def __init__(self, services: CellServices) -> None:
         self.s = services
         self._seq = -1
         self._lost = 0
         self._no_frame_since = 0.0
+        self._anchor = np.zeros(3)
 
     def on_entry(self, ctx: ContextView) -> EventLike:
         frame, target = ctx.frame, ctx.target
@@ -134,12 +147,13 @@ class TargetWatch(State):
         if frame is None or target is None:
             return Event("lost", "no frame to start tracking from")
         self.s.tracker.init(frame.rgb, target.detection.box)
+        self._anchor = anchor_point(frame, target.detection.box, np.asarray(target.position_base, float))
         self._seq = frame.seq
         return None
 
     def on_tick(self, ctx: ContextView) -> EventLike:
         mon = self.s.settings.monitors
-        frame = ctx.frame
+        frame = look(self.s, ctx)
         if frame is None or frame.seq == self._seq:
             if ctx.now - self._no_frame_since > mon.survey_timeout_s:
                 return Event("lost", f"no camera frame for {mon.survey_timeout_s} s")
@@ -154,11 +168,19 @@ class TargetWatch(State):
                 return Event("lost", f"tracker lost the target for {self._lost} frames (PSR {res.psr:.1f})")
             return None
         self._lost = 0
-        moved = displacement_m(frame, ctx.target.position_base, res.box)
+        if res.occluded:
+            return None
+        moved = displacement_m(frame, self._anchor, res.box)
         if moved is not None and moved > mon.moved_m:
             return Event("moved", f"target {1000 * moved:.0f} mm from where it was detected "
                                   f"(> {1000 * mon.moved_m:.0f} mm, PSR {res.psr:.1f})")  # fmt: skip
         return None
+
+
+def anchor_point(frame: Frame, box: tuple[float, float, float, float], near: np.ndarray) -> np.ndarray:
+    """The point on the ray through the box centre closest to `near` (base frame)."""
+    origin, direction = pixel_ray(frame, box_center(box))
+    return origin + max(0.0, float((near - origin) @ direction)) * direction
 
 
 def displacement_m(frame: Frame, p_base: np.ndarray, box: tuple[float, float, float, float]) -> float | None:
@@ -175,15 +197,14 @@ def displacement_m(frame: Frame, p_base: np.ndarray, box: tuple[float, float, fl
 class GraspWatch(State):
     """Keeps the tracker on the target while the fingers close (the visual cue of phase 2)."""
 
-    reads = keys("frame")
-    writes = keys("track")
+    writes = keys("frame", "track")
 
     def __init__(self, services: CellServices) -> None:
         self.s = services
         self._seq = -1
 
     def on_tick(self, ctx: ContextView) -> EventLike:
-        frame = ctx.frame
+        frame = look(self.s, ctx)
         if frame is not None and frame.seq != self._seq:
             self._seq = frame.seq
             ctx.track = self.s.tracker.update(frame.rgb)
@@ -194,7 +215,7 @@ class Redetect(_FreshLook):
     """Relocation: look again near where the target was; found -> approach it again."""
 
     outcomes = ("found", "not_found")
-    writes = keys("candidates", "target", "plan", "attempts", "last_position")
+    writes = keys("frame", "candidates", "target", "plan", "attempts", "last_position")
 
     def looked(self, ctx: ContextView, detections: int) -> EventLike:
         radius = self.s.settings.monitors.relocate_radius_m

@@ -8,15 +8,16 @@ from .services import CellServices
 
 
 class CellSupervisor(State):
-    """Runs first every tick (outermost state): reads the sensors once for everybody.
+    """Runs first every tick (outermost state): the arm watchdog and proprioception.
 
     The contact estimator sees every proprioceptive sample, whatever state is
-    active, so its history is continuous; the latest frame and the latest
-    reading go into the context. An arm that reports a fault raises `arm_fault`.
+    active, so its history is continuous; its latest reading goes into the
+    context. (Frames are taken by the states that look: rendering or
+    transferring images costs.) An arm that reports a fault raises `arm_fault`.
     """
 
     outcomes = ("arm_fault",)
-    writes = keys("frame", "contact")
+    writes = keys("contact")
 
     def __init__(self, services: CellServices) -> None:
         self.s = services
@@ -26,9 +27,6 @@ class CellSupervisor(State):
         if fault:
             return Event("arm_fault", fault)
         ctx.contact = self.s.contact.update(self.s.proprio.read())
-        frame = self.s.camera.capture()
-        if frame is not None:
-            ctx.frame = frame
         return None
 
 

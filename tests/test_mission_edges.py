@@ -156,7 +156,7 @@ def test_a_backend_that_raises_gives_a_safe_stop_naming_the_state(run_mission):
     assert out.summary["final_state"] == "Aborted"
     last = out.trace[-1]
     assert last.event == "fault"
-    assert "RuntimeError in Cell.on_tick: camera: USB reset" == last.reason
+    assert last.reason.startswith("RuntimeError in ") and last.reason.endswith(".on_tick: camera: USB reset")
     assert out.summary["faults"] == [last.reason]
     assert not out.world.is_moving()
 

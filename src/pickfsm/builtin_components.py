@@ -37,6 +37,12 @@ def _depth_pose(params: Any, build: Any) -> Any:
     return DepthPoseEstimator(params)
 
 
+def _template_tracker(params: Any, build: Any) -> Any:
+    from pickfsm.perception.template_tracker import TemplateTracker
+
+    return TemplateTracker(params)
+
+
 def _selector(kind: str) -> Any:
     def make(params: Any, build: Any) -> Any:
         from pickfsm import selection
@@ -55,6 +61,7 @@ def _selector(kind: str) -> Any:
 def register(registry: Registry) -> None:
     from pickfsm.fusion import FusionParams
     from pickfsm.perception.depth_segmentation import DepthSegmentationParams
+    from pickfsm.perception.template_tracker import TemplateTrackerParams
     from pickfsm.perception.table_plane import TablePlaneParams
     from pickfsm.proprioception.contact import ContactThresholds
     from pickfsm.selection import OptimizationParams, SelectorParams
@@ -69,6 +76,8 @@ def register(registry: Registry) -> None:
                  "objects segmented from the table plane by depth and colour, sized into categories")
     registry.add("pose_estimator", "depth", _depth_pose, DepthSegmentationParams,
                  "grasp point and ψ from the depth region under each box (min-area rectangle)")
+    registry.add("tracker", "template", _template_tracker, TemplateTrackerParams,
+                 "normalised cross-correlation template, multi-scale search")
     registry.add("target_selector", "optimization", _selector("optimization"), OptimizationParams,
                  "min J_i over feasible candidates (seed 001 §3.3)")
     registry.add("target_selector", "random", _selector("random"), SelectorParams,
@@ -78,7 +87,9 @@ def register(registry: Registry) -> None:
     registry.add("target_selector", "nearest", _selector("nearest"), SelectorParams,
                  "nearest target first (Table 6 baseline)")
 
+    from pickfsm import planning
     from pickfsm.backends import fake, pybullet
 
+    planning.register(registry)
     fake.register(registry)
     pybullet.register(registry)

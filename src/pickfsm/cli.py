@@ -298,5 +298,14 @@ def components(kind: str | None) -> None:
         click.echo(f"{KINDS[info.kind]:<22} {info.name:<14} {info.summary}")
 
 
+def _mount_subcommands() -> None:
+    from pickfsm.calibration.cli import calibrate
+
+    main.add_command(calibrate)
+
+
+_mount_subcommands()
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -97,6 +97,7 @@ class CameraConfig(Strict):
     cx: float = 320.0
     cy: float = 240.0
     rate_hz: float = Field(30.0, gt=0)
+    dist: tuple[float, ...] = Field((), description="OpenCV distortion coefficients (k1, k2, p1, p2[, k3]); empty: none")
     T_flange_cam: Matrix4 = IDENTITY4
 
 
@@ -140,7 +141,7 @@ class GraspPolicy(Strict):
 
 
 class MonitorConfig(Strict):
-    moved_m: float = Field(0.012, gt=0, description="phase 1: target displacement that counts as moved")
+    moved_m: float = Field(0.015, gt=0, description="phase 1: target displacement that counts as moved")
     lost_frames: int = Field(6, ge=1, description="phase 1: frames without the target before 'lost'")
     verify_s: float = Field(0.3, gt=0, description="phase 2: observation window after contact")
     grasp_timeout_s: float = Field(4.0, gt=0, description="close without contact or closure")

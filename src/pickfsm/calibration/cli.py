@@ -9,33 +9,21 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import click
-import cv2
 import numpy as np
 import yaml
 
-from pickfsm.calibration.board import BoardDetectionError, Checkerboard, list_images
-from pickfsm.calibration.cellfile import CellFileError, read_intrinsics, write_T_flange_cam
-from pickfsm.calibration.handeye import (
-    CLOSED_FORM,
-    METHODS,
-    REFINED,
-    BoardObservations,
-    HandEyeCalibration,
-    HandEyeError,
-    NoiseModel,
-    calibrate_handeye,
-    observe_images,
-)
-from pickfsm.calibration.posefile import PoseFileError, read_flange_poses, write_flange_poses
-from pickfsm.calibration.se3 import pose_error
-from pickfsm.calibration.synthetic import SyntheticDataset, SyntheticSpec, make_synthetic
-from pickfsm.types import CameraIntrinsics
+if TYPE_CHECKING:
+    from pickfsm.calibration.handeye import HandEyeCalibration
+    from pickfsm.calibration.synthetic import SyntheticDataset
+
+# The calibration modules (and OpenCV) load when the command runs, not when it is mounted.
+METHODS = ("tsai", "park", "horaud", "andreff", "daniilidis", "refined")
+REFINED = "refined"
 
 EXIT_BAD_INPUT = 2
-_DEFAULT_INTRINSICS = CameraIntrinsics(640, 480, 615.0, 615.0, 320.0, 240.0)
 
 
 def _fail(problems: list[str] | str) -> NoReturn:
@@ -119,6 +107,13 @@ def handeye(poses_path: str | None, pose_unit: str | None, images_dir: str | Non
     the result in camera.T_flange_cam, keeping the file's other content
     (comments too, when the layout allows; it says when it could not).
     """
+    from pickfsm.calibration.board import BoardDetectionError, Checkerboard, list_images
+    from pickfsm.calibration.cellfile import CellFileError, read_intrinsics, write_T_flange_cam
+    from pickfsm.calibration.handeye import BoardObservations, HandEyeError, NoiseModel, calibrate_handeye, observe_images
+    from pickfsm.calibration.posefile import PoseFileError, read_flange_poses
+    from pickfsm.calibration.synthetic import SyntheticSpec, make_synthetic
+    from pickfsm.types import CameraIntrinsics
+
     if write and not cell_path:
         _fail("--write needs --cell FILE (the cell config to update)")
     try:
@@ -145,7 +140,7 @@ def handeye(poses_path: str | None, pose_unit: str | None, images_dir: str | Non
         try:
             spec = SyntheticSpec(
                 n_poses=poses_count, noise_px=noise_px, noise_rot_deg=noise_rot_deg, noise_trans_mm=noise_trans_mm,
-                seed=seed, board=board, intrinsics=intrinsics or _DEFAULT_INTRINSICS, render=render,
+                seed=seed, board=board, intrinsics=intrinsics or CameraIntrinsics(640, 480, 615.0, 615.0, 320.0, 240.0), render=render,
             )  # fmt: skip
             truth = make_synthetic(spec)
         except (ValueError, BoardDetectionError) as exc:
@@ -230,6 +225,10 @@ def _subset(ds: SyntheticDataset, kept: tuple[int, ...]) -> SyntheticDataset:
 
 
 def _export(directory: Path, ds: SyntheticDataset) -> None:
+    import cv2
+
+    from pickfsm.calibration.posefile import write_flange_poses
+
     try:
         directory.mkdir(parents=True, exist_ok=True)
         write_flange_poses(directory / "poses.yaml", ds.T_base_flange)
@@ -251,6 +250,8 @@ def _export(directory: Path, ds: SyntheticDataset) -> None:
 
 
 def _errors(result: HandEyeCalibration, truth: SyntheticDataset | None) -> dict[str, tuple[float, float]]:
+    from pickfsm.calibration.se3 import pose_error
+
     if truth is None:
         return {}
     return {m: pose_error(e.T_flange_cam, truth.T_flange_cam) for m, e in result.estimates.items()}
@@ -324,4 +325,4 @@ def _as_dict(result: HandEyeCalibration, truth: SyntheticDataset | None, chosen:
     return out
 
 
-__all__ = ["calibrate", "handeye", "CLOSED_FORM"]
+__all__ = ["calibrate", "handeye"]

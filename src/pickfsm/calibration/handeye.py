@@ -9,12 +9,15 @@ T_base_board = T_base_flange_j X T_cam_board_j for every j.
 Closed-form solvers: OpenCV's `calibrateHandEye` (Tsai, Park, Horaud, Andreff,
 Daniilidis), behind `solve_closed_form`.
 
-Our refinement (`refine`) is a joint nonlinear least-squares estimate of X and
-of the board pose in the base frame Y = T_base_board. When the board corners
-are known (`BoardObservations`, the normal case: images or the synthetic
-generator), it minimises the reprojection error of every corner in every
-image, pixel_jk = π(K · (T_base_flange_j X)⁻¹ · Y · q_k), rather than an
-algebraic AX = XB residual over pose pairs, because
+Our refinement (method "refined", in `calibrate_handeye`) is a joint
+nonlinear least-squares estimate of X and of the board pose in the base frame
+Y = T_base_board. When the board corners are known (`BoardObservations`: the
+normal case, from images or the synthetic generator) it minimises the
+reprojection error of every corner in every image,
+
+    pixel_jk = π(K · (T_base_flange_j · ΔT_j · X)⁻¹ · Y · q_k),
+
+rather than an algebraic AX = XB residual over pose pairs, because
 
 * the pixels are what was measured, with (nearly) isotropic, independent
   noise, so least squares on them is the maximum-likelihood estimate; a PnP
@@ -23,16 +26,26 @@ algebraic AX = XB residual over pose pairs, because
   and translation, which pose-pair residuals weight wrongly;
 * pose pairs reuse each image in N − 1 pairs (correlated residuals), and
   rotation against translation needs an arbitrary weight; reprojection
-  has one natural unit, the pixel;
-* 12 parameters for any number of images, with no pair bookkeeping.
+  has one natural unit, the pixel.
+
+ΔT_j is a small correction of the recorded flange pose j, held near identity
+by a Gaussian prior of the robot's noise (`NoiseModel`, default 0.01° /
+0.05 mm per axis); pixel residuals are divided by the corner noise σ_px
+(estimated from the PnP residuals unless given). This matters: with the
+flange poses taken as exact, a 0.01° robot rotation error shifts the whole
+image by 0.1 px, which a pixel-only objective explains by moving the camera
+about the board, and X came out 25x worse than the closed forms on
+robot-noise-only data; with the corrections it is the maximum-likelihood
+estimate under both noises (12 + 6N parameters, Jacobian by coloured central
+differences, 2·(12 + 6) residual evaluations per iteration).
 
 Without corners (poses only) it minimises the 3-D distance between the
 measured and predicted positions of points spanning the board in the camera
-frame (the same AX = YB model, in metres). Either way it starts from the
-closed-form solution with the lowest value of the same objective, uses a
-Huber loss against outlier corners, and accepts only steps that lower the
-objective: the result is never worse than its initialisation on what it
-minimises. Robot poses are taken as exact (their error is not modelled).
+frame (the same AX = YB model, in metres, flange poses exact). Either way it
+starts from the closed-form solution with the lowest value of the same
+objective, uses a Huber loss against outlier corners, and accepts only steps
+that lower the objective: the result is never worse than its initialisation
+on what it minimises.
 """
 
 from __future__ import annotations
@@ -226,7 +239,7 @@ def check_inputs(
             "pure translations cannot determine the camera's rotation — tilt the flange about two axes"
         )
     axes = rv_a[moving] / ang_a[moving, None]
-    w, V = np.linalg.eigh(axes.T @ axes)
+    _, V = np.linalg.eigh(axes.T @ axes)
     dominant = V[:, -1]
     spread = float(np.degrees(np.max(np.arccos(np.clip(np.abs(axes @ dominant), 0.0, 1.0)))))
     if spread < min_axis_spread_deg:

@@ -153,8 +153,7 @@ def _from_csv(path: Path, text: str) -> np.ndarray:
         try:
             values = np.array([float(row[c]) for c in cols])
         except (IndexError, ValueError):
-            raise PoseFileError(f"{path}: pose {j} (line {j + 1 + (body is not rows)}): expected numbers in "
-                                f"columns {cols}, got {row}") from None  # fmt: skip
+            raise PoseFileError(f"{path}: pose {j}: expected numbers in columns {cols}, got {row}") from None
         if not np.all(np.isfinite(values)):
             raise PoseFileError(f"{path}: pose {j}: contains NaN or inf")
         if kind == "quat":

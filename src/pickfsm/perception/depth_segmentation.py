@@ -81,7 +81,7 @@ class DepthSegmentationParams(BaseModel):
     extra_templates: list[SizeTemplate] = Field(default_factory=list, description="parts added to the bolts")
     size_tolerance: float = Field(0.15, gt=0, description="relative size error scored 1/e")
     min_score: float = Field(0.05, ge=0, le=1, description="drop regions that match nothing")
-    min_tool_height_m: float = Field(0.012, ge=0, description="fingertips reach this far below the tool point")
+    min_tool_height_m: float = Field(0.0105, ge=0, description="lowest tool point: the fingertips reach 9 mm below it")
     self_filter: bool = True
 
 

@@ -139,34 +139,41 @@ class ClearanceChecker:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Table clearance (N, B) and obstacle clearance (N, B, O) for configurations Q (N, dof).
 
-        Obstacle clearances are exact where they are below `cutoff` and +inf
-        (meaning "at least cutoff") elsewhere. `table_exempt` (N,) marks the
-        configurations at which the contact bodies may touch the table."""
+        Clearances are exact where they are below `cutoff` and +inf (meaning "at least
+        cutoff") elsewhere. `table_exempt` (N,) marks the configurations at which the
+        contact bodies may touch the table."""
         Q = np.atleast_2d(Q)
         poses = self.arm.body_poses(Q)[:, self.moving]  # (N, B, 4, 4)
         R, t = poses[:, :, :3, :3], poses[:, :, :3, 3]
-        table = np.empty(R.shape[:2])
-        for b, V in enumerate(self._verts):
-            table[:, b] = (R[:, b, 2, :] @ V.T).min(axis=1) + t[:, b, 2] - self.table_z
+        centers = np.einsum("nbij,bj->nbi", R, self._centers) + t  # bounding spheres, base frame
+
+        table = np.full(R.shape[:2], np.inf)
+        near_table = centers[:, :, 2] - self._radii - self.table_z < cutoff
         if table_exempt is not None:
-            table[np.ix_(np.asarray(table_exempt, dtype=bool), self.contact)] = np.inf
+            near_table[np.ix_(np.asarray(table_exempt, dtype=bool), self.contact)] = False
+        for b, V in enumerate(self._verts):
+            rows = np.flatnonzero(near_table[:, b])
+            if len(rows):  # lowest vertex of the hull: its exact distance to the plane
+                low = (R[rows, b, 2, :] @ V.T).min(axis=1) + t[rows, b, 2] - self.table_z
+                table[rows, b] = np.where(low < cutoff, low, np.inf)
 
         n_obs = len(obstacles)
         clear = np.full((Q.shape[0], len(self.moving), n_obs), np.inf)
         if n_obs:
-            centers = np.einsum("nbij,bj->nbi", R, self._centers) + t
             lo = np.array([o.lo for o in obstacles])  # (O, 3)
             hi = np.array([o.hi for o in obstacles])
             c = centers[:, :, None, :]
             gap = np.maximum(np.maximum(lo - c, c - hi), 0.0)
-            bound = np.linalg.norm(gap, axis=-1) - self._radii[None, :, None]
+            bound = np.sqrt((gap * gap).sum(axis=-1)) - self._radii[None, :, None]
             near = np.argwhere(bound < cutoff)
             req, res = self._req, self._res
             tfs = [o.transform for o in obstacles]
             for n, b, o in near:
                 tf = coal.Transform3s(R[n, b], t[n, b])
                 res.clear()
-                clear[n, b, o] = coal.distance(self._shapes[b], tf, obstacles[o].shape, tfs[o], req, res)
+                d = coal.distance(self._shapes[b], tf, obstacles[o].shape, tfs[o], req, res)
+                if d < cutoff:
+                    clear[n, b, o] = d
         return table, clear
 
     def first_violation(
@@ -176,34 +183,31 @@ class ClearanceChecker:
         d_min: float,
         *,
         table_exempt: np.ndarray | None = None,
-        floor: tuple[np.ndarray, np.ndarray] | None = None,
+        leaving: int = 0,
     ) -> Violation | None:
         """The first configuration (in order) where a body is nearer than d_min to the table or
         an obstacle, with its worst pair; None when all are clear.
 
-        `floor`: per-pair thresholds (B,) for the table and (B, O) for the obstacles that
-        replace d_min where smaller (a move may start closer than d_min and leave)."""
+        `leaving`: the first `leaving` rows of Q are a move away from Q[0], which may already
+        be closer than d_min to something; there each pair needs only its clearance at Q[0]
+        (less 1 mm) where that is below d_min."""
         table, clear = self.clearances(Q, obstacles, d_min, table_exempt=table_exempt)
-        th_table = np.full(table.shape[1], d_min)
-        th_obs = np.full(clear.shape[1:], d_min)
-        if floor is not None:
-            th_table, th_obs = np.minimum(th_table, floor[0]), np.minimum(th_obs, floor[1])
-        margin_table = table - th_table  # (N, B)
-        margin_obs = clear - th_obs  # (N, B, O)
+        n_rows = len(table)
+        th_table = np.full(table.shape, d_min)  # (N, B)
+        th_obs = np.full(clear.shape, d_min)  # (N, B, O)
+        if leaving:
+            th_table[:leaving] = np.minimum(d_min, table[0] - 1e-3)
+            th_obs[:leaving] = np.minimum(d_min, clear[0] - 1e-3)
+        margin_table = table - th_table
+        margin_obs = clear - th_obs
         worst_table = margin_table.min(axis=1)
-        worst_obs = margin_obs.reshape(len(table), -1).min(axis=1) if clear.shape[2] else np.full(len(table), np.inf)
+        worst_obs = margin_obs.reshape(n_rows, -1).min(axis=1) if clear.shape[2] else np.full(n_rows, np.inf)
         bad = np.flatnonzero(np.minimum(worst_table, worst_obs) < 0.0)
         if not len(bad):
             return None
         n = int(bad[0])
         if worst_table[n] <= worst_obs[n]:
             b = int(np.argmin(margin_table[n]))
-            return Violation(n, self.links[b], "the table", float(table[n, b]), float(th_table[b]))
+            return Violation(n, self.links[b], "the table", float(table[n, b]), float(th_table[n, b]))
         b, o = np.unravel_index(int(np.argmin(margin_obs[n])), margin_obs.shape[1:])
-        return Violation(n, self.links[b], obstacles[o].name, float(clear[n, b, o]), float(th_obs[b, o]))
-
-    def start_floor(self, q: np.ndarray, obstacles: Sequence[Obstacle], d_min: float) -> tuple[np.ndarray, np.ndarray]:
-        """Thresholds that let a move leave a configuration already closer than d_min to something:
-        each pair's own clearance at q (less 1 mm) where that is below d_min."""
-        table, clear = self.clearances(np.asarray(q)[None, :], obstacles, d_min)
-        return table[0] - 1e-3, clear[0] - 1e-3
+        return Violation(n, self.links[b], obstacles[o].name, float(clear[n, b, o]), float(th_obs[n, b, o]))

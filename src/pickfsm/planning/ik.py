@@ -15,6 +15,7 @@ whichever rotation about the vertical is closest to the seed.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field
 
@@ -42,12 +43,13 @@ class IKResult:
 
 def rotation_error(R: np.ndarray, R_target: np.ndarray) -> float:
     """Angle (rad) of the rotation between two orientations."""
-    c = (np.trace(R_target.T @ R) - 1.0) / 2.0
-    return float(np.arccos(np.clip(c, -1.0, 1.0)))
+    c = (float(np.vdot(R_target, R)) - 1.0) / 2.0  # vdot: trace(R_targetᵀ R)
+    return math.acos(min(1.0, max(-1.0, c)))
 
 
 def axis_error(z: np.ndarray, z_target: np.ndarray) -> float:
-    return float(np.arccos(np.clip(np.dot(z, z_target) / np.linalg.norm(z_target), -1.0, 1.0)))
+    c = float(np.dot(z, z_target)) / math.sqrt(float(np.dot(z_target, z_target)))
+    return math.acos(min(1.0, max(-1.0, c)))
 
 
 class PlacoIK:
@@ -136,7 +138,7 @@ class PlacoIK:
         posture = seed if posture is None else np.asarray(posture, dtype=float)
         iters = self.max_iters if max_iters is None else max_iters
         self._set_limits(limits)
-        self._set_q(np.clip(seed, self.arm.lower, self.arm.upper) if limits else seed)
+        self._set_q(np.minimum(np.maximum(seed, self.arm.lower), self.arm.upper) if limits else seed)
         if free_yaw:
             solver, posture_task = self._axis, self._axis_posture
             self._pos_task.target_world = T_target[:3, 3]
@@ -149,13 +151,15 @@ class PlacoIK:
         weighted = True
 
         robot, tool = self.robot, self.arm.tool_frame
+        p_target = T_target[:3, 3]
         ep = er = np.inf
         k = 0
         for k in range(1, iters + 1):
             solver.solve(True)
             robot.update_kinematics()
             T = robot.get_T_world_frame(tool)
-            ep = float(np.linalg.norm(T[:3, 3] - T_target[:3, 3]))
+            d = T[:3, 3] - p_target
+            ep = math.sqrt(float(np.dot(d, d)))
             if free_yaw:
                 er = axis_error(T[:3, 2], T_target[:3, 2])
             else:
@@ -170,7 +174,9 @@ class PlacoIK:
         q = self._get_q()
         self._set_limits(True)
         inside = ep <= self.tol_pos and er <= self.tol_rot
-        violations = tuple(self.arm.limit_violations(q, tol=1e-6))
+        arm = self.arm
+        outside = bool(np.any(q < arm.lower - 1e-6) or np.any(q > arm.upper + 1e-6))
+        violations = tuple(arm.limit_violations(q, tol=1e-6)) if outside else ()
         if not limits:
             return IKResult(q, False, ep, er, k, "solved without joint limits", violations)
         if inside and violations:

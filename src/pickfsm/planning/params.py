@@ -58,7 +58,7 @@ class ArmPlannerParams(BaseModel):
 
     table_z_m: float = 0.0
     workspace_radius_m: tuple[float, float] = Field(
-        (0.12, 0.80), description="grasp points this far from the base axis (horizontally) may be reachable"
+        (0.12, 0.85), description="grasp points this far from the base axis (horizontally) may be reachable"
     )
     workspace_z_max_m: float = Field(0.60, description="highest grasp point above the table")
     d_min_m: float = Field(0.01, ge=0, description="clearance to the table, bins and other objects")

@@ -64,6 +64,13 @@ def _subsample(q: np.ndarray, step: float) -> np.ndarray:
     return np.unique(np.concatenate([idx, [len(q) - 1]]))
 
 
+def _concatenate(a: Trajectory, b: Trajectory, label: str) -> Trajectory:
+    """a then b (b starts where a ends, both at rest there)."""
+    t = np.concatenate([a.t, a.t[-1] + b.t[1:]])
+    return Trajectory(a.joint_names, t, np.concatenate([a.q, b.q[1:]]), np.concatenate([a.qd, b.qd[1:]]),
+                      np.concatenate([a.qdd, b.qdd[1:]]), label)  # fmt: skip
+
+
 class ArmPlanner:
     """MotionPlanner for a serial arm from its URDF (placo IK, Pinocchio kinematics, coal clearance)."""
 
@@ -147,18 +154,27 @@ class ArmPlanner:
         raise errors[0]
 
     def plan_joint_move(self, q_start: np.ndarray, q_goal: np.ndarray) -> Trajectory:
+        """Joint-space move clear of the table and the bins. When the direct move is blocked
+        and the tool is below the transfer height (a release inside a bin, a grasp), the
+        arm first rises straight up to it; the two parts make one trajectory."""
         q0, q1 = self._q(q_start), self._q(q_goal)
         bad = self.arm.limit_violations(q1, tol=1e-6)
         if bad:
             raise PlanningError(f"joint limit: goal has {'; '.join(bad)}")
-        traj = self.joint_segments.plan(q0, q1, self.p.profile, "joint_move")
         obstacles = self._static_obstacles()
-        idx = _subsample(traj.q, self.p.check_step_rad)
-        floor = self.checker.start_floor(q0, obstacles, self.p.d_min_m)
-        v = self.checker.first_violation(traj.q[idx], obstacles, self.p.d_min_m, floor=floor)
-        if v is not None:
-            raise PlanningError(self._collision_message(v, "joint_move", idx[v.index] / max(len(traj.q) - 1, 1)))
-        return traj
+        traj = self.joint_segments.plan(q0, q1, self.p.profile, "joint_move")
+        blocked = self._joint_path_collision(traj, obstacles, "joint_move")
+        if blocked is None:
+            return traj
+        z_safe = self.p.table_z_m + self.p.bin_height_m
+        if self.arm.forward(q0)[2, 3] >= z_safe - 1e-6:
+            raise PlanningError(blocked)
+        up = self.plan_retreat(q0, self.p.bin_height_m)
+        move = self.joint_segments.plan(up.q[-1], q1, self.p.profile, "joint_move")
+        later = self._joint_path_collision(move, obstacles, "joint_move after rising")
+        if later is not None:
+            raise PlanningError(f"{blocked}; rising first does not help: {later}")
+        return _concatenate(up, move, "joint_move")
 
     def plan_retreat(self, q_start: np.ndarray, height_m: float) -> Trajectory:
         """Straight up until the tool is `height_m` above the table; a no-op when already higher."""
@@ -217,7 +233,7 @@ class ArmPlanner:
             self.joint_segments.plan(q_lift, q_bin, prof, SEGMENTS[3]),
             self._time_line(Q_rel, p.bin_height_m - p.release_height_m, SEGMENTS[4]),
         )
-        self._check_clearance(segments, (Q_down, Q_up, Q_rel), g, q_start, obstacles)
+        self._check_clearance(segments, (Q_down, Q_up, Q_rel), g, obstacles)
         key = np.array([self.arm.forward(q_start)[:3, 3], T_pre[:3, 3], g, p_lift, p_bin, p_rel])
         return PickPlacePlan(candidate.id, bin_spec.name, segments, key)
 
@@ -271,36 +287,33 @@ class ArmPlanner:
         segments: tuple[Trajectory, ...],
         lines: tuple[np.ndarray, np.ndarray, np.ndarray],
         g: np.ndarray,
-        q_start: np.ndarray,
         obstacles: list[Obstacle],
     ) -> None:
         p = self.p
         # The first segment may leave a start pose that is already closer than d_min to something.
-        first = segments[0]
-        idx = _subsample(first.q, p.check_step_rad)
-        floor = self.checker.start_floor(q_start, obstacles, p.d_min_m)
-        v = self.checker.first_violation(first.q[idx], obstacles, p.d_min_m, floor=floor)
-        if v is not None:
-            raise PlanningError(self._collision_message(v, SEGMENTS[0], idx[v.index] / max(len(first.q) - 1, 1)))
-
-        parts: list[np.ndarray] = []
-        labels: list[tuple[str, float]] = []
-        exempt: list[np.ndarray] = []
+        first = segments[0].q[_subsample(segments[0].q, p.check_step_rad)]
         near_grasp = lambda Q: self.arm.tool_poses(Q)[:, 2, 3] - g[2] < p.grasp_zone_m  # noqa: E731
-        for name, Q, ex in (
+        parts = (
+            (SEGMENTS[0], first, None),
             (SEGMENTS[1], lines[0], near_grasp(lines[0])),
             (SEGMENTS[2], lines[1], near_grasp(lines[1])),
             (SEGMENTS[3], segments[3].q[_subsample(segments[3].q, p.check_step_rad)], None),
             (SEGMENTS[4], lines[2], None),
-        ):
-            parts.append(Q)
-            labels += [(name, k / max(len(Q) - 1, 1)) for k in range(len(Q))]
-            exempt.append(np.zeros(len(Q), dtype=bool) if ex is None else ex)
-        v = self.checker.first_violation(np.concatenate(parts), obstacles, p.d_min_m,
-                                         table_exempt=np.concatenate(exempt))  # fmt: skip
+        )
+        labels = [(name, k / max(len(Q) - 1, 1)) for name, Q, _ in parts for k in range(len(Q))]
+        exempt = np.concatenate([np.zeros(len(Q), dtype=bool) if ex is None else ex for _, Q, ex in parts])
+        v = self.checker.first_violation(np.concatenate([Q for _, Q, _ in parts]), obstacles, p.d_min_m,
+                                         table_exempt=exempt, leaving=len(first))  # fmt: skip
         if v is not None:
             name, frac = labels[v.index]
             raise PlanningError(self._collision_message(v, name, frac))
+
+    def _joint_path_collision(self, traj: Trajectory, obstacles: list[Obstacle], label: str) -> str | None:
+        idx = _subsample(traj.q, self.p.check_step_rad)  # idx[0] == 0: the start itself
+        v = self.checker.first_violation(traj.q[idx], obstacles, self.p.d_min_m, leaving=len(idx))
+        if v is None:
+            return None
+        return self._collision_message(v, label, idx[v.index] / max(len(traj.q) - 1, 1))
 
     def _collision_message(self, v: Violation, segment: str, fraction: float) -> str:
         what = "penetrates" if v.clearance_m < 0 else f"is {v.clearance_m * 1e3:.1f} mm from"

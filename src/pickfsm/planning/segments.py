@@ -206,7 +206,8 @@ def time_line(
     t_vel = QUINTIC_PEAK_VEL * L * max(1.0 / cartesian_speed, float(np.max(d1 / limits.velocity)))
     t_acc_cart = math.sqrt(QUINTIC_PEAK_ACC * L / cartesian_acc)
     # q̈ = q''·ṡ² + q'·s̈ with |ṡ| ≤ 15/8·L/T and |s̈| ≤ 10/√3·L/T².
-    t_acc_joint = float(np.sqrt(np.max((d2 * (QUINTIC_PEAK_VEL * L) ** 2 + d1 * QUINTIC_PEAK_ACC * L) / limits.acceleration)))
+    need = (d2 * (QUINTIC_PEAK_VEL * L) ** 2 + d1 * QUINTIC_PEAK_ACC * L) / limits.acceleration
+    t_acc_joint = float(np.sqrt(np.max(need)))
     T = 1.02 * max(t_vel, t_acc_cart, t_acc_joint)  # 2 %: the fine grid only samples dq/ds
     n = max(2, int(math.ceil(T / dt)) + 1)
     t = np.linspace(0.0, T, n)
