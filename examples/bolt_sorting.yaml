@@ -11,11 +11,11 @@ cell: ../configs/pybullet_cell.yaml
 
 scenario:
   bolts:
-    - {category: M8x40,  position_m: [0.46, 0.05],  yaw_rad: 0.4}
-    - {category: M12x60, position_m: [0.56, -0.07], yaw_rad: -0.9}
-    - {category: M6x30,  position_m: [0.42, -0.10], upright: true}
-    - {category: M10x50, position_m: [0.58, 0.10],  upright: true}
-    - {category: M4x20,  position_m: [0.50, -0.02], yaw_rad: 1.3}
+    - {category: M8x40,  position_m: [0.44, 0.08],  yaw_rad: 0.4}
+    - {category: M12x60, position_m: [0.58, -0.08], yaw_rad: -0.9}
+    - {category: M6x30,  position_m: [0.42, -0.11], upright: true}
+    - {category: M10x50, position_m: [0.59, 0.11],  upright: true}
+    - {category: M4x20,  position_m: [0.51, 0.00],  yaw_rad: 1.3}
 
 bins:
   m4:  {position_m: [0.15, 0.45, 0.0],  categories: [M4x20]}

@@ -62,11 +62,15 @@ class Close(State):
 
 
 class Verify(State):
-    """Phase 2: did the grasp hold? Contact loss (eq. 12), or μ* > μ0 (eq. 13–16)
-    after `monitors.verify_s` of observation."""
+    """Phase 2: did the grasp hold? Contact loss (eq. 12), or μ* > μ0 (eq. 13–16).
+
+    From `monitors.verify_s` after contact μ* is evaluated every tick: above
+    μ0 it is a failure at once; the grasp is verified when μ* is below μ0 and
+    F_g has built up to `force_settle_fraction` of the commanded force, or,
+    if it never does, after `verify_max_s` on μ* alone."""
 
     outcomes = ("verified", "grasp_failed")
-    reads = keys("contact", "track", "track_box0")
+    reads = keys("contact", "track", "track_box0", "grasp_force_n")
     writes = keys("f_max_n", "mu_star")
 
     def __init__(self, services: CellServices) -> None:
@@ -87,7 +91,9 @@ class Verify(State):
                                          f"{r.delta_min_n:.2f} N < -Δ {c.delta_n} N")  # fmt: skip
         if r.x_f_m <= self.s.settings.cell.gripper.closed_x_f_m:
             return Event("grasp_failed", f"fingers closed (x_f {1000 * r.x_f_m:.1f} mm): the part slipped out")
-        if ctx.now - self._t0 < self.s.settings.monitors.verify_s:
+        mon = self.s.settings.monitors
+        elapsed = ctx.now - self._t0
+        if elapsed < mon.verify_s:
             return None
         box0 = ctx.track_box0
         track = ctx.track
@@ -100,6 +106,9 @@ class Verify(State):
         detail = f"μ* {mu:.2f} (F_g {r.f_g_n:.2f} of F_max {ctx.f_max_n:.2f} N, moved {moved:.0f} px)"
         if mu > self.s.fusion.mu0:
             return Event("grasp_failed", f"{detail} > μ0 {self.s.fusion.mu0}")
+        settled = r.f_g_n >= mon.force_settle_fraction * ctx.grasp_force_n
+        if not settled and elapsed < mon.verify_max_s:
+            return None
         return Event("verified", f"{detail} <= μ0 {self.s.fusion.mu0}")
 
 

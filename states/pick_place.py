@@ -84,7 +84,7 @@ def build_pick_place_chart(s: CellServices) -> Chart:
         grasp.state("Close", Close(s), on={"contact": "Verify"},
                     timeout=mon.grasp_timeout_s, timeout_event="grasp_failed")  # fmt: skip
         grasp.state("Verify", Verify(s), on={"verified": "Grasped"},
-                    timeout=10 * mon.verify_s, timeout_event="grasp_failed")  # fmt: skip
+                    timeout=mon.verify_max_s + 1.0, timeout_event="grasp_failed")  # fmt: skip
         grasp.final("Grasped")
 
     with b.parallel(

@@ -65,7 +65,6 @@ class FakeBackendParams(_Strict):
     pneumatic_time_constant_s: float = Field(0.005, gt=0, description="lag of the bellows pressure")
     pressure_noise_kpa: float = Field(0.2, ge=0)
     position_noise_m: float = Field(2e-5, ge=0)
-    bin_half_size_m: float = Field(0.12, gt=0)
 
 
 __all__ = ["FakeBackendParams", "FakeObject", "FakeScenario", "NoParams"]

@@ -250,7 +250,7 @@ class FakeWorld:
     def _release(self, obj: WorldObject) -> None:
         tool_xy = self.q[:2]
         for b in self.bins:
-            if np.all(np.abs(tool_xy - b.position_base[:2]) <= self.params.bin_half_size_m):
+            if np.all(np.abs(tool_xy - b.position_base[:2]) <= np.array(b.size_m[:2]) / 2):
                 obj.state = f"bin:{b.name}"
                 obj.xy = tool_xy.copy()
                 return

@@ -102,7 +102,6 @@ class PybulletBackendParams(_Strict):
     renderer: Literal["tiny", "egl"] = "tiny"
     depth_noise: DepthNoise = DepthNoise()
     rgb_noise: float = Field(2.0, ge=0, description="σ of the colour noise, 8-bit levels")
-    bin_size_m: tuple[float, float, float] = (0.16, 0.16, 0.07)
     settle_s: float = Field(0.5, ge=0)
     # The simulated gripper (true parameters come from the cell's nominal ones and the mismatch).
     pressure_rate_kpa_s: float = Field(60.0, gt=0, description="valve flow limit while filling")

@@ -208,14 +208,16 @@ class PybulletWorld:
 
     def _build_bins(self) -> None:
         c = self.cid
-        sx, sy, sz = self.params.bin_size_m
-        t = 0.004
         self.bin_bodies = []
         for i, b in enumerate(self.bins):
+            sx, sy, sz = b.size_m
+            t = b.wall_m
             colour = BIN_COLOURS[i % len(BIN_COLOURS)]
+            # A floor and four walls, inside the outer size.
+            wx, wy = sx / 2 - t / 2, sy / 2 - t / 2
             parts = [((0, 0, t / 2), (sx / 2, sy / 2, t / 2)),
-                     ((sx / 2, 0, sz / 2), (t / 2, sy / 2, sz / 2)), ((-sx / 2, 0, sz / 2), (t / 2, sy / 2, sz / 2)),
-                     ((0, sy / 2, sz / 2), (sx / 2, t / 2, sz / 2)), ((0, -sy / 2, sz / 2), (sx / 2, t / 2, sz / 2))]  # fmt: skip
+                     ((wx, 0, sz / 2), (t / 2, sy / 2, sz / 2)), ((-wx, 0, sz / 2), (t / 2, sy / 2, sz / 2)),
+                     ((0, wy, sz / 2), (sx / 2, t / 2, sz / 2)), ((0, -wy, sz / 2), (sx / 2, t / 2, sz / 2))]  # fmt: skip
             col = pb.createCollisionShapeArray([pb.GEOM_BOX] * 5, halfExtents=[e for _, e in parts],
                                                collisionFramePositions=[o for o, _ in parts], physicsClientId=c)
             vis = pb.createVisualShapeArray([pb.GEOM_BOX] * 5, halfExtents=[e for _, e in parts],
@@ -376,8 +378,8 @@ class PybulletWorld:
 
     def bin_of(self, obj: SimObject) -> BinSpec | None:
         p = self.object_pose(obj)[:3, 3]
-        sx, sy, sz = self.params.bin_size_m
         for b in self.bins:
+            sx, sy, sz = b.size_m
             d = p - b.position_base
             if abs(d[0]) <= sx / 2 and abs(d[1]) <= sy / 2 and -0.01 <= d[2] <= sz + 0.02:
                 return b

@@ -113,8 +113,16 @@ class CellConfig(Strict):
 
 
 class BinConfig(Strict):
-    position_m: tuple[float, float, float]
+    position_m: tuple[float, float, float] = Field(description="centre of the bin's floor, on the table")
     categories: tuple[str, ...] = Field(min_length=1)
+    size_m: tuple[float, float, float] = Field((0.16, 0.16, 0.07), description="outer x, y, wall height")
+    wall_m: float = Field(0.004, gt=0)
+
+    @model_validator(mode="after")
+    def _walls_fit(self) -> BinConfig:
+        if min(self.size_m) <= 0 or 2 * self.wall_m >= min(self.size_m[:2]):
+            raise ValueError("size_m must be positive and wider than two walls")
+        return self
 
 
 class RetryBudgets(Strict):
@@ -143,7 +151,9 @@ class GraspPolicy(Strict):
 class MonitorConfig(Strict):
     moved_m: float = Field(0.015, gt=0, description="phase 1: target displacement that counts as moved")
     lost_frames: int = Field(6, ge=1, description="phase 1: frames without the target before 'lost'")
-    verify_s: float = Field(0.3, gt=0, description="phase 2: observation window after contact")
+    verify_s: float = Field(0.3, gt=0, description="phase 2: shortest observation after contact")
+    verify_max_s: float = Field(2.0, gt=0, description="phase 2: longest wait for the grip to build up")
+    force_settle_fraction: float = Field(0.85, gt=0, le=1, description="phase 2: grip built up at this share of the command")
     grasp_timeout_s: float = Field(4.0, gt=0, description="close without contact or closure")
     release_timeout_s: float = Field(2.0, gt=0)
     motion_timeout_s: float = Field(30.0, gt=0, description="no motion segment may take longer")

@@ -159,7 +159,7 @@ class MotionPlanner(Protocol):
     def plan_joint_move(self, q_start: np.ndarray, q_goal: np.ndarray) -> Trajectory: ...
 
     def plan_retreat(self, q_start: np.ndarray, height_m: float) -> Trajectory:
-        """Straight up by height_m from the current pose (Cartesian)."""
+        """Straight up to height_m above the table (Cartesian); no motion if already higher."""
         ...
 
 

@@ -276,6 +276,10 @@ class PlacedRecord:
 
 @dataclass(frozen=True)
 class BinSpec:
+    """A sorting bin: a box open at the top standing on the table."""
+
     name: str
-    position_base: FloatArray  # centre of the bin opening (m)
+    position_base: FloatArray  # centre of the bin's floor, on the table (m)
     categories: tuple[str, ...] = field(default=())
+    size_m: tuple[float, float, float] = (0.16, 0.16, 0.07)  # outer x, y, wall height
+    wall_m: float = 0.004

@@ -63,8 +63,6 @@ class ArmPlannerParams(BaseModel):
     workspace_z_max_m: float = Field(0.60, description="highest grasp point above the table")
     d_min_m: float = Field(0.01, ge=0, description="clearance to the table, bins and other objects")
     check_step_rad: float = Field(0.02, gt=0, description="joint-space spacing of clearance checks")
-    bin_size_m: tuple[float, float, float] = Field((0.16, 0.16, 0.08), description="outer x, y, wall height")
-    bin_wall_m: float = Field(0.005, gt=0)
     object_radius_m: float = Field(0.015, gt=0, description="other objects of unknown size: cylinder radius")
     object_height_m: float = Field(0.02, gt=0, description="other objects of unknown size: cylinder height")
     contact_links: tuple[str, ...] = Field(
@@ -86,6 +84,4 @@ class ArmPlannerParams(BaseModel):
         lo, hi = self.workspace_radius_m
         if not 0 <= lo < hi:
             raise ValueError("workspace_radius_m must be (min, max) with 0 <= min < max")
-        if 2 * self.bin_wall_m >= min(self.bin_size_m[:2]):
-            raise ValueError("bin_wall_m is too thick for bin_size_m")
         return self

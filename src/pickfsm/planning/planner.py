@@ -121,7 +121,7 @@ class ArmPlanner:
         self.checker = ClearanceChecker(self.arm, p.table_z_m, p.contact_links)
         self._bins: dict[str, list[Obstacle]] = {}
         for b in bins:
-            self._bins[b.name] = bin_obstacles(b, p.bin_size_m, p.bin_wall_m)
+            self._bins[b.name] = bin_obstacles(b, b.size_m, b.wall_m)
 
     # ------------------------------------------------------------------ MotionPlanner
 
@@ -273,7 +273,7 @@ class ArmPlanner:
         p = self.p
         obstacles = self._static_obstacles()
         if bin_spec.name not in self._bins:
-            obstacles += bin_obstacles(bin_spec, p.bin_size_m, p.bin_wall_m)
+            obstacles += bin_obstacles(bin_spec, bin_spec.size_m, bin_spec.wall_m)
         for c in others:
             if c is target or c.id == target.id:
                 continue
