@@ -15,6 +15,7 @@ defeat the matcher), in blobs rather than single pixels. Invalid depth is NaN.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pybullet as pb
 
@@ -58,13 +59,13 @@ class RenderedView:
 
 
 def render(
-    client: int, K: np.ndarray, size: tuple[int, int], T_base_cam: np.ndarray, renderer: int
+    client: int, K: np.ndarray, size: tuple[int, int], T_base_cam: np.ndarray, renderer: int, shadows: bool
 ) -> RenderedView:
     w, h = size
     _, _, rgba, depth, seg = pb.getCameraImage(
         w, h, view_matrix(T_base_cam), projection_matrix(K, w, h),
         renderer=renderer, flags=pb.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
-        lightDirection=[0.3, -0.4, 1.0], shadow=1, physicsClientId=client,
+        lightDirection=[0.3, -0.4, 1.0], shadow=int(shadows), physicsClientId=client,
     )  # fmt: skip
     rgba = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)
     depth = linear_depth(np.asarray(depth, dtype=np.float32).reshape(h, w))
@@ -80,35 +81,31 @@ def noisy_depth(
 ) -> np.ndarray:
     """The depth a stereo camera would report for the true depth `depth` (metres)."""
     h, w = depth.shape
-    z = depth.astype(np.float64)
-    out = z + rng.normal(0.0, 1.0, z.shape) * model.k_per_m * z * z
+    z = depth.astype(np.float32)
+    out = z + rng.standard_normal(z.shape, dtype=np.float32) * np.float32(model.k_per_m) * z * z
     invalid = (z < model.min_range_m) | (z > model.max_range_m)
     # Surface normals from the true depth: grazing surfaces return nothing.
-    fx, fy = K[0, 0], K[1, 1]
-    dzdu = np.gradient(z, axis=1) * fx / np.maximum(z, 1e-6)
-    dzdv = np.gradient(z, axis=0) * fy / np.maximum(z, 1e-6)
-    cos_incidence = 1.0 / np.sqrt(1.0 + dzdu**2 + dzdv**2)
-    invalid |= cos_incidence < np.cos(np.radians(model.grazing_deg))
+    # With g = ∇z scaled to metres per metre, cos(incidence) = 1/sqrt(1 + |g|²) < cos(θ_max).
+    gx = cv2.Sobel(z, cv2.CV_32F, 1, 0, ksize=1) * np.float32(0.5 * K[0, 0]) / np.maximum(z, 1e-6)
+    gy = cv2.Sobel(z, cv2.CV_32F, 0, 1, ksize=1) * np.float32(0.5 * K[1, 1]) / np.maximum(z, 1e-6)
+    limit = 1.0 / np.cos(np.radians(model.grazing_deg)) ** 2 - 1.0
+    invalid |= gx * gx + gy * gy > limit
     # Depth edges: the band next to a jump is occluded for one of the two imagers.
-    jump = np.zeros_like(z, dtype=bool)
+    jump = np.zeros((h, w), dtype=np.uint8)
     jump[:, 1:] |= np.abs(np.diff(z, axis=1)) > model.edge_jump_m
-    jump[:, :-1] |= np.abs(np.diff(z, axis=1)) > model.edge_jump_m
     jump[1:, :] |= np.abs(np.diff(z, axis=0)) > model.edge_jump_m
-    jump[:-1, :] |= np.abs(np.diff(z, axis=0)) > model.edge_jump_m
-    invalid |= jump
+    invalid |= cv2.dilate(jump, np.ones((2, 2), np.uint8)).astype(bool)
     # Specular metal: correlated holes (coarse random field, upsampled).
     if model.specular_dropout > 0 and metal.any():
-        coarse = rng.random((max(1, h // 6), max(1, w // 6)))
-        field = np.kron(coarse, np.ones((6, 6)))[:h, :w]
-        if field.shape != z.shape:
-            field = np.pad(field, ((0, h - field.shape[0]), (0, w - field.shape[1])), mode="edge")
+        coarse = rng.random((h // 6 + 1, w // 6 + 1), dtype=np.float32)
+        field = cv2.resize(coarse, (w, h), interpolation=cv2.INTER_NEAREST)
         invalid |= metal & (field < model.specular_dropout)
     out[invalid] = np.nan
-    return out.astype(np.float32)
+    return out
 
 
 def noisy_rgb(rgb: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarray:
     if sigma <= 0:
         return rgb
-    noisy = rgb.astype(np.int16) + np.round(rng.normal(0.0, sigma, rgb.shape)).astype(np.int16)
-    return np.clip(noisy, 0, 255).astype(np.uint8)
+    noise = rng.standard_normal(rgb.shape, dtype=np.float32) * np.float32(sigma)
+    return np.clip(rgb.astype(np.float32) + noise, 0, 255).astype(np.uint8)

@@ -100,6 +100,7 @@ class PybulletBackendParams(_Strict):
     physics_hz: float = Field(1000.0, ge=240)
     solver_iterations: int = Field(60, ge=10)
     renderer: Literal["tiny", "egl"] = "tiny"
+    shadows: bool = Field(False, description="cast shadows (doubles the rendering time)")
     depth_noise: DepthNoise = DepthNoise()
     rgb_noise: float = Field(2.0, ge=0, description="σ of the colour noise, 8-bit levels")
     settle_s: float = Field(0.5, ge=0)

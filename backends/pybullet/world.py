@@ -257,7 +257,7 @@ class PybulletWorld:
             physicsClientId=c,
         )  # fmt: skip
         for link in (-1, 0):
-            pb.changeDynamics(body, link, lateralFriction=0.5, rollingFriction=0.0005, spinningFriction=0.001,
+            pb.changeDynamics(body, link, lateralFriction=0.7, rollingFriction=0.0005, spinningFriction=0.001,
                               physicsClientId=c)  # fmt: skip
         obj = SimObject(body, cat.name, "bolt", cat, upright, (cat.total_length_m, cat.diameter_m, cat.diameter_m))
         self.objects.append(obj)
@@ -575,7 +575,7 @@ class PybulletWorld:
 
     def render(self) -> RenderedView:
         T = self.camera_pose()
-        view = render(self.cid, self.K, self.size, T, self._renderer)
+        view = render(self.cid, self.K, self.size, T, self._renderer, self.params.shadows)
         self.last_view, self.last_view_pose = view, T
         return view
 
