@@ -4,7 +4,8 @@ Failures are scripted against the phases the *world* observes from the
 commands it receives, never against the controller's states: an arm motion
 that ends near an object while the gripper is open and empty is an approach,
 a close command starts a grasp, an arm motion while holding is a transport.
-`attempt` counts occurrences of that phase over the whole mission, from 1.
+`attempt` counts occurrences of that phase over the whole mission, from 1;
+with `category` set, only the occurrences on objects of that category count.
 Each backend applies them as physically as it can.
 """
 
@@ -26,6 +27,7 @@ class Displace(_Strict):
 
     kind: Literal["displace"]
     attempt: int = Field(1, ge=1)
+    category: str | None = Field(None, description="count only phases on objects of this category")
     after_s: float = Field(0.3, ge=0)
     offset_m: tuple[float, float] = (0.03, 0.0)
 
@@ -35,6 +37,7 @@ class SqueezeOut(_Strict):
 
     kind: Literal["squeeze_out"]
     attempt: int = Field(1, ge=1)
+    category: str | None = Field(None, description="count only phases on objects of this category")
     offset_m: tuple[float, float] = (0.0, 0.03)
 
 
@@ -47,6 +50,7 @@ class PopOut(_Strict):
 
     kind: Literal["pop_out"]
     attempt: int = Field(1, ge=1)
+    category: str | None = Field(None, description="count only phases on objects of this category")
     after_s: float = Field(0.12, ge=0)
     over_s: float = Field(0.0, ge=0)
     offset_m: tuple[float, float] = (0.04, 0.0)
@@ -57,6 +61,7 @@ class Drop(_Strict):
 
     kind: Literal["drop"]
     attempt: int = Field(1, ge=1)
+    category: str | None = Field(None, description="count only phases on objects of this category")
     after_s: float = Field(0.5, ge=0)
 
 
@@ -105,43 +110,55 @@ Failure = Annotated[
 
 @dataclass
 class PhaseWatcher:
-    """Counts the phases the world sees and remembers when the current one began."""
+    """Counts the phases the world sees (overall and per object category) and
+    remembers when the current one began and on what."""
 
-    approaches: int = 0
-    grasps: int = 0
-    transports: int = 0
     approach_t0: float = -1.0
     approach_obj: Any = None
     transport_t0: float = -1.0
     fired: set[int] = field(default_factory=set)
+    counts: dict[str, dict[str | None, int]] = field(
+        default_factory=lambda: {"approach": {}, "grasp": {}, "transport": {}}
+    )
+    current: dict[str, str | None] = field(default_factory=dict)
 
-    def approach(self, obj: Any, t: float) -> None:
+    def _count(self, phase: str, category: str | None) -> None:
+        for key in (None, category):
+            self.counts[phase][key] = self.counts[phase].get(key, 0) + 1
+        self.current[phase] = category
+
+    def approach(self, obj: Any, t: float, category: str | None = None) -> None:
         """An arm motion towards `obj` with the gripper open and empty (None: something else)."""
         if obj is None:
             self.approach_t0, self.approach_obj = -1.0, None
         elif self.approach_obj is not obj or self.approach_t0 < 0:
-            self.approaches += 1
+            self._count("approach", category)
             self.approach_t0, self.approach_obj = t, obj
 
-    def grasp(self) -> None:
+    def grasp(self, category: str | None = None) -> None:
         self.approach_t0, self.approach_obj = -1.0, None
-        self.grasps += 1
+        self._count("grasp", category)
 
-    def transport(self, t: float) -> bool:
+    def transport(self, t: float, category: str | None = None) -> bool:
         """An arm motion while holding; True when it starts a new transport."""
         if self.transport_t0 >= 0:
             return False
-        self.transports += 1
+        self._count("transport", category)
         self.transport_t0 = t
         return True
 
     def released(self) -> None:
         self.transport_t0 = -1.0
 
-    def in_approach(self, attempt: int) -> bool:
-        return self.approaches == attempt and self.approach_t0 >= 0 and self.approach_obj is not None
+    def is_attempt(self, phase: str, failure: Any) -> bool:
+        """The current `phase` is the failure's `attempt`-th (on its category, if it names one)."""
+        category = getattr(failure, "category", None)
+        if category is not None and self.current.get(phase) != category:
+            return False
+        return self.counts[phase].get(category, 0) == failure.attempt
 
-    def in_transport(self, attempt: int) -> bool:
-        return self.transports == attempt and self.transport_t0 >= 0
+    def in_approach(self, failure: Any) -> bool:
+        return self.approach_t0 >= 0 and self.approach_obj is not None and self.is_attempt("approach", failure)
 
-
+    def in_transport(self, failure: Any) -> bool:
+        return self.transport_t0 >= 0 and self.is_attempt("transport", failure)

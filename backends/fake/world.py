@@ -199,7 +199,7 @@ class FakeWorld:
         g = self.gripper
         holding = g.mode == HOLDING and g.obj is not None
         if holding:
-            if self.schedule.transport(self.t) and g.f_cmd < g.obj.spec.hold_force_n:  # type: ignore[union-attr]
+            if self.schedule.transport(self.t, g.obj.spec.category) and g.f_cmd < g.obj.spec.hold_force_n:  # type: ignore[union-attr]
                 # Too weak a grip for this object: it slips as soon as it is lifted.
                 self._slip_at = self.t + 0.05
             return
@@ -208,7 +208,7 @@ class FakeWorld:
             near = [o for o in self.on_table() if np.linalg.norm(o.xy - end_xy) < 0.03]
             if near:
                 target = min(near, key=lambda o: float(np.linalg.norm(o.xy - end_xy)))
-        self.schedule.approach(target, self.t)
+        self.schedule.approach(target, self.t, target.spec.category if target is not None else None)
 
     def stop(self) -> None:
         if self.traj is not None:
@@ -223,9 +223,9 @@ class FakeWorld:
         g.f_cmd = float(force_n)
         if g.mode == HOLDING:
             return
-        self.schedule.grasp()
         g.mode = CLOSING
         g.obj = self._object_between_fingers()
+        self.schedule.grasp(g.obj.spec.category if g.obj is not None else None)
 
     def open_gripper(self) -> None:
         g = self.gripper
@@ -319,12 +319,12 @@ class FakeWorld:
             if i in s.fired:
                 continue
             if isinstance(f, Displace):
-                if s.in_approach(f.attempt):
+                if s.in_approach(f):
                     if self.t - s.approach_t0 >= f.after_s and s.approach_obj.state == "table":
                         s.approach_obj.xy = s.approach_obj.xy + np.array(f.offset_m)
                         s.fired.add(i)
             elif isinstance(f, PopOut):
-                if (s.grasps == f.attempt and g.mode == HOLDING and g.obj is not None
+                if (s.is_attempt("grasp", f) and g.mode == HOLDING and g.obj is not None
                         and g.t_contact >= 0 and self.t - g.t_contact >= f.after_s):  # fmt: skip
                     s.fired.add(i)
                     if f.over_s > 0:
@@ -334,7 +334,7 @@ class FakeWorld:
                         self._lose_object("pop")
                         obj.xy = obj.xy + np.array(f.offset_m)
             elif isinstance(f, Drop):
-                if s.in_transport(f.attempt) and g.obj is not None and self.t - s.transport_t0 >= f.after_s:
+                if s.in_transport(f) and g.obj is not None and self.t - s.transport_t0 >= f.after_s:
                     self._lose_object("drop")
                     s.fired.add(i)
             elif isinstance(f, ArmFault):
@@ -430,7 +430,7 @@ class FakeWorld:
     def _squeeze_out_now(self) -> bool:
         s = self.schedule
         for i, f in enumerate(self.failures):
-            if isinstance(f, SqueezeOut) and i not in s.fired and s.grasps == f.attempt:
+            if isinstance(f, SqueezeOut) and i not in s.fired and s.is_attempt("grasp", f):
                 s.fired.add(i)
                 self._squeeze_offset = f.offset_m
                 return True

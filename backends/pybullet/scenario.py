@@ -105,7 +105,7 @@ class PybulletBackendParams(_Strict):
     rgb_noise: float = Field(2.0, ge=0, description="σ of the colour noise, 8-bit levels")
     settle_s: float = Field(0.5, ge=0)
     # The simulated gripper (true parameters come from the cell's nominal ones and the mismatch).
-    pressure_rate_kpa_s: float = Field(60.0, gt=0, description="valve flow limit while filling")
+    pressure_rate_kpa_s: float = Field(100.0, gt=0, description="valve flow limit while filling")
     exhaust_rate_kpa_s: float = Field(300.0, gt=0)
     pneumatic_time_constant_s: float = Field(0.01, gt=0)
     bellows_length_m: float = Field(0.05, gt=0, description="passive bellows length at rest")

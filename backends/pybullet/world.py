@@ -135,7 +135,7 @@ class PybulletWorld:
             pb.resetJointState(self.robot, j, cell.gripper.x_open_m, physicsClientId=c)
             pb.setJointMotorControl2(self.robot, j, pb.VELOCITY_CONTROL, force=0, physicsClientId=c)
             pb.changeDynamics(self.robot, j, lateralFriction=p.finger_friction, spinningFriction=0.01,
-                              frictionAnchor=True, physicsClientId=c)  # fmt: skip
+                              physicsClientId=c)  # fmt: skip
         self.q_hold = q0.copy()
         self.traj: Trajectory | None = None
         self.traj_t0 = 0.0
@@ -173,7 +173,7 @@ class PybulletWorld:
         self._pushes: list[tuple[float, float, int, np.ndarray]] = []  # (t0, t1, body, force)
         self._constraints: list[tuple[float, float, int, np.ndarray, np.ndarray]] = []
         self.pending_errors = {i: f for i, f in enumerate(self.failures) if isinstance(f, DeviceError)}
-        self._squeeze: SqueezeOut | None = None
+        self._slippery: list[tuple[int, int, float]] = []
         self._pop_at = -1.0
         self._contact_t = -1.0
         self.settle(p.settle_s)
@@ -393,15 +393,14 @@ class PybulletWorld:
         self.traj, self.traj_t0 = traj, self.t
         self._arm_dirty = True
         if self.held is not None:
-            self.watch.transport(self.t)
+            self.watch.transport(self.t, self.held.category)
             return
+        target = None
         if not self.actuator.closing:
             end = self.tool_pose_at(traj.q[-1])[:3, 3]
             start = self.tool_pose()[:3, 3]
             target = self.nearest_object(end[:2], 0.03) if end[2] <= start[2] + 1e-4 else None
-            self.watch.approach(target, self.t)
-        else:
-            self.watch.approach(None, self.t)
+        self.watch.approach(target, self.t, target.category if target is not None else None)
 
     def stop(self) -> None:
         q, _ = self.arm_state()
@@ -414,10 +413,11 @@ class PybulletWorld:
 
     def close_gripper(self, force_n: float) -> None:
         if not self.actuator.closing:
-            self.watch.grasp()
+            between = self.nearest_object(self.tool_pose()[:2, 3], 0.04)
+            self.watch.grasp(between.category if between is not None else None)
             self._contact_t = -1.0
             for i, f in enumerate(self.failures):
-                if isinstance(f, SqueezeOut) and i not in self.watch.fired and self.watch.grasps == f.attempt:
+                if isinstance(f, SqueezeOut) and i not in self.watch.fired and self.watch.is_attempt("grasp", f):
                     self.watch.fired.add(i)
                     self._squeeze_out(f)
         self.actuator.close(force_n)
@@ -425,21 +425,32 @@ class PybulletWorld:
     def open_gripper(self) -> None:
         self.actuator.open()
         self.watch.released()
+        self._restore_friction()
         self._truth_open_until = self.t + 0.5  # the force falling to zero is part of the record
 
+    def _restore_friction(self) -> None:
+        """A squeezed-out part is only slippery for the grasp that fails on it."""
+        for body, link, friction in self._slippery:
+            pb.changeDynamics(body, link, lateralFriction=friction, physicsClientId=self.cid)
+        self._slippery.clear()
+
     def _squeeze_out(self, f: SqueezeOut) -> None:
-        """Inaccurate positioning plus a slippery surface: the fingers meet the part off-centre."""
+        """Inaccurate positioning: the closing fingers meet the part off-centre and it is
+        squeezed out of the gap, along the pads (the tool's x axis; the fingers close along
+        y), so they close on nothing (seed 000 Fig. 10C). The squeeze is a quick slide of
+        the part on the table, far enough to clear the pads."""
         obj = self.nearest_object(self.tool_pose()[:2, 3], 0.04)
         if obj is None:
             return
-        for link in (-1, 0):
-            pb.changeDynamics(obj.body, link, lateralFriction=0.05, physicsClientId=self.cid)
-        # Off-centre along the finger closing direction (the tool's y axis) by about a radius.
-        y_axis = self.tool_pose()[:3, 1]
-        offset = np.array([f.offset_m[0], f.offset_m[1], 0.0])
-        shift = y_axis * (0.6 * obj.size_m[1]) + 0.2 * offset
-        pos, orn = pb.getBasePositionAndOrientation(obj.body, physicsClientId=self.cid)
-        pb.resetBasePositionAndOrientation(obj.body, np.array(pos) + shift, orn, physicsClientId=self.cid)
+        along = self.tool_pose()[:3, 0]
+        distance = max(float(np.linalg.norm(f.offset_m)), obj.size_m[0] / 2 + 0.022)
+        self._slide(obj, along * distance, duration=0.15)
+
+    def _make_slippery(self, obj: SimObject) -> None:
+        for link in (-1, 0) if obj.bolt is not None else (-1,):
+            before = pb.getDynamicsInfo(obj.body, link, physicsClientId=self.cid)[1]
+            self._slippery.append((obj.body, link, before))
+            pb.changeDynamics(obj.body, link, lateralFriction=0.02, physicsClientId=self.cid)
 
     # ------------------------------------------------------------------ time
 
@@ -499,21 +510,27 @@ class PybulletWorld:
                 continue
             if isinstance(f, Displace):
                 obj = w.approach_obj
-                if w.in_approach(f.attempt) and t - w.approach_t0 >= f.after_s and self.held is None:
+                if w.in_approach(f) and t - w.approach_t0 >= f.after_s and self.held is None:
                     w.fired.add(i)
                     self._slide(obj, np.array([f.offset_m[0], f.offset_m[1], 0.0]))
             elif isinstance(f, PopOut):
-                if w.grasps == f.attempt and self.held is not None and self._contact_t >= 0 and t - self._contact_t >= f.after_s:
+                if (w.is_attempt("grasp", f) and self.held is not None and self._contact_t >= 0
+                        and t - self._contact_t >= f.after_s):  # fmt: skip
                     w.fired.add(i)
                     obj = self.held
-                    direction = np.array([f.offset_m[0], f.offset_m[1], 0.0])
+                    # An unstable pinch lets go at once: the contact turns slippery (the part
+                    # rotates onto an edge) and an impulse sends it out of the fingers, mostly
+                    # up and sideways by offset_m.
+                    self._make_slippery(obj)
                     duration = max(f.over_s, 0.03)
-                    # An impulse out of the fingers, upwards and sideways.
+                    side = np.array([f.offset_m[0], f.offset_m[1], 0.0])
+                    direction = np.array([0.0, 0.0, 1.0]) + side / max(np.linalg.norm(side), 1e-9) * 0.5
                     mass = pb.getDynamicsInfo(obj.body, -1, physicsClientId=self.cid)[0]
-                    push = (direction / duration * 8.0 + np.array([0, 0, 9.81 * 3])) * max(mass, 0.02)
+                    grip = self.finger_contact_force(obj)
+                    push = direction / np.linalg.norm(direction) * (0.5 * grip + 3.0 * 9.81 * max(mass, 0.02))
                     self._pushes.append((t, t + duration, obj.body, push))
             elif isinstance(f, Drop):
-                if w.in_transport(f.attempt) and self.held is not None and t - w.transport_t0 >= f.after_s:
+                if w.in_transport(f) and self.held is not None and t - w.transport_t0 >= f.after_s:
                     w.fired.add(i)
                     mass = pb.getDynamicsInfo(self.held.body, -1, physicsClientId=self.cid)[0]
                     self._pushes.append((t, t + 0.06, self.held.body, np.array([0.0, 0.0, -400.0 * max(mass, 0.02)])))
@@ -535,14 +552,14 @@ class PybulletWorld:
                 pb.removeConstraint(cons, physicsClientId=self.cid)
                 self._constraints.remove((t0, t1, cons, start, offset))
 
-    def _slide(self, obj: SimObject | None, offset: np.ndarray) -> None:
-        """Push an object along the table by `offset` over 0.3 s (a hand or a part bumping it)."""
+    def _slide(self, obj: SimObject | None, offset: np.ndarray, duration: float = 0.3) -> None:
+        """Push an object along the table by `offset` (a hand, a finger or a part bumping it)."""
         if obj is None:
             return
         pos, orn = pb.getBasePositionAndOrientation(obj.body, physicsClientId=self.cid)
         cons = pb.createConstraint(obj.body, -1, -1, -1, pb.JOINT_FIXED, [0, 0, 0], [0, 0, 0], pos, [0, 0, 0, 1], orn,
                                    physicsClientId=self.cid)  # fmt: skip
-        self._constraints.append((self.t, self.t + 0.3, cons, np.array(pos), offset))
+        self._constraints.append((self.t, self.t + duration, cons, np.array(pos), offset))
 
     # ------------------------------------------------------------------ sensors
 

@@ -1,0 +1,74 @@
+"""Visual tracking under partial occlusion (seed 000 §3.2) and an OTB-style evaluation toolkit (§4.2).
+
+Trackers, all behind `pickfsm.protocols.Tracker` (`init(rgb, box)`,
+`update(rgb) -> TrackResult`), registered under these names:
+
+- `dcf`: the plain discriminative correlation filter (eq. 5–7, MOSSE family),
+  PSR with the 11×11 exclusion window (`tracking.dcf`);
+- `partcf`: the seed's occlusion-robust part-based tracker (`tracking.partcf`);
+- `csrt`, `kcf`, `mil`, `boosting`, `tld`, `medianflow`, `mosse`: OpenCV's,
+  where the installed OpenCV has them (`tracking.opencv_peers`).
+
+`tracking.evaluation` is the OTB one-pass evaluation, `tracking.dataset` the
+simulated occlusion dataset, `tracking.cli` their commands.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from pickfsm.registry import Registry
+
+__all__ = ["register", "make_tracker_factory"]
+
+
+def _dcf(params: Any, build: Any) -> Any:
+    from .dcf import DCFTracker
+
+    return DCFTracker(params)
+
+
+def _partcf(params: Any, build: Any) -> Any:
+    from .partcf import PartCFTracker
+
+    return PartCFTracker(params)
+
+
+def _opencv(name: str) -> Callable[[Any, Any], Any]:
+    def make(params: Any, build: Any) -> Any:
+        from .opencv_peers import OpenCVTracker
+
+        return OpenCVTracker(name)
+
+    return make
+
+
+def register(registry: Registry) -> None:
+    from .dcf import DCFParams
+    from .opencv_peers import OpenCVTrackerParams, available
+    from .partcf import PartCFParams
+
+    registry.add("tracker", "dcf", _dcf, DCFParams,
+                 "discriminative correlation filter (MOSSE, eq. 5-7), PSR with 11x11 exclusion")  # fmt: skip
+    registry.add("tracker", "partcf", _partcf, PartCFParams,
+                 "part-based correlation filters: occlusion from the parts' PSRs, re-acquisition, scale")  # fmt: skip
+    for name, summary in available().items():
+        registry.add("tracker", name, _opencv(name), OpenCVTrackerParams, summary)
+
+
+def tracker_registry() -> Registry:
+    """pickfsm's registry, with this package's trackers added if the build does not register them yet."""
+    from pickfsm.registry import load_registry
+
+    reg = load_registry(plugins=False)
+    if ("tracker", "partcf") not in reg:
+        register(reg)
+    return reg
+
+
+def make_tracker_factory(name: str, params: dict[str, Any] | None = None) -> Callable[[], Any]:
+    """A zero-argument function that makes a fresh tracker `name` (raises LookupError if unknown)."""
+    info = tracker_registry().get("tracker", name)
+    p = info.params(**(params or {}))
+    return lambda: info.factory(p, None)

@@ -1,0 +1,139 @@
+"""Command-line tools of the tracking package, mounted on `pickfsm`:
+
+    pickfsm eval-tracking DIR --trackers partcf,csrt,kcf,mil --out OUT [--runs N]
+    pickfsm dataset tracking --out DIR --sequences N --seed S
+
+Bad input gives one `error:` line and exit code 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import sys
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Iterator
+
+import click
+
+
+class _Progress:
+    """rich progress bars on a terminal; plain, sparse lines otherwise."""
+
+    def __init__(self, total: int, label: str) -> None:
+        self.total, self.label, self.done = total, label, 0
+        self._bar: Any = None
+        self._task: Any = None
+
+    @contextmanager
+    def run(self) -> Iterator[_Progress]:
+        if sys.stderr.isatty():
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+            with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                          TimeRemainingColumn(), transient=True) as bar:  # fmt: skip
+                self._bar = bar
+                self._task = bar.add_task(self.label, total=self.total)
+                yield self
+            self._bar = None
+        else:
+            yield self
+
+    def advance(self, note: str = "") -> None:
+        self.done += 1
+        if self._bar is not None:
+            self._bar.update(self._task, advance=1, description=f"{self.label} {note}".strip())
+
+    def say(self, line: str) -> None:
+        if self._bar is not None:
+            self._bar.console.print(line)
+        else:
+            click.echo(line, err=True)
+
+
+def _fail(message: str) -> None:
+    click.echo(f"error: {message}", err=True)
+    sys.exit(2)
+
+
+@click.command("eval-tracking")
+@click.argument("directory", type=click.Path(path_type=Path))
+@click.option("--trackers", default="partcf,csrt,kcf,mil", show_default=True,
+              help="comma-separated tracker names (see `pickfsm components`)")  # fmt: skip
+@click.option("--out", "out_dir", required=True, type=click.Path(path_type=Path), help="folder for the report")
+@click.option("--runs", default=1, show_default=True, type=click.IntRange(1, 100),
+              help="runs per sequence (stochastic trackers differ between runs)")  # fmt: skip
+@click.option("--sequences", "only", default="", help="comma-separated sequence names (default: all)")
+def eval_tracking(directory: Path, trackers: str, out_dir: Path, runs: int, only: str) -> None:
+    """One-pass evaluation (OTB protocol) of trackers over a folder of OTB-layout sequences.
+
+    Writes OUT/summary.json, OUT/results.md, OUT/precision.png, OUT/success.png
+    and each tracker's boxes (OTB format) under OUT/results/TRACKER/SEQ.txt.
+    """
+    from .evaluation import EvaluationError, evaluate, read_dataset, write_report
+
+    names = [t.strip() for t in trackers.split(",") if t.strip()]
+    if not names:
+        _fail("--trackers: give at least one tracker name")
+    try:
+        seqs = read_dataset(directory, [s.strip() for s in only.split(",") if s.strip()] or None)
+        from . import make_tracker_factory
+
+        factories = {n: make_tracker_factory(n) for n in names}
+    except (EvaluationError, LookupError, ValueError) as exc:
+        _fail(str(exc))
+        return
+    total = len(names) * len(seqs) * runs
+    prog = _Progress(total, "tracking")
+    try:
+        with prog.run():
+            result = evaluate(seqs, factories, runs=runs, on_run=lambda t, s: prog.advance(f"{t} {s}"))
+    except EvaluationError as exc:
+        _fail(str(exc))
+        return
+    paths = write_report(result, out_dir)
+    click.echo(result.markdown_table())
+    click.echo(f"wrote {', '.join(str(p) for p in paths)}")
+
+
+@click.group("dataset")
+def dataset() -> None:
+    """Make evaluation data sets."""
+
+
+@dataset.command("tracking")
+@click.option("--out", "out_dir", required=True, type=click.Path(path_type=Path), help="folder for the sequences")
+@click.option("--sequences", default=21, show_default=True, type=click.IntRange(1, 1000))
+@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--cell", "cell_path", default=None, type=click.Path(path_type=Path),
+              help="cell file (default: configs/pybullet_cell.yaml)")  # fmt: skip
+@click.option("--rate", "rate_hz", default=10.0, show_default=True, type=click.FloatRange(1.0, 100.0),
+              help="frames per second captured")  # fmt: skip
+def dataset_tracking(out_dir: Path, sequences: int, seed: int, cell_path: Path | None, rate_hz: float) -> None:
+    """Render eye-in-hand approach-and-grasp sequences with partial occlusion in the pybullet cell (OTB layout)."""
+    from .dataset import DEFAULT_CELL, generate
+
+    cell = cell_path or DEFAULT_CELL
+    if not cell.is_file():
+        _fail(f"--cell: no such file: {cell}")
+    if out_dir.exists() and not out_dir.is_dir():
+        _fail(f"--out: {out_dir} exists and is not a folder")
+    prog = _Progress(sequences, "sequences")
+    try:
+        with prog.run():
+            infos = generate(
+                out_dir, sequences, seed, cell, rate_hz,
+                on_sequence=lambda i: (prog.advance(i.spec.name), prog.say(
+                    f"{i.spec.name}: {i.frames} frames, max covered {100 * i.max_occlusion:.0f}%, "
+                    f"{i.band_frames} frames 30-70% covered, mount yaw {i.spec.mount_yaw_deg:+.1f}°")),
+            )  # fmt: skip
+    except Exception as exc:  # noqa: BLE001 - the simulator's own errors become one line
+        from pickfsm.config import ConfigError
+
+        if isinstance(exc, ConfigError):
+            _fail("; ".join(exc.problems))
+        _fail(f"{type(exc).__name__}: {exc}")
+        return
+    frames = sum(i.frames for i in infos)
+    covered = sum(1 for i in infos if i.band_frames > 0)
+    click.echo(f"wrote {len(infos)} sequences ({frames} frames) to {out_dir}; "
+               f"{covered} have the target 30-70% covered")  # fmt: skip
