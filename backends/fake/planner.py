@@ -102,6 +102,19 @@ class GantryPlanner:
         )
         return PickPlacePlan(candidate.id, bin_spec.name, segments, np.array([keys[k] for k in keys]))
 
+    def check_bins(self, bins: Sequence[BinSpec]) -> list[str]:
+        """One line per bin outside the gantry's workspace."""
+        problems = []
+        for b in bins:
+            for label, h in (("above", self.p.bin_height_m), ("release", self.p.release_height_m)):
+                q = np.array([*(np.asarray(b.position_base) + [0.0, 0.0, h]), 0.0])
+                try:
+                    self._check(f"{label} bin", q)
+                except PlanningError as exc:
+                    problems.append(f"bins.{b.name}: unreachable: {exc}")
+                    break
+        return problems
+
     def plan_joint_move(self, q_start: np.ndarray, q_goal: np.ndarray) -> Trajectory:
         q_goal = np.asarray(q_goal, dtype=float)
         self._check("goal", q_goal)

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-import pybullet as pb
+from .quiet import pb
 
 from .scenario import DepthNoise
 

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pybullet as pb
+from .quiet import pb
 import pybullet_data
 
 from pickfsm.backends.failures import (
@@ -146,6 +146,7 @@ class PybulletWorld:
         cam = cell.camera
         self.K = np.array([[cam.fx, 0.0, cam.cx], [0.0, cam.fy, cam.cy], [0.0, 0.0, 1.0]])
         self.size = (cam.width, cam.height)
+        self._check_camera_view()
         # Gripper with its true (mismatched) parameters.
         signs = tuple(float(s) for s in self.rng.choice([-1.0, 1.0], size=3))
         self.gripper_model = mismatched(cell.gripper, scenario.gripper_mismatch, signs)  # type: ignore[arg-type]
@@ -180,6 +181,23 @@ class PybulletWorld:
         self.t = 0.0
         self.last_view: RenderedView | None = None
         self.last_view_pose: np.ndarray | None = None
+
+    def _check_camera_view(self) -> None:
+        """From the survey pose the camera must look at the table, within depth range."""
+        T = self.camera_pose()
+        axis, origin = T[:3, 2], T[:3, 3]
+        if axis[2] > -0.2:  # less than ~12° below the horizon: it never sees the work area
+            raise ValueError(
+                f"camera: at the survey pose (robot.camera_q) the camera looks along {np.round(axis, 2).tolist()} "
+                "and does not see the table; check camera.T_flange_cam and robot.camera_q"
+            )
+        reach = -origin[2] / axis[2]
+        hit = origin + reach * axis
+        if reach > self.params.depth_noise.max_range_m or np.hypot(hit[0], hit[1]) > 1.2:
+            raise ValueError(
+                f"camera: at the survey pose it looks at the table at {np.round(hit[:2], 2).tolist()}, "
+                f"{reach:.2f} m away, outside the work area; check camera.T_flange_cam and robot.camera_q"
+            )
 
     def _index_joints(self, cell: CellConfig) -> None:
         c = self.cid

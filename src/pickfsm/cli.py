@@ -252,6 +252,10 @@ def _print_summary(s: dict[str, Any]) -> None:
                   + (f", {s['correct_bin']} in the correct bin" if "correct_bin" in s else ""))
     console.print(f"failures detected: phase 1 (approach) {f['phase1']}, phase 2 (grasp) {f['phase2']}, "
                   f"phase 3 (pick-up) {f['phase3']}; recovered from {s['recoveries']}")  # fmt: skip
+    names = {1: "approach", 2: "grasp", 3: "pick-up"}
+    for f_ in s.get("failures", []):
+        console.print(f"  t={f_['t']:7.2f} s  phase {f_['phase']} ({names[f_['phase']]}) in {f_['state']}: "
+                      f"{f_['event']} -> {f_['to']}: {f_['reason']}", highlight=False)  # fmt: skip
     if s["per_object"]:
         table = Table("#", "object", "bin", "sim time (s)", "attempts")
         for i, p in enumerate(s["per_object"], 1):

@@ -286,6 +286,9 @@ def mission_from_data(
             components[slot] = r
     if scenario is not None and hasattr(scenario, "problems"):
         problems.extend(scenario.problems(config))
+    urdf = config.cell.robot.urdf
+    if urdf is not None and not (Path(urdf) if Path(urdf).is_absolute() else cell_dir / urdf).is_file():
+        problems.append(f"cell.robot.urdf: no such file: {urdf} (relative to {cell_dir})")
     if problems:
         raise ConfigError(problems)
     assert backend is not None

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from pickfsm.build import BuildContext, bins_from_config
-from pickfsm.config import LoadedMission, MissionConfig
+from pickfsm.config import ConfigError, LoadedMission, MissionConfig
 from pickfsm.engine import Chart, Machine, TransitionRecord
 from pickfsm.states import FAILURE_PHASE, CellServices, build_pick_place_chart
 
@@ -77,6 +77,9 @@ class MissionRun:
                 settings=loaded.config,
                 **comp,
             )
+            problems = self.services.planner.check_bins(build.bins)
+            if problems:
+                raise ConfigError(problems)
             self.chart = build_pick_place_chart(self.services)
             self.machine = Machine(
                 self.chart,
@@ -120,11 +123,14 @@ class MissionRun:
         m = self.machine
         trace = m.trace
         phases = {"phase1": 0, "phase2": 0, "phase3": 0}
+        failures = []
         recoveries = pending = 0
         for rec in trace:
             phase = FAILURE_PHASE.get(rec.event)
             if phase is not None:
                 phases[f"phase{phase}"] += 1
+                failures.append({"t": round(rec.t, 3), "phase": phase, "event": rec.event, "state": rec.source,
+                                 "reason": rec.reason, "to": rec.target})  # fmt: skip
                 pending += 1
             elif rec.event == "released":
                 recoveries += pending
@@ -138,6 +144,7 @@ class MissionRun:
             "objects": _call(self.backend, "object_count"),
             "placed": len(placed),
             "failures_detected": phases,
+            "failures": failures,
             "recoveries": recoveries,
             "sim_time_s": round(m.now, 6),
             "per_object": [

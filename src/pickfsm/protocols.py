@@ -158,6 +158,10 @@ class MotionPlanner(Protocol):
 
     def plan_joint_move(self, q_start: np.ndarray, q_goal: np.ndarray) -> Trajectory: ...
 
+    def check_bins(self, bins: Sequence[BinSpec]) -> list[str]:
+        """One readable line per bin the arm cannot reach (checked before a mission starts)."""
+        ...
+
     def plan_retreat(self, q_start: np.ndarray, height_m: float) -> Trajectory:
         """Straight up to height_m above the table (Cartesian); no motion if already higher."""
         ...

@@ -237,6 +237,27 @@ class ArmPlanner:
         key = np.array([self.arm.forward(q_start)[:3, 3], T_pre[:3, 3], g, p_lift, p_bin, p_rel])
         return PickPlacePlan(candidate.id, bin_spec.name, segments, key)
 
+    def check_bins(self, bins: Sequence[BinSpec]) -> list[str]:
+        """One line per bin the arm cannot serve (above it, and down to the release height)."""
+        p = self.p
+        problems = []
+        seed = self.camera_configuration()
+        for b in bins:
+            base = np.asarray(b.position_base, dtype=float)
+            T_bin = np.eye(4)
+            T_bin[:3, 3], T_bin[:3, 2] = base + UP * p.bin_height_m, -UP
+            r = self.ik.solve(T_bin, seed, free_yaw=True)
+            if not r.ok:
+                problems.append(f"bins.{b.name}: {self.ik.diagnose(T_bin, seed, free_yaw=True)}")
+                continue
+            T_bin = self.arm.forward(r.q)
+            T_bin[:3, 3] = base + UP * p.bin_height_m
+            try:
+                self._line(T_bin, base + UP * p.release_height_m, r.q, "bin_to_release")
+            except PlanningError as exc:
+                problems.append(f"bins.{b.name}: cannot lower into it: {exc}")
+        return problems
+
     def _line(self, T0: np.ndarray, p1: np.ndarray, q0: np.ndarray, label: str) -> np.ndarray:
         poses = line_poses(T0, np.asarray(p1, dtype=float), self.p.line_step_m)
         return solve_line(self.ik, poses, q0, max_joint_step=self.p.max_joint_step_rad,

@@ -178,12 +178,15 @@ class FilterBank:
         self.B: np.ndarray | None = None  # shared denominators (n, th, tw)
         self._Hc: np.ndarray | None = None  # conj(H) = conj(A) / (B + λ), cached
 
-    def sample(self, grey: np.ndarray, centres: np.ndarray, scales: np.ndarray) -> np.ndarray:
-        """(M, th, tw) patches centred on `centres` (M, 2) at `scales` (M,) image px per grid px."""
+    def sample(self, grey: np.ndarray, centres: np.ndarray, scales: np.ndarray, angle: float = 0.0) -> np.ndarray:
+        """(M, th, tw) patches centred on `centres` (M, 2) at `scales` (M,) image px per grid px,
+        the grid turned by `angle` (rad) in the image."""
         out = np.empty((len(centres), self.th, self.tw), np.float32)
         ox, oy = (self.tw - 1) / 2.0, (self.th - 1) / 2.0
+        ca, sa = np.cos(angle), np.sin(angle)
         for i, ((cx, cy), s) in enumerate(zip(centres, scales)):
-            M = np.array([[s, 0.0, cx - s * ox], [0.0, s, cy - s * oy]])
+            a, b = s * ca, s * sa
+            M = np.array([[a, -b, cx - a * ox + b * oy], [b, a, cy - b * ox - a * oy]])
             out[i] = cv2.warpAffine(grey, M, (self.tw, self.th), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                                     borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
         return out
@@ -223,9 +226,10 @@ class FilterBank:
             self._Hc = (np.conj(self.A) / (self.B + self.lam)[:, None]).astype(np.complex64)
         return np.fft.ifft2((self._Hc[which] * Z).sum(axis=1)).real.astype(np.float32)
 
-    def detect(self, grey: np.ndarray, centres: np.ndarray, scales: np.ndarray, which: np.ndarray) -> tuple[np.ndarray, ...]:
+    def detect(self, grey: np.ndarray, centres: np.ndarray, scales: np.ndarray, which: np.ndarray,
+               angle: float = 0.0) -> tuple[np.ndarray, ...]:  # fmt: skip
         """Sample, respond, analyse: (dx, dy, peak, psr) arrays, displacements in grid px."""
-        Z = self.spectra(self.sample(grey, centres, scales))
+        Z = self.spectra(self.sample(grey, centres, scales, angle))
         return analyse(self.respond(Z, np.asarray(which)))
 
 

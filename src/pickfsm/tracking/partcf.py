@@ -1,44 +1,55 @@
 """The occlusion-robust part-based correlation-filter tracker of seed 000 §3.2.1.
 
 The target box is split into a grid of overlapping patches ("parts"), each
-with its own correlation filter (eq. 5–7, `dcf.CorrelationFilter`) and its
-own Peak-to-Sidelobe Ratio (11×11 exclusion window). A filter over the whole
-target runs beside them. Each frame:
+with its own correlation filter (eq. 5–7, `dcf.FilterBank`) and its own
+Peak-to-Sidelobe Ratio (11×11 exclusion window). A filter over the whole
+target runs beside them. The target's state is its centre, an in-plane
+rotation and a scale along each of its own axes: the camera is on the hand,
+so during the approach the target's image moves, turns (the wrist turns the
+camera to the grasp angle) and grows (up to ~4× in ~25 frames at 10 Hz).
 
-1. Prediction. The camera is on the hand and approaches the target, so the
-   target's image moves smoothly and grows steadily (up to ~4× in ~25 frames
-   at 10 Hz). Centre and scale are predicted with damped constant-velocity
-   models (the scale in log space), and every filter searches around its
-   predicted place.
-2. Scale. Every filter is evaluated at three scales around the predicted one;
-   the scale whose responses are strongest over the reliable filters wins,
-   refined by a parabola through the three scores.
-3. Occlusion. A filter is reliable when its PSR is above an absolute floor
-   and not far below its own running mean. Parts covered by the gripper or by
-   another object lose their peak, so the count of reliable parts measures how
-   much of the target is hidden.
-4. Location. Each reliable filter votes for the target centre (its peak minus
-   its offset in the target, at the new scale); the centre is the PSR-weighted
-   median of the votes, averaged over the votes that agree with it.
-5. Update. Only reliable filters whose vote agrees are updated, so an
-   occluder never becomes part of the model; the whole-target filter learns
-   only when no part is covered.
-6. Full occlusion. With too few reliable parts the target is "hallucinated":
-   the box coasts on the predicted motion and scale (the velocities decay),
-   nothing is learned, and the result is flagged occluded; after `lost_after`
-   such frames it is also flagged lost. The search keeps running at the
-   predicted place with a wider window, and the target is re-acquired as soon
-   as enough parts agree again with a clear peak.
+Each frame:
 
-The result's `psr` is the median PSR of the reliable filters (the best one's
-when none is reliable); `occluded` is set when fewer than
-`occluded_below` of the parts are reliable — the box is then a guess.
+1. Prediction. Centre, rotation and scale are predicted with damped
+   constant-velocity models (scale in log space).
+2. Scale search. Every filter samples its patch at its predicted place, in the
+   target's frame (turned by the predicted rotation), at three scales around
+   the predicted one; the scale whose responses are strongest over the
+   reliable filters wins, refined by a parabola through the three scores.
+3. Occlusion. A filter is reliable when its PSR is above an absolute floor and
+   not far below its own running mean (or above a level that is always
+   confident). Parts covered by the gripper or by another object lose their
+   peak, so the share of reliable parts measures how much of the target is
+   hidden.
+4. Location. Each reliable filter votes for the target centre (where it found
+   its part, less its offset in the target at the new pose); the centre is the
+   PSR-weighted median of the votes, averaged over the votes that agree. The
+   agreeing parts also give the target's rotation and per-axis scale (a
+   weighted Procrustes fit of the found parts on their offsets), blended into
+   the searched scale and the predicted rotation.
+5. Update. Only agreeing filters with a clear peak learn, from patches in the
+   target's frame, so an occluder never becomes part of the model; the
+   whole-target filter learns only when no part is covered.
+6. Full occlusion. With too few reliable filters the target is hallucinated:
+   the state coasts on its velocities (which decay), nothing is learned, the
+   result is flagged occluded, and after `lost_after` such frames lost. The
+   whole-target filter searches a 3×3 lattice of windows around the predicted
+   place, and the target is re-acquired as soon as enough parts agree again
+   with a clear peak.
+
+The reported box is, as OTB annotates, the axis-aligned extent of the
+target's outline — the outline found in the first box (the pixels that
+differ from the surroundings) carried by the tracked pose — clipped to the
+image. `psr` is the median PSR of the agreeing filters (the best one's when
+none agrees); `occluded` is set when fewer than `occluded_below` of the parts
+are reliable: the box is then a guess.
 """
 
 from __future__ import annotations
 
 from typing import Literal
 
+import cv2
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -61,24 +72,80 @@ class PartCFParams(BaseModel):
     lam: float = Field(1e-2, gt=0)
     learning_rate: float = Field(0.1, ge=0, le=1)
     features: Literal["grey", "grey_grad"] = "grey"
-    scale_step: float = Field(1.05, ge=1.0, description="scales tried around the prediction: step^-1, 1, step")
+    scale_step: float = Field(1.05, ge=1.0, description="ratio between the scales tried around the prediction")
+    scale_count: int = Field(3, ge=1, le=9, description="scales tried (odd): step^-n..step^n around the prediction")
     max_scale_change: float = Field(1.25, ge=1.0, description="largest change of scale in one frame")
     shape_weight: float = Field(0.5, ge=0, le=1, description="weight of the parts' spread in the per-axis scale")
+    rotation: bool = Field(True, description="follow the target's in-plane rotation")
+    rotation_weight: float = Field(0.7, ge=0, le=1, description="weight of the parts' fit in the rotation")
+    max_rotation_deg: float = Field(10.0, ge=0, description="largest change of rotation in one frame")
     velocity_damping: float = Field(0.7, ge=0, le=1, description="share of the last motion carried on")
-    scale_damping: float = Field(0.9, ge=0, le=1, description="share of the last scale change carried on")
+    scale_damping: float = Field(0.9, ge=0, le=1, description="share of the last scale and rotation change carried on")
     coast_damping: float = Field(0.95, ge=0, le=1, description="per-frame decay of the motion while coasting")
     redetect_spacing: float = Field(0.6, gt=0, description="re-detection lattice step, in whole-filter windows")
     psr_reliable: float = Field(5.0, ge=0, description="PSR floor of a reliable filter")
     psr_relative: float = Field(0.35, ge=0, le=1, description="a reliable filter keeps this share of its mean PSR")
+    psr_confident: float = Field(10.0, ge=0, description="a PSR this high is reliable whatever the filter's mean")
     psr_update: float = Field(7.0, ge=0, description="update a filter only at or above this PSR")
     psr_reacquire: float = Field(7.0, ge=0, description="PSR a part needs to re-acquire after full occlusion")
     vote_tolerance: float = Field(0.2, gt=0, description="votes within this share of the target size agree")
-    min_reliable: int = Field(2, ge=1, description="fewer reliable filters than this: full occlusion")
+    min_reliable: int = Field(2, ge=1, description="fewer agreeing filters than this: full occlusion")
     occluded_below: float = Field(0.5, ge=0, le=1, description="flag occluded below this share of reliable parts")
     lost_after: int = Field(10, ge=1, description="fully occluded frames in a row before the target is lost")
     min_target_px: float = Field(12.0, ge=2, description="smaller boxes are tracked as this size around the centre")
+    outline: bool = Field(True, description="report the extent of the target's outline (else the turned box)")
     init_perturbations: int = Field(4, ge=0)
     seed: int = 0
+
+
+def _rot(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s], [s, c]])
+
+
+def _wrap(a: float) -> float:
+    return float((a + np.pi) % (2 * np.pi) - np.pi)
+
+
+def outline_points(rgb: np.ndarray, box: Box, max_points: int = 48) -> np.ndarray:
+    """The target's outline inside its first box, relative to the box centre (px): the convex hull
+    of the pixels whose colour differs from the box's surroundings. The box corners when no clear
+    outline is found (a textured target filling its box, or one like its background)."""
+    x, y, w, h = box
+    corners = np.array([[-w / 2, -h / 2], [w / 2, -h / 2], [w / 2, h / 2], [-w / 2, h / 2]])
+    H, W = rgb.shape[:2]
+    x0, y0, x1, y1 = int(np.floor(x)), int(np.floor(y)), int(np.ceil(x + w)), int(np.ceil(y + h))
+    m = max(3, int(0.15 * max(w, h)))
+    X0, Y0, X1, Y1 = max(x0 - m, 0), max(y0 - m, 0), min(x1 + m, W), min(y1 + m, H)
+    if x1 - x0 < 4 or y1 - y0 < 4 or x0 < 0 or y0 < 0 or x1 > W or y1 > H:
+        return corners
+    region = rgb[Y0:Y1, X0:X1].astype(np.float32)
+    ring = np.ones(region.shape[:2], bool)
+    ring[y0 - Y0 : y1 - Y0, x0 - X0 : x1 - X0] = False
+    if ring.sum() < 10:
+        return corners
+    ref = np.median(region[ring], axis=0)
+    dist = np.sqrt(((region - ref) ** 2).sum(axis=2))
+    noise = float(np.percentile(dist[ring], 90))
+    fg = (dist > max(3.0 * noise, 20.0)).astype(np.uint8)
+    fg[ring] = 0
+    fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    inside = fg[y0 - Y0 : y1 - Y0, x0 - X0 : x1 - X0]
+    if inside.sum() < 0.15 * inside.size:
+        return corners
+    pts = cv2.findNonZero(fg)
+    hull = cv2.convexHull(pts).reshape(-1, 2).astype(float)
+    # Pixel centres to pixel extents: the hull of the pixel squares.
+    hull = np.concatenate([hull + d for d in ([0, 0], [1, 0], [0, 1], [1, 1])])
+    hull = cv2.convexHull(hull.astype(np.float32)).reshape(-1, 2).astype(float)
+    hull += [X0, Y0]
+    # Hull extent vs the box: an outline much smaller than the box is not the target's.
+    ext = hull.max(axis=0) - hull.min(axis=0)
+    if ext[0] < 0.7 * w or ext[1] < 0.7 * h:
+        return corners
+    if len(hull) > max_points:
+        hull = hull[np.linspace(0, len(hull) - 1, max_points).astype(int)]
+    return hull - [x + w / 2, y + h / 2]
 
 
 class PartCFTracker:
@@ -96,26 +163,34 @@ class PartCFTracker:
         self._n_parts = 0
         self._c = np.zeros(2)
         self._size = np.zeros(2)
-        self._reported = np.zeros(2)  # the box size asked for at init (may be below min_target_px)
-        self._scale = 1.0  # isotropic scale of the filters' windows (geometric mean of _axes)
-        self._axes = np.ones(2)  # the box's scale along x and y (relative to the initial box)
+        self._outline = np.zeros((4, 2))
+        self._axes = np.ones(2)  # the target's scale along its own x and y (relative to the first box)
+        self._angle = 0.0  # in-plane rotation since the first box (rad, image axes: x right, y down)
         self._v = np.zeros(2)
         self._log_rate = 0.0  # log of the predicted scale change per frame
+        self._spin = 0.0  # predicted rotation per frame
         self._occluded_frames = 0
         self.reliable_share = 1.0
+
+    @property
+    def _scale(self) -> float:
+        return float(np.sqrt(self._axes.prod()))
 
     # ------------------------------------------------------------------ set-up
 
     def init(self, rgb: np.ndarray, box: Box) -> None:
         p = self.p
         x, y, w, h = (float(v) for v in box)
+        w, h = max(w, 1.0), max(h, 1.0)
         grey = to_grey(rgb)
         self._c = np.array([x + w / 2.0, y + h / 2.0])
-        self._reported = np.array([max(w, 1.0), max(h, 1.0)])
-        self._size = np.maximum(self._reported, p.min_target_px)
+        half = np.array([w / 2, h / 2])
+        box_corners = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * half
+        self._outline = outline_points(rgb, (x, y, w, h)) if p.outline else box_corners
+        self._size = np.maximum(np.array([w, h]), p.min_target_px)
         w, h = self._size
-        self._scale, self._v, self._log_rate, self._occluded_frames = 1.0, np.zeros(2), 0.0, 0
-        self._axes = np.ones(2)
+        self._axes, self._angle = np.ones(2), 0.0
+        self._v, self._log_rate, self._spin, self._occluded_frames = np.zeros(2), 0.0, 0.0, 0
         rng = np.random.default_rng(p.seed)
         rows, cols = p.grid
         cw, ch = w / cols, h / rows
@@ -153,9 +228,10 @@ class PartCFTracker:
         bank.train(spectra, np.full(len(spectra), j))
 
     def box(self) -> Box:
-        """The target's box (it may reach outside the image)."""
-        w, h = self._reported * self._axes
-        return (float(self._c[0] - w / 2), float(self._c[1] - h / 2), float(w), float(h))
+        """The extent of the target's outline at the tracked pose (it may reach outside the image)."""
+        pts = self._c + (self._outline * self._axes) @ _rot(self._angle).T
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        return (float(lo[0]), float(lo[1]), float(hi[0] - lo[0]), float(hi[1] - lo[1]))
 
     def _visible_box(self, H: int, W: int) -> Box | None:
         """The box clipped to the image (as OTB annotates), None when none of it is inside."""
@@ -167,22 +243,26 @@ class PartCFTracker:
 
     # ------------------------------------------------------------------ per frame
 
-    def _detect_all(self, grey: np.ndarray, c: np.ndarray, axes: np.ndarray, scale: float,
+    def _place(self, offsets: np.ndarray, c: np.ndarray, axes: np.ndarray, angle: float) -> np.ndarray:
+        return c + (offsets * axes) @ _rot(angle).T
+
+    def _detect_all(self, grey: np.ndarray, c: np.ndarray, axes: np.ndarray, angle: float,
                     factors: tuple[float, ...]) -> tuple[np.ndarray, ...]:  # fmt: skip
-        """Every filter at every scale factor: (K, n) arrays dx, dy (grid px), peak, psr."""
+        """Every filter at every scale factor: (K, n) arrays dx, dy (grid px, target frame), peak, psr."""
         assert self.bank is not None
         P, K = self._n_parts, len(factors)
-        k = np.repeat(np.array(factors), P)
-        off = np.tile(self._offsets[:P], (K, 1))
-        centres = c + off * (axes * 1.0)[None] * k[:, None]
-        scales = self._grid_scale[0] * scale * k
-        out = [a.reshape(K, P) for a in self.bank.detect(grey, centres, scales, np.tile(np.arange(P), K))]
-        if self.whole is not None:
-            kk = np.array(factors)
-            w_out = self.whole.detect(grey, np.repeat(c[None], K, axis=0), self._grid_scale[-1] * scale * kk,
-                                      np.zeros(K, int))  # fmt: skip
-            out = [np.concatenate([a, b.reshape(K, 1)], axis=1) for a, b in zip(out, w_out)]
-        return tuple(out)
+        scale = float(np.sqrt(axes.prod()))
+        out: list[list[np.ndarray]] = [[], [], [], []]
+        for k in factors:
+            centres = self._place(self._offsets[:P], c, axes * k, angle)
+            res = self.bank.detect(grey, centres, np.full(P, self._grid_scale[0] * scale * k), np.arange(P), angle)
+            if self.whole is not None:
+                w_res = self.whole.detect(grey, c[None], np.array([self._grid_scale[-1] * scale * k]),
+                                          np.zeros(1, int), angle)  # fmt: skip
+                res = tuple(np.concatenate([a, b]) for a, b in zip(res, w_res))
+            for lst, a in zip(out, res):
+                lst.append(a)
+        return tuple(np.stack(lst) for lst in out)
 
     def update(self, rgb: np.ndarray) -> TrackResult:
         if self.bank is None:
@@ -196,41 +276,39 @@ class PartCFTracker:
         # 1. prediction
         c_pred = self._c + self._v
         rate = float(np.exp(self._log_rate))
-        s_pred = self._scale * rate
         axes_pred = self._axes * rate
+        angle_pred = self._angle + self._spin
         step = p.scale_step
-        factors = (1.0,) if step <= 1.0 else (1.0 / step, 1.0, step)
+        half = p.scale_count // 2
+        factors = (1.0,) if step <= 1.0 else tuple(float(step**e) for e in range(-half, half + 1))
         # 2. every filter at every scale
-        dx, dy, peak, psr_all = self._detect_all(grey, c_pred, axes_pred, s_pred, factors)
+        dx, dy, peak, psr_all = self._detect_all(grey, c_pred, axes_pred, angle_pred, factors)
         n = dx.shape[1]
         best_psr = psr_all.max(axis=0)
         floor = p.psr_reacquire if full_occlusion else p.psr_reliable
-        rel = best_psr >= np.maximum(floor, p.psr_relative * self._psr_mean)
+        # Relative to its own history, but a PSR above `psr_confident` is always reliable.
+        rel = best_psr >= np.maximum(floor, np.minimum(p.psr_relative * self._psr_mean, p.psr_confident))
         # Scale: the factor with the strongest responses over the reliable filters.
         weights = rel.astype(float) if rel.any() else np.ones(n)
         scores = (peak * weights[None]).sum(axis=1)
         i_best = int(np.argmax(scores))
         k_best = factors[i_best]
         k_fine = k_best
-        if len(factors) == 3 and i_best == 1:
-            a, b, c = scores
+        if 0 < i_best < len(factors) - 1:
+            a, b, c = scores[i_best - 1 : i_best + 2]
             den = a - 2 * b + c
             if den < 0:
-                k_fine = float(step ** float(np.clip(0.5 * (a - c) / den, -1.0, 1.0)))
-        s_det = s_pred * k_best
-        axes_new = axes_pred * k_fine
-        # 3-4. where each reliable filter found its part, at the chosen scale
+                k_fine = k_best * float(step ** float(np.clip(0.5 * (a - c) / den, -1.0, 1.0)))
+        s_det = float(np.sqrt(axes_pred.prod())) * k_best
+        # 3-4. where each reliable filter found its part
         d_psr = psr_all[i_best]
         self.psr_last = d_psr
-        use = rel & (d_psr >= floor)
-        idx = np.nonzero(use)[0]
-        found = (c_pred + self._offsets[idx] * axes_pred * k_best
-                 + np.stack([dx[i_best, idx], dy[i_best, idx]], axis=1) * (self._grid_scale[idx] * s_det)[:, None])  # fmt: skip
+        idx = np.nonzero(rel & (d_psr >= floor))[0]
+        shift = np.stack([dx[i_best, idx], dy[i_best, idx]], axis=1) * (self._grid_scale[idx] * s_det)[:, None]
+        found = self._place(self._offsets[idx], c_pred, axes_pred * k_best, angle_pred) + shift @ _rot(angle_pred).T
         vw = d_psr[idx]
-        parts_only = idx < self._n_parts
-        # The box's shape: the spread of the found parts against their offsets, per axis.
-        axes_new = self._fit_axes(found[parts_only], self._offsets[idx[parts_only]], vw[parts_only], axes_new)
-        votes = found - self._offsets[idx] * axes_new
+        axes_new = axes_pred * k_fine
+        votes = found - self._place(self._offsets[idx], np.zeros(2), axes_new, angle_pred)
         centre, agree = self._consensus(votes, vw, float(np.sqrt(axes_new.prod())))
         agree_idx = idx[agree] if len(agree) else np.zeros(0, int)
         self.reliable = np.zeros(n, bool)
@@ -238,50 +316,92 @@ class PartCFTracker:
         self.reliable_share = float(self.reliable[: self._n_parts].mean())
         if centre is None or len(agree_idx) < p.min_reliable:
             return self._hallucinate(best_psr, H, W)
-        # A confident update: motion and scale velocities follow the measurement.
+        # The pose from the agreeing parts: rotation and per-axis scale, blended into the prediction.
+        parts = agree < len(idx)
+        sel = agree[parts & (idx[agree] < self._n_parts)]
+        angle_new, axes_new = self._fit_pose(found[sel], self._offsets[idx[sel]], vw[sel], angle_pred, axes_new)
+        votes = found[agree] - self._place(self._offsets[idx[agree]], np.zeros(2), axes_new, angle_new)
+        w_ag = vw[agree]
+        centre = (votes * w_ag[:, None]).sum(axis=0) / w_ag.sum()
+        # A confident update: the velocities follow the measurement.
         lim = p.max_scale_change
         axes_ratio = np.clip(axes_new / self._axes, 1.0 / lim, lim)
-        ratio = float(np.sqrt(axes_ratio.prod()))
         if full_occlusion:
             self._v[:] = 0.0  # re-acquired: no velocity from the jump back onto the target
         else:
             self._v = p.velocity_damping * (centre - self._c)
-            self._log_rate = p.scale_damping * float(np.log(ratio))
+            self._log_rate = p.scale_damping * float(np.log(np.sqrt(axes_ratio.prod())))
+            self._spin = p.scale_damping * _wrap(angle_new - self._angle)
         self._c = centre
         self._axes = self._axes * axes_ratio
-        self._scale = float(np.sqrt(self._axes.prod()))
+        self._angle = angle_new
         self._occluded_frames = 0
         pm = self._psr_mean[agree_idx]
         self._psr_mean[agree_idx] = np.where(pm <= 0, d_psr[agree_idx], 0.9 * pm + 0.1 * d_psr[agree_idx])
         # 5. learn from the agreeing filters only; the whole-target one only when no part is covered
         if p.learning_rate > 0:
-            learn = agree_idx[d_psr[agree_idx] >= p.psr_update]
-            parts = learn[learn < self._n_parts]
-            if len(parts):
-                cs = self._c + self._offsets[parts] * self._axes
-                sc = np.full(len(parts), self._grid_scale[0] * self._scale)
-                Z = self.bank.spectra(self.bank.sample(grey, cs, sc))
-                self.bank.train(Z, parts, p.learning_rate)
-            if self.whole is not None and (learn == self._n_parts).any() and self.reliable_share >= 0.999:
-                Z = self.whole.spectra(self.whole.sample(grey, self._c[None], np.array([self._grid_scale[-1] * self._scale])))
-                self.whole.train(Z, np.zeros(1, int), p.learning_rate)
+            self._learn(grey, agree_idx[d_psr[agree_idx] >= p.psr_update])
         psr_out = float(np.median(d_psr[agree_idx]))
         box = self._visible_box(H, W)
         if box is None:
             return TrackResult(None, psr_out, occluded=False, lost=True)
         return TrackResult(box, psr_out, occluded=self.reliable_share < p.occluded_below)
 
+    def _learn(self, grey: np.ndarray, learn: np.ndarray) -> None:
+        assert self.bank is not None
+        p = self.p
+        scale = self._scale
+        parts = learn[learn < self._n_parts]
+        if len(parts):
+            cs = self._place(self._offsets[parts], self._c, self._axes, self._angle)
+            sc = np.full(len(parts), self._grid_scale[0] * scale)
+            self.bank.train(self.bank.spectra(self.bank.sample(grey, cs, sc, self._angle)), parts, p.learning_rate)
+        if self.whole is not None and (learn == self._n_parts).any() and self.reliable_share >= 0.999:
+            patch = self.whole.sample(grey, self._c[None], np.array([self._grid_scale[-1] * scale]), self._angle)
+            self.whole.train(self.whole.spectra(patch), np.zeros(1, int), p.learning_rate)
+
     def _consensus(self, votes: np.ndarray, weights: np.ndarray, scale: float) -> tuple[np.ndarray | None, np.ndarray]:
         """PSR-weighted median of the votes, then the weighted mean of the votes near it."""
         if len(votes) == 0:
             return None, np.zeros(0, int)
         med = np.array([_weighted_median(votes[:, d], weights) for d in (0, 1)])
-        tol = self.p.vote_tolerance * self._size * scale
-        near = np.all(np.abs(votes - med) <= np.maximum(tol, 2.0), axis=1)
+        tol = self.p.vote_tolerance * float(self._size.max()) * scale
+        near = np.linalg.norm(votes - med, axis=1) <= max(tol, 2.0)
         if not near.any():
             return None, np.zeros(0, int)
         w = weights[near]
         return (votes[near] * w[:, None]).sum(axis=0) / w.sum(), np.nonzero(near)[0]
+
+    def _fit_pose(self, found: np.ndarray, offsets: np.ndarray, w: np.ndarray, angle: float,
+                  axes: np.ndarray) -> tuple[float, np.ndarray]:  # fmt: skip
+        """Rotation and per-axis scale of the found parts against their offsets (weighted least
+        squares), blended into the predicted rotation and the searched scale."""
+        p = self.p
+        if len(found) < 3:
+            return angle, axes
+        wm = w / w.sum()
+        q = found - (wm[:, None] * found).sum(axis=0)
+        o = offsets - (wm[:, None] * offsets).sum(axis=0)
+        if p.rotation and p.rotation_weight > 0:
+            # Weighted Procrustes: the rotation that best turns the offsets onto the found parts.
+            M = (wm[:, None, None] * (o * axes)[:, :, None] * q[:, None, :]).sum(axis=0)
+            fit = float(np.arctan2(M[0, 1] - M[1, 0], M[0, 0] + M[1, 1]))
+            lim = np.radians(p.max_rotation_deg)
+            turn = float(np.clip(_wrap(fit - angle), -lim, lim))
+            angle = angle + p.rotation_weight * turn
+        if p.shape_weight > 0:
+            local = q @ _rot(angle)  # found parts in the target's frame
+            out = axes.copy()
+            for d in (0, 1):
+                od = o[:, d]
+                if od.max() - od.min() < 0.3 * self._size[d]:
+                    continue
+                var = (wm * od * od).sum()
+                slope = (wm * od * local[:, d]).sum() / var
+                if np.isfinite(slope) and slope > 0:
+                    out[d] = axes[d] * float(np.clip(slope / axes[d], 0.8, 1.25)) ** p.shape_weight
+            axes = out
+        return angle, axes
 
     def _redetect(self, grey: np.ndarray) -> None:
         """While fully occluded: look for the target around the predicted place with the whole-target
@@ -293,42 +413,22 @@ class PartCFTracker:
         c_pred = self._c + self._v
         step = np.array([f.tw, f.th], dtype=float) * gs * self.p.redetect_spacing
         lattice = np.array([[ox, oy] for oy in (-1, 0, 1) for ox in (-1, 0, 1)], dtype=float)
-        centres = c_pred + lattice * step
-        dx, dy, _, ratio = f.detect(grey, centres, np.full(9, gs), np.zeros(9, int))
+        centres = c_pred + (lattice * step) @ _rot(self._angle).T
+        dx, dy, _, ratio = f.detect(grey, centres, np.full(9, gs), np.zeros(9, int), self._angle)
         b = int(np.argmax(ratio))
         if ratio[b] >= self.p.psr_reacquire:
-            self._c = centres[b] + np.array([dx[b], dy[b]]) * gs - self._v
-
-    def _fit_axes(self, found: np.ndarray, offsets: np.ndarray, w: np.ndarray, prior: np.ndarray) -> np.ndarray:
-        """Per-axis scale from the found parts (weighted least squares of position on offset),
-        blended into the searched scale; an axis along which the parts do not spread keeps the prior."""
-        out = prior.copy()
-        beta = self.p.shape_weight
-        if beta <= 0 or len(found) < 3:
-            return out
-        wm = w / w.sum()
-        for d in (0, 1):
-            o = offsets[:, d]
-            if o.max() - o.min() < 0.3 * self._size[d]:
-                continue
-            om, pm = (wm * o).sum(), (wm * found[:, d]).sum()
-            var = (wm * (o - om) ** 2).sum()
-            slope = (wm * (o - om) * (found[:, d] - pm)).sum() / var
-            if not np.isfinite(slope) or slope <= 0:
-                continue
-            out[d] = prior[d] * float(np.clip(slope / prior[d], 0.8, 1.25)) ** beta
-        return out
+            self._c = centres[b] + (np.array([dx[b], dy[b]]) * gs) @ _rot(self._angle).T - self._v
 
     def _hallucinate(self, best_psr: np.ndarray, H: int, W: int) -> TrackResult:
-        """Full occlusion: coast on the predicted motion and scale, learn nothing."""
+        """Full occlusion: coast on the predicted motion, scale and rotation; learn nothing."""
         p = self.p
         self._occluded_frames += 1
         self._c = self._c + self._v
-        grow = float(np.exp(self._log_rate))
-        self._scale *= grow
-        self._axes = self._axes * grow
+        self._axes = self._axes * float(np.exp(self._log_rate))
+        self._angle += self._spin
         self._v *= p.coast_damping
         self._log_rate *= p.coast_damping
+        self._spin *= p.coast_damping
         self.reliable_share = 0.0
         lost = self._occluded_frames >= p.lost_after
         box = self._visible_box(H, W)

@@ -1,0 +1,31 @@
+"""pybullet, imported without the build banner its C library prints."""
+
+from __future__ import annotations
+
+import os
+import sys
+
+
+def _import_quietly():  # type: ignore[no-untyped-def]
+    sys.stdout.flush()
+    sys.stderr.flush()
+    try:
+        saved = [os.dup(1), os.dup(2)]
+    except OSError:  # no real file descriptors (embedded interpreters): import as is
+        import pybullet
+
+        return pybullet
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+        import pybullet  # Python errors still propagate; only the C banner is dropped
+    finally:
+        for fd, copy in zip((1, 2), saved):
+            os.dup2(copy, fd)
+            os.close(copy)
+        os.close(devnull)
+    return pybullet
+
+
+pb = _import_quietly()

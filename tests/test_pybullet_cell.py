@@ -1,0 +1,119 @@
+"""The pybullet cell end to end (slow: each test runs the simulator; they still run in CI)."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+import yaml
+from conftest import ROOT
+
+from pickfsm.config import ConfigError, load_mission, mission_from_data
+from pickfsm.mission import MissionRun
+
+CELL = ROOT / "configs" / "pybullet_cell.yaml"
+SORTING = yaml.safe_load((ROOT / "examples" / "bolt_sorting.yaml").read_text())
+
+pytestmark = pytest.mark.slow
+
+
+def sorting(**changes):  # type: ignore[no-untyped-def]
+    data = copy.deepcopy(SORTING)
+    data["cell"] = str(CELL)
+    for key, value in changes.items():
+        data[key] = value
+    return data
+
+
+def run(data, registry, seed=0):  # type: ignore[no-untyped-def]
+    loaded = mission_from_data(data, registry, path=ROOT / "tests" / "mission.yaml")
+    mission = MissionRun(loaded, seed=seed)
+    return mission, mission.run()
+
+
+def test_a_short_sorting_mission_puts_each_bolt_in_its_bin(registry):
+    scenario = {"bolts": [
+        {"category": "M8x40", "position_m": [0.46, 0.06], "yaw_rad": 0.4},
+        {"category": "M10x50", "position_m": [0.56, -0.07], "upright": True},
+    ]}  # fmt: skip
+    mission, summary = run(sorting(scenario=scenario), registry)
+    assert summary["final_state"] == "Done"
+    assert summary["placed"] == 2 and summary["correct_bin"] == 2
+    assert summary["failures_detected"] == {"phase1": 0, "phase2": 0, "phase3": 0}
+    assert [p["bin"] for p in summary["per_object"]] and all(p["attempts"] == 1 for p in summary["per_object"])
+
+
+def test_each_injected_failure_is_caught_by_its_phase_and_recovered(registry):
+    loaded = load_mission(ROOT / "examples" / "failure_recovery.yaml", registry)
+    mission = MissionRun(loaded, seed=0)
+    summary = mission.run()
+    assert summary["final_state"] == "Done"
+    assert summary["placed"] == summary["objects"] == summary["correct_bin"] == 3
+    caught = {(f["phase"], f["event"]) for f in summary["failures"]}
+    assert (1, "moved") in caught  # the pushed M8 bolt
+    assert (2, "grasp_failed") in caught  # the M10 squeezed out: no contact
+    assert (3, "contact_lost") in caught  # the heavy cuboid slipping at 4 N
+    squeeze = next(f for f in summary["failures"] if f["phase"] == 2)
+    assert "without contact" in squeeze["reason"]
+    slip = next(f for f in summary["failures"] if f["phase"] == 3)
+    assert "with 4.0 N commanded" in slip["reason"]
+    assert summary["recoveries"] == len(summary["failures"])
+
+
+def test_a_spent_retry_budget_aborts_with_the_arm_stopped(registry):
+    scenario = {
+        "bolts": [{"category": "M10x50", "position_m": [0.50, 0.0], "yaw_rad": 0.2}],
+        "failures": [{"kind": "squeeze_out", "attempt": n} for n in (1, 2, 3)],
+    }
+    mission, summary = run(sorting(scenario=scenario, retries={"relocate": 3, "grasp": 1, "pick": 3, "reset": 3}),
+                           registry)  # fmt: skip
+    assert summary["final_state"] == "Aborted"
+    assert "retry budget 'grasp' spent" in summary["abort_reason"]
+    assert summary["failures_detected"]["phase2"] == 2
+    arm = mission.backend.arm
+    assert not arm.is_moving()
+
+
+def test_bad_cells_are_refused_before_the_mission_starts(registry, tmp_path):
+    cell = yaml.safe_load(CELL.read_text())
+    bad_urdf = copy.deepcopy(cell)
+    bad_urdf["robot"]["urdf"] = "missing/arm.urdf"
+    with pytest.raises(ConfigError, match=r"cell\.robot\.urdf: no such file"):
+        mission_from_data(sorting(cell=bad_urdf), registry, path=tmp_path / "m.yaml")
+    bad_category = sorting()
+    bad_category["scenario"]["bolts"][0]["category"] = "M7x35"
+    with pytest.raises(ConfigError, match=r"scenario\.bolts\[0\]\.category: .*unknown bolt category 'M7x35'"):
+        mission_from_data(bad_category, registry, path=tmp_path / "m.yaml")
+    far_bin = sorting()
+    far_bin["bins"]["m12"]["position_m"] = [1.4, 0.0, 0.0]
+    loaded = mission_from_data(far_bin, registry, path=tmp_path / "m.yaml")
+    with pytest.raises(ConfigError, match=r"bins\.m12: unreachable"):
+        MissionRun(loaded)
+    blind = copy.deepcopy(cell)
+    blind["camera"]["T_flange_cam"] = [[1, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0.02], [0, 0, 0, 1]]
+    loaded = mission_from_data(sorting(cell=blind), registry, path=ROOT / "configs" / "m.yaml")
+    with pytest.raises(ValueError, match="does not see the table"):
+        MissionRun(loaded)
+
+
+def test_the_camera_reports_real_sensor_data_only(registry):
+    loaded = mission_from_data(sorting(), registry, path=ROOT / "tests" / "mission.yaml")
+    mission = MissionRun(loaded)
+    try:
+        frame = mission.backend.camera.capture()
+        assert frame.rgb.shape == (480, 640, 3) and frame.rgb.dtype == np.uint8
+        assert frame.depth.dtype == np.float32 and np.isnan(frame.depth).any()  # metal and edges leave holes
+        valid = frame.depth[np.isfinite(frame.depth)]
+        assert 0.09 <= valid.min() and valid.max() < 1.0  # D435 range gate at 0.1 m (plus noise)
+        # The pose a real robot would report: kinematics times the configured mount.
+        T_flange_cam = np.array(loaded.config.cell.camera.T_flange_cam)
+        world = mission.backend.world
+        assert np.allclose(frame.T_base_cam, world.link_pose(world.flange_link) @ T_flange_cam)
+        batch = mission.backend.proprio.read()
+        mission.backend.step(0.05)
+        batch = mission.backend.proprio.read()
+        assert len(batch) == 50  # 1 kHz
+        assert np.all(np.diff(batch.stamp) > 0)
+    finally:
+        mission.backend.close()

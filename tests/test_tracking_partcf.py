@@ -1,0 +1,134 @@
+"""The part-based tracker keeps a target that is 60% covered, where the plain filter drifts;
+it coasts through full occlusion, re-acquires, and follows an approaching (growing) target."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from pickfsm.tracking.dcf import DCFTracker
+from pickfsm.tracking.partcf import PartCFParams, PartCFTracker
+from pickfsm.types import TrackResult
+
+H, W = 480, 640
+
+
+def _texture(seed: int, h: int, w: int, blur: float = 2.0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    t = cv2.GaussianBlur((rng.random((h, w)) * 255).astype(np.float32), (0, 0), blur)
+    return cv2.normalize(t, None, 20, 235, cv2.NORM_MINMAX).astype(np.uint8)
+
+
+TARGET = _texture(1, 80, 80)
+OCCLUDER = _texture(2, 200, 140, blur=2.5)
+BACKGROUND = cv2.GaussianBlur(_texture(3, H, W, blur=6.0), (0, 0), 3) // 3 + 60
+
+
+def scene(x: float, y: float, cover: float = 0.0, scale: float = 1.0, occluder_x: float | None = None) -> np.ndarray:
+    """The target's top-left at (x, y); a textured occluder, standing still, hides the share `cover`
+    of the target's width from the left (its edge fixed where the target was when the cover began)."""
+    img = BACKGROUND.copy()
+    t = TARGET if scale == 1.0 else cv2.resize(TARGET, None, fx=scale, fy=scale, interpolation=cv2.INTER_LINEAR)
+    xi, yi = int(round(x)), int(round(y))
+    img[yi : yi + t.shape[0], xi : xi + t.shape[1]] = t
+    if cover > 0:
+        edge = int(round((occluder_x if occluder_x is not None else x) + cover * t.shape[1]))
+        img[yi - 60 : yi - 60 + OCCLUDER.shape[0], edge - OCCLUDER.shape[1] : edge] = OCCLUDER
+    return cv2.cvtColor(img, cv2.COLOR_GRAY2RGB)
+
+
+def centre_error(res: TrackResult, x: float, y: float, size: float = 80.0) -> float:
+    assert res.box is not None
+    bx, by, bw, bh = res.box
+    return float(np.hypot(bx + bw / 2 - (x + size / 2), by + bh / 2 - (y + size / 2)))
+
+
+def run_cover(tracker) -> list[float]:  # type: ignore[no-untyped-def]
+    """The target drifts right by 3 px a frame. From frame 5 to 14 an object covers 60% of it and
+    moves with it (as the gripper does in the eye-in-hand view); then the object stops and the
+    target moves out from under it."""
+    x0, y0 = 200.0, 200.0
+    tracker.init(scene(x0, y0), (x0, y0, 80.0, 80.0))
+    errors = []
+    for i in range(1, 36):
+        x = x0 + 3.0 * i
+        if i < 5:
+            img = scene(x, y0)
+        elif i < 15:
+            img = scene(x, y0, cover=0.6)
+        else:
+            img = scene(x, y0, cover=0.6, occluder_x=x0 + 3.0 * 14)
+        errors.append(centre_error(tracker.update(img), x, y0))
+    return errors
+
+
+def test_part_based_keeps_a_target_60_percent_covered_where_the_plain_filter_drifts() -> None:
+    ours = run_cover(PartCFTracker())
+    plain = run_cover(DCFTracker())
+    assert max(ours) < 8.0, ours
+    assert max(plain) > 20.0, plain
+
+
+def test_covered_parts_are_flagged_and_not_learned() -> None:
+    t = PartCFTracker()
+    x0, y0 = 260.0, 200.0
+    t.init(scene(x0, y0), (x0, y0, 80.0, 80.0))
+    for i in range(1, 4):
+        t.update(scene(x0 + 2 * i, y0))
+    assert t.reliable_share == 1.0
+    A_before = t.bank.A.copy()  # type: ignore[union-attr]
+    res = t.update(scene(x0 + 8, y0, cover=0.6))
+    rows, cols = t.p.grid
+    share = t.reliable[: rows * cols].reshape(rows, cols)
+    assert not share[:, 0].any(), "the covered left column must be unreliable"
+    assert share[:, -1].all(), "the visible right column stays reliable"
+    # The covered parts' filters did not learn from the occluder.
+    covered = np.nonzero(~t.reliable[: rows * cols])[0]
+    assert np.array_equal(t.bank.A[covered], A_before[covered])  # type: ignore[index]
+    assert res.box is not None and centre_error(res, x0 + 8, y0) < 5.0
+
+
+def test_full_occlusion_is_hallucinated_then_reacquired() -> None:
+    t = PartCFTracker(PartCFParams(lost_after=6))
+    x0, y0 = 200.0, 200.0
+    t.init(scene(x0, y0), (x0, y0, 80.0, 80.0))
+    flags = []
+    for i in range(1, 31):
+        x = x0 + 3.0 * i
+        hidden = 10 <= i < 18
+        img = scene(x, y0, cover=1.6) if hidden else scene(x, y0)
+        res = t.update(img)
+        flags.append((i, res.occluded, res.lost))
+        if hidden:
+            assert res.occluded and res.box is not None
+            # Coasting on the motion: it stays near the hidden target.
+            assert centre_error(res, x, y0) < 25.0
+        elif i >= 20:
+            assert not res.occluded and not res.lost, flags
+            assert centre_error(res, x, y0) < 5.0
+    assert any(lost for _, _, lost in flags), "eight hidden frames exceed lost_after=6"
+
+
+def test_follows_an_approaching_target_that_grows_4x() -> None:
+    t = PartCFTracker()
+    cx, cy = 320.0, 240.0
+    s0 = 0.5
+    t.init(scene(cx - 40 * s0, cy - 40 * s0, scale=s0), (cx - 40 * s0, cy - 40 * s0, 80 * s0, 80 * s0))
+    for i in range(1, 26):
+        s = s0 * 4.0 ** (i / 25)  # 4x in 25 frames (10 Hz, the mission's approach)
+        cy_i = cy - 1.5 * i
+        res = t.update(scene(cx - 40 * s, cy_i - 40 * s, scale=s))
+        assert res.box is not None
+        assert res.box[2] / (80 * s) > 0.85 and res.box[2] / (80 * s) < 1.15, (i, res.box, 80 * s)
+        assert centre_error(res, cx - 40 * s, cy_i - 40 * s, 80 * s) < 0.08 * 80 * s + 2
+
+
+def test_target_leaving_the_image_is_lost() -> None:
+    t = PartCFTracker()
+    t.init(scene(500, 200), (500.0, 200.0, 80.0, 80.0))
+    res = None
+    for i in range(1, 40):
+        x = 500.0 + 12 * i
+        img = scene(min(x, W - 80), 200) if x < W - 80 else cv2.cvtColor(BACKGROUND, cv2.COLOR_GRAY2RGB)
+        res = t.update(img)
+    assert res is not None and res.lost
