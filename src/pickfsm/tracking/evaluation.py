@@ -151,6 +151,13 @@ def read_dataset(folder: Path, only: Sequence[str] | None = None) -> list[OTBSeq
     return seqs
 
 
+def to_otb(boxes: np.ndarray) -> np.ndarray:
+    """0-based boxes (N, 4) to OTB's 1-based convention (NaN rows stay NaN)."""
+    out = np.array(boxes, dtype=float, copy=True)
+    out[:, :2] += 1.0
+    return out
+
+
 def write_boxes(path: Path, boxes: np.ndarray) -> None:
     """Boxes (0-based, NaN rows for none) as an OTB result file (1-based)."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -195,7 +202,8 @@ class SequenceErrors:
 
 
 def sequence_errors(results: np.ndarray, groundtruth: np.ndarray) -> SequenceErrors:
-    """OTB's calcSeqErrRobust (boxes in any one convention, the same for both)."""
+    """OTB's calcSeqErrRobust; both in OTB's 1-based convention (its validity test x, y, w, h > 0
+    is stated there: a box touching the image's left or top edge has x or y = 1)."""
     gt = np.asarray(groundtruth, dtype=float)
     if len(results) != len(gt):
         raise EvaluationError(f"{len(results)} result boxes for {len(gt)} ground-truth boxes")
@@ -348,15 +356,14 @@ def evaluate(
     for name, make in factories.items():
         tr = TrackerResult(name, {}, {})
         for seq in sequences:
-            gt0 = seq.groundtruth.copy()
-            gt0[:, :2] -= 1.0  # both in pickfsm's 0-based convention
+            gt = seq.groundtruth  # OTB's 1-based convention: its validity rule (x, y > 0) is stated there
             succ, prec, cles = [], [], []
             frames, seconds = 0, 0.0
             for r in range(runs):
                 boxes, spent = run_tracker(make(), seq)
                 if r == 0:
                     tr.boxes[seq.name] = boxes
-                e = sequence_errors(boxes, gt0)
+                e = sequence_errors(to_otb(boxes), gt)
                 succ.append(success_curve(e))
                 prec.append(precision_curve(e))
                 cles.append(mean_cle(e))

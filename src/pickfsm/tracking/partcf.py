@@ -126,12 +126,13 @@ def outline_points(rgb: np.ndarray, box: Box, max_points: int = 48) -> np.ndarra
         return corners
     ref = np.median(region[ring], axis=0)
     dist = np.sqrt(((region - ref) ** 2).sum(axis=2))
-    noise = float(np.percentile(dist[ring], 90))
-    fg = (dist > max(3.0 * noise, 20.0)).astype(np.uint8)
+    # The surroundings may hold other things (the gripper, a neighbour): a robust noise level.
+    noise = float(np.median(dist[ring]))
+    fg = (dist > max(4.0 * noise, 20.0)).astype(np.uint8)
     fg[ring] = 0
     fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
     inside = fg[y0 - Y0 : y1 - Y0, x0 - X0 : x1 - X0]
-    if inside.sum() < 0.15 * inside.size:
+    if inside.sum() < 0.05 * inside.size:
         return corners
     pts = cv2.findNonZero(fg)
     hull = cv2.convexHull(pts).reshape(-1, 2).astype(float)
