@@ -177,7 +177,8 @@ def test_motion_timeout_aborts(run_mission):
 def test_unreachable_target_is_not_selected(run_mission):
     far = {**M6, "position_m": [0.55, 0.0]}
     planner = {"name": "gantry", "workspace_max": [0.5, 0.6, 0.6]}
-    out = run_mission(fake_mission([far], components={"planner": planner}))
+    near_bins = {"small_bolts": {"position_m": [0.15, 0.42, 0.0], "categories": ["M6"]}}
+    out = run_mission(fake_mission([far], components={"planner": planner}, bins=near_bins))
     # In view but out of this gantry's workspace (x <= 0.5): infeasible, so nothing is attempted.
     assert out.summary["final_state"] == "Done" and out.summary["placed"] == 0
     assert "outside the workspace" in out.trace[-1].reason
@@ -266,3 +267,19 @@ def test_mission_snapshot_restores_into_a_fresh_machine(registry, run_mission):
     target = restored.context["target"]
     assert target is not None and np.allclose(target.position_base, m.context["target"].position_base)
     assert restored.context["grasp_force_n"] == m.context["grasp_force_n"]
+
+
+def test_a_bin_out_of_reach_is_refused_before_the_mission_starts(registry):
+    from conftest import ROOT
+
+    from pickfsm.config import ConfigError, mission_from_data
+    from pickfsm.mission import MissionRun
+
+    data = fake_mission([M6], components={"planner": {"name": "gantry", "workspace_max": [0.5, 0.6, 0.6]}})
+    loaded = mission_from_data(data, registry, path=ROOT / "tests" / "m.yaml")
+    with pytest.raises(ConfigError) as exc:
+        MissionRun(loaded)
+    assert exc.value.problems == [
+        "bins.parts: unreachable: above bin pose [0.75, 0.42, 0.25] is outside the workspace "
+        "(0.05, -0.6, 0.0)..(0.5, 0.6, 0.6)"
+    ]
