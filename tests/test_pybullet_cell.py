@@ -117,3 +117,23 @@ def test_the_camera_reports_real_sensor_data_only(registry):
         assert np.all(np.diff(batch.stamp) > 0)
     finally:
         mission.backend.close()
+
+
+def test_a_pop_out_is_caught_in_phase_2_and_a_drop_in_phase_3(registry):
+    scenario = {
+        "bolts": [
+            {"category": "M8x40", "position_m": [0.45, 0.09], "yaw_rad": 0.3},
+            {"category": "M10x50", "position_m": [0.58, -0.08], "yaw_rad": -0.5},
+        ],
+        "failures": [
+            {"kind": "pop_out", "category": "M10x50", "attempt": 1, "after_s": 0.2},
+            {"kind": "drop", "category": "M8x40", "attempt": 1, "after_s": 0.8},
+        ],
+    }
+    bins = {"m8": {"position_m": [0.40, 0.45, 0.0], "categories": ["M8x40"]},
+            "m10": {"position_m": [0.15, -0.45, 0.0], "categories": ["M10x50"]}}  # fmt: skip
+    mission, summary = run(sorting(scenario=scenario, bins=bins), registry)
+    assert summary["final_state"] == "Done" and summary["correct_bin"] == 2
+    by_phase = {f["phase"]: f for f in summary["failures"]}
+    assert by_phase[2]["state"] == "Verify"  # popped out while the grasp was being verified
+    assert by_phase[3]["state"] == "HoldMonitor"  # dropped on the way to the bin

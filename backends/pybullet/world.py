@@ -536,17 +536,12 @@ class PybulletWorld:
                         and t - self._contact_t >= f.after_s):  # fmt: skip
                     w.fired.add(i)
                     obj = self.held
-                    # An unstable pinch lets go at once: the contact turns slippery (the part
-                    # rotates onto an edge) and an impulse sends it out of the fingers, mostly
-                    # up and sideways by offset_m.
+                    # An unstable pinch lets go (seed 000 Fig. 10B): the contact turns
+                    # slippery (the part rolls onto an edge) and it shoots out along the pads.
                     self._make_slippery(obj)
-                    duration = max(f.over_s, 0.03)
-                    side = np.array([f.offset_m[0], f.offset_m[1], 0.0])
-                    direction = np.array([0.0, 0.0, 1.0]) + side / max(np.linalg.norm(side), 1e-9) * 0.5
-                    mass = pb.getDynamicsInfo(obj.body, -1, physicsClientId=self.cid)[0]
-                    grip = self.finger_contact_force(obj)
-                    push = direction / np.linalg.norm(direction) * (0.5 * grip + 3.0 * 9.81 * max(mass, 0.02))
-                    self._pushes.append((t, t + duration, obj.body, push))
+                    along = self.tool_pose()[:3, 0]
+                    distance = max(float(np.linalg.norm(f.offset_m)), obj.size_m[0] / 2 + 0.022)
+                    self._slide(obj, along * distance, duration=max(f.over_s, 0.08))
             elif isinstance(f, Drop):
                 if w.in_transport(f) and self.held is not None and t - w.transport_t0 >= f.after_s:
                     w.fired.add(i)

@@ -62,6 +62,7 @@ BINS = {
     "m10": {"position_m": [0.15, -0.45, 0.0], "categories": ["M10x50"]},
     "m12": {"position_m": [0.40, -0.45, 0.0], "categories": ["M12x60"]},
 }
+MAX_START_OCCLUSION = 0.3  # share of the target hidden in the first frame, at most
 MIN_BAND_FRAMES = 5  # frames with 30-70% of the target covered, at least
 WORDS = ("TARGET", "PICK", "BOLT", "CELL", "GRASP", "PART")
 
@@ -312,6 +313,12 @@ def render_sequence(
             order = [index]
         else:
             order = [int(i) for i in rng.permutation([i for i, o in enumerate(world.objects) if o.bolt is not None])]
+        # The tracker starts from the survey frame: the target must be in plain view there
+        # (with the turned mount the hand can hide part of the table).
+        backend.camera.capture()
+        order = [i for i in order if oracle.occlusion_ratio(i) <= MAX_START_OCCLUSION]
+        if not order:
+            raise PlanningError("the target is hidden in the survey frame")
         q = backend.arm.joint_state().q
         plan, errors = None, []
         for index in order:
@@ -406,7 +413,8 @@ def generate(
 
     for spec in plan_sequences(sequences, seed):
         info = None
-        # A scene whose target cannot be reached is drawn again (new seed, same kind of sequence);
+        # A scene whose target cannot be reached, or is hidden at the start, is drawn again (new seed,
+        # same kind of sequence);
         # one where the gripper does not cover 30-70% of the target for a while is rendered again
         # with the mount turned more (too little cover) or less (too much).
         for attempt in range(8):

@@ -76,8 +76,9 @@ class PartCFParams(BaseModel):
     scale_count: int = Field(3, ge=1, le=9, description="scales tried (odd): step^-n..step^n around the prediction")
     max_scale_change: float = Field(1.25, ge=1.0, description="largest change of scale in one frame")
     shape_weight: float = Field(0.5, ge=0, le=1, description="weight of the parts' spread in the per-axis scale")
-    rotation: bool = Field(True, description="follow the target's in-plane rotation")
+    rotation: bool = Field(False, description="follow the target's in-plane rotation (parts' fit)")
     rotation_weight: float = Field(0.7, ge=0, le=1, description="weight of the parts' fit in the rotation")
+    rotation_step_deg: float = Field(0.0, ge=0, description="rotation search of the whole-target filter (0: none)")
     max_rotation_deg: float = Field(10.0, ge=0, description="largest change of rotation in one frame")
     velocity_damping: float = Field(0.7, ge=0, le=1, description="share of the last motion carried on")
     scale_damping: float = Field(0.9, ge=0, le=1, description="share of the last scale and rotation change carried on")
@@ -317,10 +318,15 @@ class PartCFTracker:
         self.reliable_share = float(self.reliable[: self._n_parts].mean())
         if centre is None or len(agree_idx) < p.min_reliable:
             return self._hallucinate(best_psr, H, W)
-        # The pose from the agreeing parts: rotation and per-axis scale, blended into the prediction.
-        parts = agree < len(idx)
-        sel = agree[parts & (idx[agree] < self._n_parts)]
-        angle_new, axes_new = self._fit_pose(found[sel], self._offsets[idx[sel]], vw[sel], angle_pred, axes_new)
+        # The pose from the agreeing parts: rotation and per-axis scale, blended into the prediction;
+        # when the whole target is in view its filter measures the rotation directly.
+        sel = agree[idx[agree] < self._n_parts]
+        angle_ref = angle_pred
+        whole_ok = self.whole is not None and bool(self.reliable[-1]) and self.reliable_share >= 0.999
+        if whole_ok and p.rotation and p.rotation_step_deg > 0:
+            angle_ref = self._search_rotation(grey, centre, float(np.sqrt(axes_new.prod())), angle_pred)
+        angle_new, axes_new = self._fit_pose(found[sel], self._offsets[idx[sel]], vw[sel], angle_ref, axes_new,
+                                             fit_rotation=not whole_ok)  # fmt: skip
         votes = found[agree] - self._place(self._offsets[idx[agree]], np.zeros(2), axes_new, angle_new)
         w_ag = vw[agree]
         centre = (votes * w_ag[:, None]).sum(axis=0) / w_ag.sum()
@@ -373,8 +379,24 @@ class PartCFTracker:
         w = weights[near]
         return (votes[near] * w[:, None]).sum(axis=0) / w.sum(), np.nonzero(near)[0]
 
+    def _search_rotation(self, grey: np.ndarray, c: np.ndarray, scale: float, angle: float) -> float:
+        """The whole-target filter at the predicted rotation and one step either side; the best peak,
+        refined by a parabola through the three."""
+        assert self.whole is not None
+        step = np.radians(self.p.rotation_step_deg)
+        peaks = []
+        for a in (angle - step, angle, angle + step):
+            _, _, pk, _ = self.whole.detect(grey, c[None], np.array([self._grid_scale[-1] * scale]),
+                                            np.zeros(1, int), a)  # fmt: skip
+            peaks.append(float(pk[0]))
+        l, m, r = peaks
+        if m >= l and m >= r:
+            den = l - 2 * m + r
+            return angle + (float(np.clip(0.5 * (l - r) / den, -1, 1)) * step if den < 0 else 0.0)
+        return angle + (step if r > l else -step)
+
     def _fit_pose(self, found: np.ndarray, offsets: np.ndarray, w: np.ndarray, angle: float,
-                  axes: np.ndarray) -> tuple[float, np.ndarray]:  # fmt: skip
+                  axes: np.ndarray, fit_rotation: bool = True) -> tuple[float, np.ndarray]:  # fmt: skip
         """Rotation and per-axis scale of the found parts against their offsets (weighted least
         squares), blended into the predicted rotation and the searched scale."""
         p = self.p
@@ -383,7 +405,7 @@ class PartCFTracker:
         wm = w / w.sum()
         q = found - (wm[:, None] * found).sum(axis=0)
         o = offsets - (wm[:, None] * offsets).sum(axis=0)
-        if p.rotation and p.rotation_weight > 0:
+        if fit_rotation and p.rotation and p.rotation_weight > 0:
             # Weighted Procrustes: the rotation that best turns the offsets onto the found parts.
             M = (wm[:, None, None] * (o * axes)[:, :, None] * q[:, None, :]).sum(axis=0)
             fit = float(np.arctan2(M[0, 1] - M[1, 0], M[0, 0] + M[1, 1]))
