@@ -109,3 +109,50 @@ def noisy_rgb(rgb: np.ndarray, sigma: float, rng: np.random.Generator) -> np.nda
         return rgb
     noise = rng.standard_normal(rgb.shape, dtype=np.float32) * np.float32(sigma)
     return np.clip(rgb.astype(np.float32) + noise, 0, 255).astype(np.uint8)
+
+
+class EncodedFrame:
+    """What the camera put on the wire for one frame: JPEG colour and z16 depth (PNG).
+
+    A real D435 streams 16-bit depth in `depth_unit_m` steps and the colour image
+    compressed; the frame the controller gets is decoded from exactly these bytes,
+    so a recording of them replays bit for bit."""
+
+    __slots__ = ("rgb_format", "rgb_bytes", "depth_png", "depth_unit_m")
+
+    def __init__(self, rgb_format: str, rgb_bytes: bytes, depth_png: bytes, depth_unit_m: float) -> None:
+        self.rgb_format = rgb_format
+        self.rgb_bytes = rgb_bytes
+        self.depth_png = depth_png
+        self.depth_unit_m = depth_unit_m
+
+
+def encode_rgb(rgb: np.ndarray, jpeg_quality: int | None) -> tuple[str, bytes]:
+    bgr = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
+    if jpeg_quality is None:
+        ok, buf = cv2.imencode(".png", bgr)
+        return "png", buf.tobytes()
+    ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
+    return "jpeg", buf.tobytes()
+
+
+def decode_rgb(data: bytes) -> np.ndarray:
+    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise ValueError("cannot decode the colour image")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def encode_depth(depth: np.ndarray, unit_m: float) -> bytes:
+    z16 = np.where(np.isfinite(depth), np.clip(np.round(depth / unit_m), 1, 65535), 0).astype(np.uint16)
+    ok, buf = cv2.imencode(".png", z16)
+    return buf.tobytes()
+
+
+def decode_depth(data: bytes, unit_m: float) -> np.ndarray:
+    z16 = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if z16 is None or z16.dtype != np.uint16:
+        raise ValueError("cannot decode the depth image (expected a 16-bit PNG)")
+    depth = z16.astype(np.float32) * np.float32(unit_m)
+    depth[z16 == 0] = np.nan
+    return depth

@@ -6,7 +6,7 @@ import numpy as np
 
 from pickfsm.types import Frame, JointState, ProprioBatch, Trajectory
 
-from .camera import noisy_depth, noisy_rgb
+from .camera import EncodedFrame, decode_depth, decode_rgb, encode_depth, encode_rgb, noisy_depth, noisy_rgb
 from .oracle import PybulletOracle
 from .world import PybulletWorld
 
@@ -29,6 +29,7 @@ class SimCamera:
         self._last: Frame | None = None
         self._seq = 0
         self.renders = 0
+        self.last_encoded: EncodedFrame | None = None
 
     def capture(self) -> Frame | None:
         w = self._w
@@ -42,6 +43,12 @@ class SimCamera:
         metal = np.isin(view.seg & ((1 << 24) - 1), [o.body for o in w.objects if o.kind == "bolt"])
         depth = noisy_depth(view.depth_true, w.K, metal, w.params.depth_noise, self._rng)
         rgb = noisy_rgb(view.rgb, w.params.rgb_noise, self._rng)
+        # The stream: compressed colour, z16 depth; the controller gets what decodes from it.
+        p = w.params
+        fmt, rgb_bytes = encode_rgb(rgb, p.jpeg_quality)
+        depth_png = encode_depth(depth, p.depth_unit_m)
+        self.last_encoded = EncodedFrame(fmt, rgb_bytes, depth_png, p.depth_unit_m)
+        rgb, depth = decode_rgb(rgb_bytes), decode_depth(depth_png, p.depth_unit_m)
         self._seq += 1
         # The pose a real system would report: arm kinematics times the (calibrated) mount.
         self._last = Frame(rgb, depth, w.K.copy(), w.camera_pose(), w.t, self._seq,

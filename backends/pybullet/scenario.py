@@ -103,6 +103,8 @@ class PybulletBackendParams(_Strict):
     shadows: bool = Field(False, description="cast shadows (doubles the rendering time)")
     depth_noise: DepthNoise = DepthNoise()
     rgb_noise: float = Field(2.0, ge=0, description="σ of the colour noise, 8-bit levels")
+    jpeg_quality: int | None = Field(95, ge=1, le=100, description="colour stream compression; null: lossless PNG")
+    depth_unit_m: float = Field(1e-4, gt=0, description="z16 depth step (D435 default 1 mm; 0.1 mm here)")
     settle_s: float = Field(0.5, ge=0)
     # The simulated gripper (true parameters come from the cell's nominal ones and the mismatch).
     pressure_rate_kpa_s: float = Field(100.0, gt=0, description="valve flow limit while filling")

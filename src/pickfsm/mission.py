@@ -53,7 +53,11 @@ class MissionRun:
         *,
         seed: int = 0,
         listeners: Iterable[Callable[[TransitionRecord], None]] = (),
+        backend: Any = None,
+        fallback_component: Callable[[str, Exception], Any] | None = None,
     ) -> None:
+        """`backend`: use this one instead of the mission's (replay). `fallback_component`:
+        called with (slot, error) when a component cannot be built on this backend."""
         self.loaded = loaded
         self.config = loaded.config
         self.seed = seed
@@ -64,10 +68,18 @@ class MissionRun:
             bins=bins_from_config(loaded.config),
             seed=seed,
         )
-        self.backend = loaded.backend.info.factory(loaded.backend.params, build)
+        self.backend = backend if backend is not None else loaded.backend.info.factory(loaded.backend.params, build)
+        self.closing: list[Callable[[dict[str, Any] | None], None]] = []
         try:
             build = replace(build, backend=self.backend)
-            comp = {slot: rc.info.factory(rc.params, build) for slot, rc in loaded.components.items()}
+            comp = {}
+            for slot, rc in loaded.components.items():
+                try:
+                    comp[slot] = rc.info.factory(rc.params, build)
+                except ValueError as exc:
+                    if fallback_component is None:
+                        raise
+                    comp[slot] = fallback_component(slot, exc)
             self.services = CellServices(
                 camera=self.backend.camera,
                 proprio=self.backend.proprio,
@@ -93,11 +105,13 @@ class MissionRun:
         self.ticks = 0
 
     def run(self, on_tick: Callable[[MissionRun], None] | None = None) -> dict[str, Any]:
-        """Run to a final state; the backend is closed whatever happens."""
+        """Run to a final state. Whatever happens, the `closing` hooks get the summary
+        (None if the run was interrupted) and then the backend is closed."""
         m = self.machine
         dt = self.config.limits.tick_s
         # The watchdog is the chart's; this bound only guards against a clock that stops.
         max_ticks = int(self.config.limits.max_sim_time_s / dt) + 1000
+        summary: dict[str, Any] | None = None
         try:
             m.start()
             while not m.finished and self.ticks < max_ticks:
@@ -112,12 +126,17 @@ class MissionRun:
                     on_tick(self)
             if not m.finished:
                 m.abort(f"sim clock did not reach the watchdog within {max_ticks} ticks")
+            summary = self.summary()
         except KeyboardInterrupt:
             m.abort("interrupted (Ctrl-C)", event="interrupt")
             raise
         finally:
-            self.backend.close()
-        return self.summary()
+            try:
+                for hook in self.closing:
+                    hook(summary)
+            finally:
+                self.backend.close()
+        return summary
 
     def summary(self) -> dict[str, Any]:
         m = self.machine

@@ -92,14 +92,16 @@ class SequenceInfo:
 
 
 def plan_sequences(n: int, seed: int) -> list[SequenceSpec]:
-    """A balanced mix: failure cases cycle, a third with an occluding object, half boxes."""
+    """A balanced mix: failure cases cycle, half boxes; an occluding object in a third of the
+    sequences and in every one where the target is pushed away."""
     rng = np.random.default_rng(seed)
     failures: tuple[FailureKind, ...] = ("none", "displace", "grasp", "pickup")
     out = []
     for i in range(n):
         fail = failures[i % 4]
         target = "box" if (i // 2) % 2 == 0 else "bolt"
-        occluder = i % 3 == 1
+        # A pushed target leaves the gripper's path, so its sequence always has the occluding object too.
+        occluder = i % 3 == 1 or fail == "displace"
         yaw = float(rng.uniform(34.0, 46.0)) * (1 if rng.random() < 0.5 else -1)
         out.append(
             SequenceSpec(f"sim_{i + 1:03d}_{target}_{fail}{'_occ' if occluder else ''}", int(rng.integers(1 << 30)),

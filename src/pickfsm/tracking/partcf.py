@@ -75,7 +75,7 @@ class PartCFParams(BaseModel):
     scale_step: float = Field(1.05, ge=1.0, description="ratio between the scales tried around the prediction")
     scale_count: int = Field(3, ge=1, le=9, description="scales tried (odd): step^-n..step^n around the prediction")
     max_scale_change: float = Field(1.25, ge=1.0, description="largest change of scale in one frame")
-    shape_weight: float = Field(0.5, ge=0, le=1, description="weight of the parts' spread in the per-axis scale")
+    shape_weight: float = Field(0.8, ge=0, le=1, description="weight of the parts' spread in the per-axis scale")
     rotation: bool = Field(False, description="follow the target's in-plane rotation (parts' fit)")
     rotation_weight: float = Field(0.7, ge=0, le=1, description="weight of the parts' fit in the rotation")
     rotation_step_deg: float = Field(0.0, ge=0, description="rotation search of the whole-target filter (0: none)")

@@ -1,0 +1,634 @@
+"""Proprioceptive contact and contact-loss detection over the pybullet cell (seed 000 §3.3, §4.3).
+
+The harness drives the simulated cell directly (no mission): for each cycle
+it puts the arm above a part, descends, closes with a commanded force, lifts,
+moves to the bin and holds, and then the part is lost in one of three ways:
+
+- drop: the world's `drop` failure knocks the held part out of the fingers
+  (rigid cuboid and soft block);
+- slip: a heavy cuboid (0.6 kg, friction 0.5) held at 4 N slides out while
+  it is lifted (seed 000 §4.3.3);
+- pop: the world's `pop_out` failure pops the part out of the fingers while
+  the grasp is building (seed 000 Fig. 10B).
+
+The sequencing uses the simulator's ground truth (the harness is an
+evaluator); the estimators see only what the sensors publish. Every batch of
+samples the gripper published (one per 10 ms tick) is kept, and the
+estimators replay it afterwards, each exactly as the mission's supervisor
+would feed it (reset at each close), so both see the same data. Peer: the
+quasi-static estimator, side by side with the momentum observer.
+
+Tables: contact force RMSE against the oracle while in contact; false
+contact-loss events over the stable part of every grasp (contact, lift,
+move, hold); every injected loss detected or not, with the latency from the
+true loss (the first sample at which the oracle force is more than Δ below
+its maximum of the previous 20 ms) in samples and ms; contact detection on
+rigid and soft parts; μ_max over free open/close motions; throughput of
+each estimator chain on one core.
+
+    python benchmarks/proprio.py                  # 80 rigid + 20 soft drops, 20 slips, 10 pops
+    python benchmarks/proprio.py --quick          # a few of each (about 20 s)
+    python benchmarks/proprio.py --dump runs.npz  # keep the raw data; --from-dump runs.npz re-analyses it
+    python benchmarks/proprio.py --from-dump runs.npz --k-o 150 --window 8
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pickfsm.proprioception.contact import ContactThresholds, QuasiStaticContactEstimator
+from pickfsm.proprioception.gripper_model import GripperModel
+from pickfsm.proprioception.observer import MomentumObserverEstimator, MomentumObserverParams
+from pickfsm.types import ProprioBatch
+
+ROOT = Path(__file__).resolve().parents[1]
+CELL = ROOT / "configs" / "pybullet_cell.yaml"
+TICK_S = 0.01
+
+# The parts, each at its own place on the table; one bin takes them all.
+PARTS: dict[str, dict[str, Any]] = {
+    "rigid": {"shape": "cuboid", "position_m": (0.48, -0.12), "mass_kg": 0.2, "friction": 0.6},
+    "soft": {"shape": "soft", "position_m": (0.48, 0.02), "mass_kg": 0.1, "friction": 0.8},
+    "heavy": {"shape": "cuboid", "position_m": (0.58, -0.06), "mass_kg": 0.6, "friction": 0.5},
+    "pop": {"shape": "cuboid", "position_m": (0.58, 0.08), "mass_kg": 0.1, "friction": 0.6},
+}
+SIZE_M = (0.05, 0.03, 0.03)
+BIN = {"position_m": [0.35, 0.42, 0.0], "categories": list(PARTS)}
+HOLD_S = 0.3  # still over the bin before the drop
+POP_AFTER_S = 0.35  # after contact
+LOOKBACK = 20  # samples: a true loss is the force falling Δ below its max over this many
+
+
+@dataclass
+class Cycle:
+    part: str
+    kind: str  # drop | slip | pop
+    force_n: float
+    t_close: float = math.nan
+    t_lift: float = math.nan
+    t_move: float = math.nan
+    t_hold: float = math.nan
+    t_inject: float = math.nan  # when the failure was due (drop) or could start (slip: lift, pop: contact)
+    t_open: float = math.nan
+    t_end: float = math.nan
+    close_tick: int = -1
+    notes: list[str] = field(default_factory=list)
+
+
+@dataclass
+class Dataset:
+    """Every tick's batch, the oracle force at each sample, the cycles, the gripper models."""
+
+    samples: np.ndarray  # (n, 4): stamp, P1, P2, x_f
+    tick_end: np.ndarray  # (ticks,): end index of each tick's batch in samples
+    truth: np.ndarray  # (n,): oracle fingertip force at the sample (NaN where not logged)
+    cycles: list[Cycle]
+    nominal: GripperModel
+    true_model: GripperModel
+    free: tuple[int, int]  # sample range of the free open/close motions
+    sim_s: float
+    wall_s: float
+
+    def save(self, path: Path) -> None:
+        fields = ["part", "kind", "force_n", "t_close", "t_lift", "t_move", "t_hold", "t_inject", "t_open",
+                  "t_end", "close_tick"]  # fmt: skip
+        table = {f"cycle_{f}": np.array([getattr(c, f) for c in self.cycles]) for f in fields}
+        np.savez_compressed(
+            path, samples=self.samples, tick_end=self.tick_end, truth=self.truth, free=np.array(self.free),
+            nominal=self.nominal.model_dump_json(), true_model=self.true_model.model_dump_json(),
+            timing=np.array([self.sim_s, self.wall_s]), **table,
+        )  # fmt: skip
+
+    @staticmethod
+    def load(path: Path) -> Dataset:
+        z = np.load(path)
+        n = len(z["cycle_part"])
+        cycles = []
+        for i in range(n):
+            c = Cycle(str(z["cycle_part"][i]), str(z["cycle_kind"][i]), float(z["cycle_force_n"][i]))
+            for f in ("t_close", "t_lift", "t_move", "t_hold", "t_inject", "t_open", "t_end"):
+                setattr(c, f, float(z[f"cycle_{f}"][i]))
+            c.close_tick = int(z["cycle_close_tick"][i])
+            cycles.append(c)
+        return Dataset(
+            z["samples"], z["tick_end"], z["truth"], cycles, GripperModel.model_validate_json(str(z["nominal"])),
+            GripperModel.model_validate_json(str(z["true_model"])), (int(z["free"][0]), int(z["free"][1])),
+            float(z["timing"][0]), float(z["timing"][1]),
+        )  # fmt: skip
+
+
+# ----------------------------------------------------------------------- simulation
+
+
+def schedule(n_rigid: int, n_soft: int, n_slip: int, n_pop: int, seed: int) -> list[Cycle]:
+    forces = (4.0, 6.0, 8.0)
+    cycles = [Cycle("rigid", "drop", forces[i % 3]) for i in range(n_rigid)]
+    cycles += [Cycle("soft", "drop", (4.0, 6.0)[i % 2]) for i in range(n_soft)]
+    cycles += [Cycle("heavy", "slip", 4.0) for _ in range(n_slip)]
+    cycles += [Cycle("pop", "pop", (4.0, 8.0)[i % 2]) for i in range(n_pop)]
+    order = np.random.default_rng(seed).permutation(len(cycles))
+    return [cycles[i] for i in order]
+
+
+def couple_fingers(world: Any) -> bool:
+    """Couple the two Panda fingers (gear −1), as the paper's six-bar linkage does.
+
+    The observer's model has one coordinate θ for both fingers; two free
+    fingers let a held part drift sideways during moves until one finger
+    sits on its joint stop, and then a loss frees only the other finger.
+    Returns False when the world couples them itself.
+    """
+    if getattr(world, "finger_gear", None) is not None:
+        return False
+    from pickfsm.backends.pybullet.quiet import pb
+
+    j1, j2 = world.finger_joints
+    c = pb.createConstraint(world.robot, j1, world.robot, j2, pb.JOINT_GEAR, [1, 0, 0], [0, 0, 0], [0, 0, 0],
+                            physicsClientId=world.cid)  # fmt: skip
+    pb.changeConstraint(c, gearRatio=-1, erp=0.1, maxForce=50, physicsClientId=world.cid)
+    world.finger_gear = c
+    return True
+
+
+def simulate(cycles: list[Cycle], seed: int, mismatch: float | None, couple: bool, progress: bool) -> Dataset:
+    from pickfsm.backends.pybullet.quiet import pb
+    from pickfsm.build import BuildContext, bins_from_config
+    from pickfsm.config import mission_from_data
+    from pickfsm.perception.table_plane import grasp_pose
+    from pickfsm.planning import ArmPlannerParams, make_arm_planner
+    from pickfsm.registry import load_registry
+    from pickfsm.types import Candidate, Detection
+
+    wall0 = time.perf_counter()
+    homes = {name: np.array([p["position_m"][0], p["position_m"][1], SIZE_M[2] / 2]) for name, p in PARTS.items()}
+    registry = load_registry(plugins=False)
+
+    def mission(failures: list[dict[str, Any]]) -> Any:
+        scenario: dict[str, Any] = {
+            "parts": [{"category": name, "size_m": list(SIZE_M), **{k: (list(v) if isinstance(v, tuple) else v)
+                                                                      for k, v in p.items()}}
+                      for name, p in PARTS.items()],
+            "failures": failures,
+        }  # fmt: skip
+        if mismatch is not None:
+            scenario["gripper_mismatch"] = mismatch
+        data = {"version": 1, "name": "proprio-benchmark", "cell": str(CELL), "scenario": scenario,
+                "components": {"detector": {"name": "fake"}, "tracker": {"name": "fake"},
+                               "pose": {"name": "table_plane"}},
+                "bins": {"all": BIN}}  # fmt: skip
+        loaded = mission_from_data(data, registry, path=ROOT / "benchmarks" / "proprio.yaml")
+        build = BuildContext(loaded.config, loaded.cell_dir, loaded.scenario, bins_from_config(loaded.config), seed)
+        return loaded, build
+
+    # Plans first (one per part: every cycle on a part repeats it), then the failures timed from them.
+    loaded, build = mission([])
+    planner = make_arm_planner(ArmPlannerParams(), build)
+    q_cam = np.array(loaded.config.cell.robot.camera_q)
+    plans = {}
+    for i, (name, home) in enumerate(homes.items()):
+        cand = Candidate(i, Detection(name, 0.9, (0, 0, 10, 10)), home, 0.0, grasp_pose(home, 0.0), name)
+        plans[name] = planner.plan_pick_place(q_cam, cand, build.bins[0])
+    drop_after = {n: plans[n].segment("grasp_to_lift").duration + plans[n].segment("lift_to_bin").duration + HOLD_S
+                  for n in PARTS}  # fmt: skip
+    failures: list[dict[str, Any]] = []
+    counts: dict[str, int] = {}
+    for c in cycles:
+        counts[c.part] = counts.get(c.part, 0) + 1
+        if c.kind == "drop":
+            failures.append({"kind": "drop", "category": c.part, "attempt": counts[c.part],
+                             "after_s": round(drop_after[c.part], 3)})  # fmt: skip
+        elif c.kind == "pop":
+            failures.append({"kind": "pop_out", "category": c.part, "attempt": counts[c.part],
+                             "after_s": POP_AFTER_S, "offset_m": [0.0, 0.04]})  # fmt: skip
+    loaded, build = mission(failures)
+    backend = loaded.backend.info.factory(loaded.backend.params, build)
+    world = backend.world
+    coupled = couple_fingers(world) if couple else False
+    bodies = {o.category: o.body for o in world.objects}
+    batches: list[np.ndarray] = []
+    oracle = backend.oracle()
+
+    def tick(n: int = 1) -> None:
+        for _ in range(n):
+            backend.step(TICK_S)
+            b = backend.proprio.read()
+            batches.append(np.column_stack([b.stamp, b.p1_kpa, b.p2_kpa, b.x_f_m]))
+
+    def run(traj: Any) -> None:
+        backend.arm.execute(traj)
+        while backend.arm.is_moving():
+            tick()
+
+    def true_force() -> float:
+        return oracle.contact_force()
+
+    try:
+        # Free open/close motions (nothing between the fingers) at the survey pose.
+        tick(20)
+        free0 = sum(len(b) for b in batches)
+        for f in (4.0, 8.0):
+            backend.gripper.close(f)
+            tick(70)
+            backend.gripper.open()
+            tick(50)
+        free1 = sum(len(b) for b in batches)
+        for i, c in enumerate(cycles):
+            plan = plans[c.part]
+            body = bodies[c.part]
+            # Reset: the part at home, the arm above it, the gripper open.
+            q_pre = plan.segment("cam_to_pregrasp").q[-1]
+            for j, v in zip(world.arm_joints, q_pre):
+                pb.resetJointState(world.robot, j, float(v), 0.0, physicsClientId=world.cid)
+            backend.arm.stop()
+            pb.resetBasePositionAndOrientation(body, homes[c.part].tolist(), [0, 0, 0, 1], physicsClientId=world.cid)
+            pb.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=world.cid)
+            tick(30)
+            run(plan.segment("pregrasp_to_grasp"))
+            c.t_close, c.close_tick = world.t, len(batches)
+            backend.gripper.close(c.force_n)
+            t_limit = world.t + (2.0 if c.kind == "pop" else 1.6)
+            while world.t < t_limit:
+                tick()
+                if c.kind != "pop" and true_force() >= 0.95 * c.force_n:
+                    break
+            if c.kind == "pop":
+                c.t_inject = c.t_close
+            c.t_lift = world.t
+            if c.kind == "slip":
+                c.t_inject = c.t_lift
+            run(plan.segment("grasp_to_lift"))
+            c.t_move = world.t
+            run(plan.segment("lift_to_bin"))
+            c.t_hold = world.t
+            if c.kind == "drop":
+                c.t_inject = c.t_lift + drop_after[c.part]
+                tick(int(round((c.t_inject - world.t) / TICK_S)) + 40)
+            else:
+                tick(20)
+            c.t_open = world.t
+            backend.gripper.open()
+            tick(40)
+            c.t_end = world.t
+            if progress and (i + 1) % 10 == 0:
+                print(f"  cycle {i + 1}/{len(cycles)}  sim {world.t:7.1f} s  wall {time.perf_counter() - wall0:6.1f} s",
+                      file=sys.stderr, flush=True)  # fmt: skip
+        samples = np.concatenate(batches)
+        tick_end = np.cumsum([len(b) for b in batches])
+        log = oracle.true_force_log()
+        truth = np.full(len(samples), np.nan)
+        idx = np.searchsorted(samples[:, 0], log[:, 0])
+        ok = idx < len(samples)
+        ok[ok] = np.abs(samples[idx[ok], 0] - log[ok, 0]) < 1e-9
+        truth[idx[ok]] = log[ok, 1]
+        sim_s = world.t
+        true_model = world.gripper_model
+    finally:
+        backend.close()
+    if coupled:
+        print("note: the two fingers were coupled by the benchmark (gear −1); the world does not couple them",
+              file=sys.stderr)  # fmt: skip
+    return Dataset(samples, tick_end, truth, cycles, loaded.config.cell.gripper, true_model, (free0, free1), sim_s,
+                   time.perf_counter() - wall0)  # fmt: skip
+
+
+# ----------------------------------------------------------------------- replay and analysis
+
+
+class Replay:
+    """One estimator fed tick by tick as the supervisor would (reset at each close)."""
+
+    def __init__(self, name: str, estimator: Any, data: Dataset) -> None:
+        self.name = name
+        self.est = estimator
+        n = len(data.samples)
+        self.force = np.full(n, np.nan)
+        self.lost_tick = np.zeros(len(data.tick_end), dtype=bool)
+        self.loss_sample = np.zeros(n, dtype=bool)  # eq. 12 true at this sample
+        resets = {c.close_tick for c in data.cycles}
+        s = data.samples
+        k, delta = estimator.k, estimator.delta_n
+        captured: list[np.ndarray] = []
+        forces = estimator.forces
+
+        def tap(b: ProprioBatch, v: np.ndarray) -> np.ndarray:
+            out = forces(b, v)
+            captured.append(out)
+            return out
+
+        estimator.forces = tap  # the estimator's per-sample F_g, as its decisions see it
+        history = np.zeros(0)
+        start = 0
+        for ti, end in enumerate(data.tick_end):
+            if ti in resets:
+                estimator.reset()
+                history = np.zeros(0)
+            batch = ProprioBatch(s[start:end, 0], s[start:end, 1], s[start:end, 2], s[start:end, 3])
+            captured.clear()
+            reading = estimator.update(batch)
+            if captured:
+                f = captured[0]
+                self.force[start:end] = f
+                seq = np.concatenate([history, f])
+                d = seq[k:] - seq[:-k] if len(seq) > k else np.zeros(0)
+                flags = np.concatenate([np.zeros(len(f) - len(d)), d]) if len(d) < len(f) else d[-len(f) :]
+                self.loss_sample[start:end] = flags < -delta
+                history = seq[-k:]
+            self.lost_tick[ti] = reading.contact_lost
+            start = end
+        del estimator.forces
+        # The per-sample flags must agree with the estimator's own per-tick decisions.
+        starts = np.concatenate([[0], data.tick_end[:-1]])
+        per_tick = np.array([self.loss_sample[a:b].any() for a, b in zip(starts, data.tick_end)])
+        self.disagreements = int(np.sum(per_tick != self.lost_tick))
+
+
+def first(mask: np.ndarray, lo: int, hi: int) -> int | None:
+    hits = np.flatnonzero(mask[lo:hi])
+    return lo + int(hits[0]) if len(hits) else None
+
+
+def true_loss_index(truth: np.ndarray, lo: int, hi: int, delta: float) -> int | None:
+    """First sample in [lo, hi) whose oracle force is Δ below its max over the previous LOOKBACK samples."""
+    f = np.nan_to_num(truth, nan=0.0)
+    for i in range(lo, hi):
+        if f[i] < f[max(0, i - LOOKBACK) : i + 1].max() - delta:
+            return i
+    return None
+
+
+@dataclass
+class CycleResult:
+    part: str
+    kind: str
+    force_n: float
+    stable: bool = False  # held through lift, move and hold without a true loss
+    injected: bool = False  # a true loss happened in the loss window
+    true_i: int | None = None
+    contact_true_i: int | None = None
+    per_est: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+
+def analyse(data: Dataset, replays: list[Replay], k_o: float) -> list[CycleResult]:
+    s, truth = data.samples, data.truth
+    t = s[:, 0]
+    sigma = replays[0].est.sigma_n
+    delta = replays[0].est.delta_n
+    closed_x = data.nominal.closed_x_f_m
+    idx = lambda when: int(np.searchsorted(t, when))  # noqa: E731
+    results = []
+    for c in data.cycles:
+        r = CycleResult(c.part, c.kind, c.force_n)
+        i_close, i_open, i_end = idx(c.t_close), idx(c.t_open), idx(c.t_end)
+        ftrue = np.nan_to_num(truth, nan=0.0)
+        r.contact_true_i = first(ftrue > sigma, i_close, i_open)
+        i_inject = idx(c.t_inject) if math.isfinite(c.t_inject) else i_open
+        # The loss window: from the injection (drop), the lift (slip), the close (pop) to the opening.
+        r.true_i = true_loss_index(truth, max(i_inject - 1, i_close + 1), i_open, delta)
+        r.injected = r.true_i is not None
+        if c.kind == "drop":
+            # Stable until the drop was due, unless the part was already lost.
+            early = true_loss_index(truth, (r.contact_true_i or i_close) + LOOKBACK, i_inject - 1, delta)
+            r.stable = r.contact_true_i is not None and early is None
+            stable_hi = i_inject
+        else:
+            stable_hi = r.contact_true_i or i_close
+        for rep in replays:
+            e: dict[str, Any] = {}
+            fe = rep.force
+            e["contact_i"] = first(fe > sigma, i_close, i_open)
+            lo = r.contact_true_i if r.contact_true_i is not None else i_close
+            if r.stable:
+                e["false_losses"] = int(np.sum(rep.loss_sample[lo:stable_hi]))
+                e["false_loss_events"] = int(np.sum(np.diff(rep.loss_sample[lo:stable_hi].astype(int)) == 1)
+                                             + int(rep.loss_sample[lo]))  # fmt: skip
+            if r.injected:
+                assert r.true_i is not None
+                det = first(rep.loss_sample, max(r.true_i - 2 * LOOKBACK, i_inject - 1), i_end)
+                e["detect_i"] = det
+                closed = first(s[:, 3] <= closed_x, r.true_i, i_end)
+                e["closed_i"] = closed
+            # Force error while in contact: settled samples (30 ms after contact, before the loss).
+            hi = r.true_i if r.true_i is not None else i_open
+            if r.contact_true_i is not None:
+                settle = r.contact_true_i + int(round(3.0 / k_o / 1e-3))
+                in_contact = np.arange(settle, hi)
+                in_contact = in_contact[ftrue[in_contact] > 0.2]
+                e["err_settled"] = fe[in_contact] - ftrue[in_contact]
+                all_contact = np.arange(r.contact_true_i, hi)
+                all_contact = all_contact[ftrue[all_contact] > 0.2]
+                e["err_all"] = fe[all_contact] - ftrue[all_contact]
+            r.per_est[rep.name] = e
+        results.append(r)
+    return results
+
+
+def rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(x**2))) if len(x) else math.nan
+
+
+def table(title: str, header: list[str], rows: list[list[str]]) -> None:
+    widths = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(header)]
+    print(f"\n{title}")
+    print("  " + "  ".join(h.rjust(w) for h, w in zip(header, widths)))
+    for row in rows:
+        print("  " + "  ".join(v.rjust(w) for v, w in zip(row, widths)))
+
+
+def report(data: Dataset, replays: list[Replay], results: list[CycleResult], params: MomentumObserverParams) -> dict:
+    names = [r.name for r in replays]
+    T = 1e-3
+    summary: dict[str, Any] = {}
+    print(f"\n{len(data.cycles)} cycles, {data.sim_s:.0f} s simulated in {data.wall_s:.0f} s "
+          f"({data.sim_s / max(data.wall_s, 1e-9):.1f}x real time); samples {len(data.samples)}")  # fmt: skip
+    mm = {k: getattr(data.true_model, k) / getattr(data.nominal, k) - 1 for k in ("area_m2", "k_a_n_per_m",
+                                                                                   "r_x_m_per_rad")}  # fmt: skip
+    print("simulated gripper vs the nominal model: " + ", ".join(f"{k} {100 * v:+.1f} %" for k, v in mm.items()))
+    print(f"momentum observer: K_o = {params.k_o_per_s:g} /s, window w = {params.velocity_window}; "
+          f"σ = {params.sigma_n} N, Δ = {params.delta_n} N, k = {params.k}")  # fmt: skip
+
+    # RMSE while in contact
+    rows = []
+    for part in ("rigid", "soft", "heavy", "pop", "all"):
+        sel = [r for r in results if part in ("all", r.part)]
+        row = [part]
+        for n in names:
+            es = [r.per_est[n]["err_settled"] for r in sel if "err_settled" in r.per_est[n]]
+            ea = [r.per_est[n]["err_all"] for r in sel if "err_all" in r.per_est[n]]
+            es_ = np.concatenate(es) if es else np.zeros(0)
+            ea_ = np.concatenate(ea) if ea else np.zeros(0)
+            row += [f"{rms(es_):.3f}", f"{np.mean(es_) if len(es_) else math.nan:+.3f}", f"{rms(ea_):.3f}"]
+            if part == "all":
+                summary[f"rmse_{n}"] = rms(es_)
+        rows.append(row)
+    hdr = ["part"] + [f"{n} {h}" for n in names for h in ("RMSE", "bias", "RMSE all")]
+    table("Fingertip force vs the oracle while in contact (N; settled: from 3/K_o after contact to the loss; "
+          "all: every contact sample; goal RMSE <= 0.2 N)", hdr, rows)  # fmt: skip
+
+    # False contact losses over stable grasps
+    stable = [r for r in results if r.stable]
+    rows = []
+    for n in names:
+        ev = sum(r.per_est[n].get("false_loss_events", 0) for r in stable)
+        grasps = sum(1 for r in stable if r.per_est[n].get("false_loss_events", 0))
+        samples = sum(int(np.sum(np.isfinite(r.per_est[n]["err_all"]))) for r in stable if "err_all" in r.per_est[n])
+        rows.append([n, str(len(stable)), str(ev), str(grasps), f"{samples / 1000:.0f} s"])
+        summary[f"false_losses_{n}"] = ev
+    summary["stable_grasps"] = len(stable)
+    table("False contact-loss events (eq. 12) over stable grasps: contact, lift, move, hold (goal 0)",
+          ["estimator", "grasps", "events", "grasps with one", "time held"], rows)
+
+    # Loss detection and latency
+    rows = []
+    for kind in ("drop", "slip", "pop", "all"):
+        sel = [r for r in results if r.injected and kind in ("all", r.kind)]
+        not_injected = [r for r in results if not r.injected and kind in ("all", r.kind)]
+        for n in names:
+            lat = []
+            missed = 0
+            closed_lat = []
+            for r in sel:
+                e = r.per_est[n]
+                if e.get("detect_i") is None or e["detect_i"] - r.true_i > 100:
+                    missed += 1
+                else:
+                    lat.append(e["detect_i"] - r.true_i)
+                if e.get("closed_i") is not None:
+                    closed_lat.append(e["closed_i"] - r.true_i)
+            lat_a = np.array(lat, dtype=float)
+            cl = np.array(closed_lat, dtype=float)
+            rows.append([kind, n, str(len(sel)), str(len(sel) - missed), str(missed),
+                         f"{np.median(lat_a):.0f}" if len(lat_a) else "-", f"{np.percentile(lat_a, 95):.0f}" if len(lat_a) else "-",
+                         f"{lat_a.max():.0f}" if len(lat_a) else "-", f"{lat_a.max() * T * 1e3:.0f}" if len(lat_a) else "-",
+                         f"{np.median(cl):.0f}" if len(cl) else "-", str(len(not_injected))])  # fmt: skip
+            if kind == "all":
+                summary[f"losses"] = len(sel)
+                summary[f"missed_{n}"] = missed
+                summary[f"latency_max_ms_{n}"] = float(lat_a.max() * T * 1e3) if len(lat_a) else math.nan
+    lag = params.velocity_window / 2 + 1.0 / (params.k_o_per_s * T)
+    table(f"Contact-loss detection (eq. 12 within 100 ms of the true loss); latency in samples of 1 ms "
+          f"(goal <= k + observer lag = {params.k} + {lag:.1f} samples, and < 10 ms)",
+          ["loss", "estimator", "losses", "detected", "missed", "median", "p95", "max", "max ms",
+           "closed median", "no true loss"], rows)  # fmt: skip
+
+    # Contact detection
+    rows = []
+    for part in ("rigid", "soft", "heavy", "pop"):
+        sel = [r for r in results if r.part == part and r.contact_true_i is not None]
+        for n in names:
+            lat = [r.per_est[n]["contact_i"] - r.contact_true_i for r in sel if r.per_est[n]["contact_i"] is not None]
+            missed = len(sel) - len(lat)
+            la = np.array(lat, dtype=float)
+            rows.append([part, n, str(len(sel)), str(len(lat)), str(missed),
+                         f"{np.median(la):.0f}" if len(la) else "-", f"{la.min():.0f}" if len(la) else "-",
+                         f"{la.max():.0f}" if len(la) else "-"])  # fmt: skip
+    table("Contact detection (eq. 11, F_g > σ) against the oracle force passing σ; latency in samples",
+          ["part", "estimator", "grasps", "detected", "missed", "median", "min", "max"], rows)
+
+    # Free motions
+    a, b = data.free
+    xs = data.samples[a:b, 3]
+    m = data.nominal
+    away = (xs > m.closed_x_f_m + 1e-3) & (xs < m.x_open_m - 1e-3)
+    rows = []
+    for rep in replays:
+        f = rep.force[a:b][away]
+        rows.append([rep.name, f"{np.abs(f).max():.3f}", f"{f.max():.3f}", f"{f.min():.3f}",
+                     f"{np.abs(f).max() + 0.1:.2f}"])  # fmt: skip
+        summary[f"mu_max_{rep.name}"] = float(np.abs(f).max())
+    table("Free open/close motions (no object; away from the stops): μ_max = max |F_g| (N)",
+          ["estimator", "μ_max", "max", "min", "σ = μ_max + 0.1"], rows)
+    for rep in replays:
+        if rep.disagreements:
+            print(f"warning: {rep.name}: per-sample eq. 12 flags disagree with {rep.disagreements} tick decisions")
+    return summary
+
+
+# ----------------------------------------------------------------------- throughput
+
+
+def throughput(data: Dataset, params: MomentumObserverParams, seconds: float = 1.0) -> None:
+    s = data.samples[: min(len(data.samples), 60000)]
+    rows = []
+    rates: dict[tuple[str, int], float] = {}
+    for batch_size in (1, 10):
+        batches = [ProprioBatch(s[i : i + batch_size, 0], s[i : i + batch_size, 1], s[i : i + batch_size, 2],
+                                s[i : i + batch_size, 3]) for i in range(0, len(s), batch_size)]  # fmt: skip
+        for name, make in (("momentum_observer", lambda: MomentumObserverEstimator(params, data.nominal)),
+                           ("quasistatic", lambda: QuasiStaticContactEstimator(ContactThresholds(), data.nominal))):  # fmt: skip
+            best = 0.0
+            for _ in range(3):
+                est = make()
+                n = 0
+                t0 = time.perf_counter()
+                while True:
+                    for b in batches:
+                        est.update(b)
+                    n += len(s)
+                    el = time.perf_counter() - t0
+                    if el > seconds / 3:
+                        break
+                best = max(best, n / el)
+            rates[(name, batch_size)] = best
+            rows.append([name, str(batch_size), f"{best / 1e3:.0f} kHz", f"{1e6 / best * batch_size:.1f} µs"])
+    for batch_size in (1, 10):
+        rows.append(["ratio observer / quasistatic", str(batch_size),
+                     f"{rates[('momentum_observer', batch_size)] / rates[('quasistatic', batch_size)]:.2f}", ""])  # fmt: skip
+    table("Throughput of the estimator chain (update: F_g, eq. 11, eq. 12) on one core; goal >= 20 kHz",
+          ["estimator", "samples/update", "samples/s", "per update"], rows)
+
+
+# ----------------------------------------------------------------------- main
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rigid", type=int, default=80, help="drop cycles on the rigid cuboid")
+    ap.add_argument("--soft", type=int, default=20, help="drop cycles on the soft block")
+    ap.add_argument("--slips", type=int, default=20, help="slip cycles on the heavy cuboid at 4 N")
+    ap.add_argument("--pops", type=int, default=10, help="pop-out cycles")
+    ap.add_argument("--quick", action="store_true", help="4 rigid, 2 soft, 2 slips, 2 pops")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--mismatch", type=float, default=None, help="gripper_mismatch (default: the scenario's, 3 %%)")
+    ap.add_argument("--no-couple", action="store_true", help="leave the two fingers uncoupled")
+    ap.add_argument("--k-o", type=float, default=None, help="observer gain K_o (default: the estimator's)")
+    ap.add_argument("--window", type=int, default=None, help="momentum window w (default: the estimator's)")
+    ap.add_argument("--dump", type=Path, help="save the simulated data (.npz)")
+    ap.add_argument("--from-dump", type=Path, help="analyse saved data instead of simulating")
+    ap.add_argument("--no-throughput", action="store_true")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.rigid, args.soft, args.slips, args.pops = 4, 2, 2, 2
+    if args.from_dump:
+        data = Dataset.load(args.from_dump)
+    else:
+        cycles = schedule(args.rigid, args.soft, args.slips, args.pops, args.seed)
+        data = simulate(cycles, args.seed, args.mismatch, not args.no_couple, progress=True)
+        if args.dump:
+            data.save(args.dump)
+    over = {}
+    if args.k_o is not None:
+        over["k_o_per_s"] = args.k_o
+    if args.window is not None:
+        over["velocity_window"] = args.window
+    params = MomentumObserverParams(**over)
+    replays = [
+        Replay("momentum_observer", MomentumObserverEstimator(params, data.nominal), data),
+        Replay("quasistatic", QuasiStaticContactEstimator(ContactThresholds(), data.nominal), data),
+    ]
+    results = analyse(data, replays, params.k_o_per_s)
+    report(data, replays, results, params)
+    if not args.no_throughput:
+        throughput(data, params)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

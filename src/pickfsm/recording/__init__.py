@@ -1,0 +1,1 @@
+"""Recording missions to MCAP and replaying them: logs as regression tests."""

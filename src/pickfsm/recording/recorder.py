@@ -1,0 +1,181 @@
+"""Recording a mission to MCAP: everything the machine saw and did.
+
+`McapRecorder.attach(run)` wraps the backend's devices and the components of
+a MissionRun (instance attributes only: states and backends are unchanged),
+so every sensor reading, every command and every estimator output is written
+as it happens, stamped with sim time; transitions come from a machine
+listener. The file is chunked and compressed (zstd); `close()` finalises it,
+and MissionRun/CLI call it on every exit path (exceptions and Ctrl-C
+included). A file cut off mid-write is still readable up to its last complete
+chunk (`pickfsm.recording.log.LogReader`).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+from mcap.writer import CompressionType, Writer
+
+from pickfsm import __version__
+from pickfsm.engine import TransitionRecord
+from pickfsm.recording import codec
+from pickfsm.recording.schemas import FORMAT, TOPICS, VERSION, schema_bytes
+
+
+class McapRecorder:
+    def __init__(self, path: str | Path, *, chunk_size: int = 512 * 1024) -> None:
+        self.path = Path(path)
+        self._file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library=f"pickfsm {__version__}")
+        self._channels: dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
+        self._clock: Callable[[], float] = lambda: 0.0
+        self._last_seq: int | None = None
+        self._camera: Any = None
+        self._png = codec.PngCache()
+        self._closed = False
+        self.messages = 0
+        self.bytes_in = 0
+        self.seconds = 0.0  # wall time spent recording
+
+    # ------------------------------------------------------------------ writing
+
+    def _channel(self, topic: str) -> int:
+        cid = self._channels.get(topic)
+        if cid is None:
+            name = TOPICS[topic]
+            sid = self._schemas.get(name)
+            if sid is None:
+                sid = self._writer.register_schema(name=name, encoding="jsonschema", data=schema_bytes(name))
+                self._schemas[name] = sid
+            cid = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+            self._channels[topic] = cid
+        return cid
+
+    def write(self, topic: str, t: float, message: Any) -> None:
+        if self._closed:
+            return
+        data = codec.dumps(message)
+        n = codec.ns(t)
+        self._writer.add_message(self._channel(topic), log_time=n, data=data, publish_time=n)
+        self.messages += 1
+        self.bytes_in += len(data)
+
+    def header(self, run: Any) -> None:
+        """The mission config (attachment), what produced the log (metadata), the start time."""
+        cfg = run.config.model_dump(mode="json")
+        self._writer.add_metadata(
+            "pickfsm",
+            {
+                "format": FORMAT, "version": VERSION, "pickfsm": __version__,
+                "mission": run.config.name, "backend": run.loaded.backend.info.name,
+                "seed": str(run.seed), "path": str(run.loaded.path or ""),
+            },
+        )  # fmt: skip
+        self._writer.add_attachment(
+            create_time=time.time_ns(), log_time=0, name="mission.json",
+            media_type="application/json", data=json.dumps(cfg).encode(),
+        )  # fmt: skip
+
+    # ------------------------------------------------------------------ wiring
+
+    def attach(self, run: Any) -> None:
+        """Record `run` (a MissionRun): devices, components, transitions and the clock."""
+        backend, s = run.backend, run.services
+        self._clock = backend.clock.now
+        self._camera = s.camera
+        self.header(run)
+        self.write("/clock", self._clock(), {"t": self._clock()})
+        wrap = self._wrap
+        wrap(s.camera, "capture", self._on_capture)
+        wrap(s.proprio, "read", self._on_proprio)
+        wrap(s.arm, "joint_state", lambda r, *a: self.write("/arm/joint_state", self._clock(), codec.JOINTS.dump_python(r, mode="json")))
+        wrap(s.arm, "is_moving", lambda r, *a: self.write("/arm/moving", self._clock(), {"moving": bool(r)}))
+        wrap(s.arm, "execute", lambda r, traj: self.write("/arm/command", self._clock(), codec.trajectory(traj)))
+        wrap(s.arm, "stop", lambda r: self.write("/arm/command", self._clock(), {"kind": "stop"}))
+        wrap(s.gripper, "close", lambda r, f: self.write("/gripper/command", self._clock(), {"kind": "close", "force_n": float(f)}))
+        wrap(s.gripper, "open", lambda r: self.write("/gripper/command", self._clock(), {"kind": "open"}))
+        wrap(s.detector, "detect", lambda r, frame: self.write(
+            "/estimates/detector", self._clock(), {"seq": frame.seq, "detections": codec.DETECTIONS.dump_python(r, mode="json")}))
+        wrap(s.pose, "estimate", lambda r, frame, dets: self.write(
+            "/estimates/pose", self._clock(), {"seq": frame.seq, "candidates": codec.CANDIDATES.dump_python(r, mode="json")}))
+        wrap(s.tracker, "init", lambda r, rgb, box: self.write(
+            "/estimates/tracker", self._clock(), {"call": "init", "box": list(box)}))
+        wrap(s.tracker, "update", lambda r, rgb: self.write(
+            "/estimates/tracker", self._clock(), {"call": "update", "result": codec.TRACK.dump_python(r, mode="json")}))
+        wrap(s.contact, "update", lambda r, batch: self.write(
+            "/estimates/contact", self._clock(), codec.CONTACT.dump_python(r, mode="json")))
+        wrap(s.contact, "reset", lambda r: self.write("/estimates/contact", self._clock(), {"reset": True}))
+        wrap(s.fusion, "probability", lambda r, f_g, f_max, d, wh: self.write(
+            "/estimates/fusion", self._clock(), {"mu_star": r, "f_g_n": f_g, "f_max_n": f_max,
+                                                 "displacement_px": d if math_finite(d) else None,
+                                                 "box_wh": list(wh)}))  # fmt: skip
+        wrap(backend, "step", lambda r, dt: self.write("/clock", self._clock(), {"t": self._clock()}))
+        run.machine.add_listener(self._on_transition)
+
+    def _wrap(self, obj: Any, name: str, after: Callable[..., None]) -> None:
+        inner = getattr(obj, name)
+        recorder = self
+
+        def recorded(*args: Any) -> Any:
+            result = inner(*args)
+            t0 = time.perf_counter()
+            try:
+                after(result, *args)
+            finally:
+                recorder.seconds += time.perf_counter() - t0
+            return result
+
+        setattr(obj, name, recorded)
+
+    def _on_capture(self, frame: Any) -> None:
+        t = self._clock()
+        if frame is None:
+            self.write("/camera/calls", t, {"seq": None})
+            return
+        self.write("/camera/calls", t, {"seq": frame.seq})
+        if frame.seq != self._last_seq:
+            self._last_seq = frame.seq
+            encoded = getattr(self._camera, "last_encoded", None)
+            for topic, message in codec.encode_frame(frame, encoded, self._png).items():
+                self.write(topic, frame.stamp, message)
+
+    def _on_proprio(self, batch: Any) -> None:
+        """Every sample, one message per read, empty reads too (a 1 kHz stream in 100 Hz
+        messages); NaN -> null."""
+        self.write("/proprio", self._clock(), {
+            "t": [_num(v) for v in batch.stamp.tolist()],
+            "p1_kpa": [_num(v) for v in batch.p1_kpa.tolist()],
+            "p2_kpa": [_num(v) for v in batch.p2_kpa.tolist()],
+            "x_f_m": [_num(v) for v in batch.x_f_m.tolist()],
+        })  # fmt: skip
+
+    def _on_transition(self, rec: TransitionRecord) -> None:
+        self.write("/pickfsm/transition", rec.t, rec.to_json())
+
+    # ------------------------------------------------------------------ the end
+
+    def close(self, summary: dict[str, Any] | None = None) -> None:
+        if self._closed:
+            return
+        if summary is not None:
+            self.write("/pickfsm/summary", self._clock(), summary)
+        self._closed = True
+        try:
+            self._writer.finish()
+        finally:
+            self._file.close()
+
+
+def math_finite(value: float) -> bool:
+    return bool(np.isfinite(value))
+
+
+def _num(value: float) -> float | None:
+    return None if value != value else value  # NaN -> null
