@@ -15,7 +15,7 @@ scenario:
     - {category: M12x60, position_m: [0.58, -0.08], yaw_rad: -0.9}
     - {category: M6x30,  position_m: [0.42, -0.11], upright: true}
     - {category: M10x50, position_m: [0.59, 0.11],  upright: true}
-    - {category: M4x20,  position_m: [0.51, 0.00],  yaw_rad: 1.3}
+    - {category: M4x20,  position_m: [0.51, 0.00],  upright: true}
 
 bins:
   m4:  {position_m: [0.15, 0.45, 0.0],  categories: [M4x20]}
