@@ -26,7 +26,7 @@ its maximum of the previous 20 ms) in samples and ms; contact detection on
 rigid and soft parts; μ_max over free open/close motions; throughput of
 each estimator chain on one core.
 
-    python benchmarks/proprio.py                  # 80 rigid + 20 soft drops, 20 slips, 10 pops
+    python benchmarks/proprio.py                  # 90 rigid + 20 soft drops, 20 slips, 10 pops
     python benchmarks/proprio.py --quick          # a few of each (about 20 s)
     python benchmarks/proprio.py --dump runs.npz  # keep the raw data; --from-dump runs.npz re-analyses it
     python benchmarks/proprio.py --from-dump runs.npz --k-o 150 --window 8
@@ -35,6 +35,7 @@ each estimator chain on one core.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 import time
@@ -44,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from pickfsm.proprioception.calibrate import calibrate_contact, free_motion_mask
 from pickfsm.proprioception.contact import ContactThresholds, QuasiStaticContactEstimator
 from pickfsm.proprioception.gripper_model import GripperModel
 from pickfsm.proprioception.observer import MomentumObserverEstimator, MomentumObserverParams
@@ -63,7 +65,7 @@ PARTS: dict[str, dict[str, Any]] = {
 SIZE_M = (0.05, 0.03, 0.03)
 BIN = {"position_m": [0.35, 0.42, 0.0], "categories": list(PARTS)}
 HOLD_S = 0.3  # still over the bin before the drop
-POP_AFTER_S = 0.35  # after contact
+POP_AFTER_S = 0.45  # after contact, plus the time the grip takes to build (F / 7.5 N/s)
 LOOKBACK = 20  # samples: a true loss is the force falling Δ below its max over this many
 
 
@@ -96,6 +98,25 @@ class Dataset:
     free: tuple[int, int]  # sample range of the free open/close motions
     sim_s: float
     wall_s: float
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def finger_damping(self) -> float:
+        return float(self.meta.get("finger_damping", float("nan")))
+
+    def free_log(self) -> Any:
+        """The free open/close motions as a ProprioLog, batch by batch."""
+        from pickfsm.proprioception.recording import ProprioRecorder
+
+        a, b = self.free
+        rec = ProprioRecorder()
+        starts = np.concatenate([[0], self.tick_end[:-1]])
+        for s0, e0 in zip(starts, self.tick_end):
+            lo, hi = max(s0, a), min(e0, b)
+            if hi > lo:
+                s = self.samples[lo:hi]
+                rec.record_batch(ProprioBatch(s[:, 0], s[:, 1], s[:, 2], s[:, 3]))
+        return rec.to_log()
 
     def save(self, path: Path) -> None:
         fields = ["part", "kind", "force_n", "t_close", "t_lift", "t_move", "t_hold", "t_inject", "t_open",
@@ -104,7 +125,7 @@ class Dataset:
         np.savez_compressed(
             path, samples=self.samples, tick_end=self.tick_end, truth=self.truth, free=np.array(self.free),
             nominal=self.nominal.model_dump_json(), true_model=self.true_model.model_dump_json(),
-            timing=np.array([self.sim_s, self.wall_s]), **table,
+            timing=np.array([self.sim_s, self.wall_s]), meta=json.dumps(self.meta), **table,
         )  # fmt: skip
 
     @staticmethod
@@ -121,7 +142,7 @@ class Dataset:
         return Dataset(
             z["samples"], z["tick_end"], z["truth"], cycles, GripperModel.model_validate_json(str(z["nominal"])),
             GripperModel.model_validate_json(str(z["true_model"])), (int(z["free"][0]), int(z["free"][1])),
-            float(z["timing"][0]), float(z["timing"][1]),
+            float(z["timing"][0]), float(z["timing"][1]), json.loads(str(z["meta"])) if "meta" in z.files else {},
         )  # fmt: skip
 
 
@@ -207,7 +228,7 @@ def simulate(cycles: list[Cycle], seed: int, mismatch: float | None, couple: boo
                              "after_s": round(drop_after[c.part], 3)})  # fmt: skip
         elif c.kind == "pop":
             failures.append({"kind": "pop_out", "category": c.part, "attempt": counts[c.part],
-                             "after_s": POP_AFTER_S, "offset_m": [0.0, 0.04]})  # fmt: skip
+                             "after_s": round(POP_AFTER_S + c.force_n / 7.5, 3), "offset_m": [0.0, 0.04]})  # fmt: skip
     loaded, build = mission(failures)
     backend = loaded.backend.info.factory(loaded.backend.params, build)
     world = backend.world
@@ -254,7 +275,7 @@ def simulate(cycles: list[Cycle], seed: int, mismatch: float | None, couple: boo
             run(plan.segment("pregrasp_to_grasp"))
             c.t_close, c.close_tick = world.t, len(batches)
             backend.gripper.close(c.force_n)
-            t_limit = world.t + (2.0 if c.kind == "pop" else 1.6)
+            t_limit = world.t + (3.0 if c.kind == "pop" else 1.6)
             while world.t < t_limit:
                 tick()
                 if c.kind != "pop" and true_force() >= 0.95 * c.force_n:
@@ -290,13 +311,16 @@ def simulate(cycles: list[Cycle], seed: int, mismatch: float | None, couple: boo
         truth[idx[ok]] = log[ok, 1]
         sim_s = world.t
         true_model = world.gripper_model
+        meta = {"finger_damping": world.params.finger_damping_n_s_per_m, "coupled": bool(couple), "seed": seed,
+                "pressure_noise_kpa": world.params.pressure_noise_kpa,
+                "position_noise_m": world.params.position_noise_m}
     finally:
         backend.close()
     if coupled:
         print("note: the two fingers were coupled by the benchmark (gear −1); the world does not couple them",
               file=sys.stderr)  # fmt: skip
     return Dataset(samples, tick_end, truth, cycles, loaded.config.cell.gripper, true_model, (free0, free1), sim_s,
-                   time.perf_counter() - wall0)  # fmt: skip
+                   time.perf_counter() - wall0, meta)  # fmt: skip
 
 
 # ----------------------------------------------------------------------- replay and analysis
@@ -356,12 +380,22 @@ def first(mask: np.ndarray, lo: int, hi: int) -> int | None:
 
 
 def true_loss_index(truth: np.ndarray, lo: int, hi: int, delta: float) -> int | None:
-    """First sample in [lo, hi) whose oracle force is Δ below its max over the previous LOOKBACK samples."""
+    """First sample in [lo, hi) from which the oracle force stays (10 samples) more than Δ below
+    its median over the previous LOOKBACK samples: the contact is really gone, not a jolt."""
     f = np.nan_to_num(truth, nan=0.0)
-    for i in range(lo, hi):
-        if f[i] < f[max(0, i - LOOKBACK) : i + 1].max() - delta:
+    for i in range(max(lo, LOOKBACK), hi):
+        if f[i : i + 10].max() < np.median(f[i - LOOKBACK : i]) - delta:
             return i
     return None
+
+
+def contact_onset(truth: np.ndarray, lo: int, hi: int, sigma: float) -> int | None:
+    """First sample from which the oracle force stays above σ for 5 samples (not the impact spike)."""
+    f = np.nan_to_num(truth, nan=0.0)
+    above = f > sigma
+    run = np.convolve(above[lo:hi].astype(int), np.ones(5, dtype=int), "full")[4 : hi - lo]
+    hits = np.flatnonzero(run == 5)
+    return lo + int(hits[0]) if len(hits) else None
 
 
 @dataclass
@@ -372,7 +406,8 @@ class CycleResult:
     stable: bool = False  # held through lift, move and hold without a true loss
     injected: bool = False  # a true loss happened in the loss window
     true_i: int | None = None
-    contact_true_i: int | None = None
+    contact_true_i: int | None = None  # the oracle force above σ for good (the grip, not the impact)
+    touch_i: int | None = None  # the first sample the fingers touch the part
     per_est: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
@@ -388,7 +423,8 @@ def analyse(data: Dataset, replays: list[Replay], k_o: float) -> list[CycleResul
         r = CycleResult(c.part, c.kind, c.force_n)
         i_close, i_open, i_end = idx(c.t_close), idx(c.t_open), idx(c.t_end)
         ftrue = np.nan_to_num(truth, nan=0.0)
-        r.contact_true_i = first(ftrue > sigma, i_close, i_open)
+        r.contact_true_i = contact_onset(truth, i_close, i_open, sigma)
+        r.touch_i = first(ftrue > 0.05, i_close, i_open)
         i_inject = idx(c.t_inject) if math.isfinite(c.t_inject) else i_open
         # The loss window: from the injection (drop), the lift (slip), the close (pop) to the opening.
         r.true_i = true_loss_index(truth, max(i_inject - 1, i_close + 1), i_open, delta)
@@ -409,6 +445,9 @@ def analyse(data: Dataset, replays: list[Replay], k_o: float) -> list[CycleResul
                 e["false_losses"] = int(np.sum(rep.loss_sample[lo:stable_hi]))
                 e["false_loss_events"] = int(np.sum(np.diff(rep.loss_sample[lo:stable_hi].astype(int)) == 1)
                                              + int(rep.loss_sample[lo]))  # fmt: skip
+                f = fe[lo:stable_hi]
+                k = rep.est.k
+                e["worst_drop"] = float(-(f[k:] - f[:-k]).min()) if len(f) > k else 0.0
             if r.injected:
                 assert r.true_i is not None
                 det = first(rep.loss_sample, max(r.true_i - 2 * LOOKBACK, i_inject - 1), i_end)
@@ -451,7 +490,8 @@ def report(data: Dataset, replays: list[Replay], results: list[CycleResult], par
     mm = {k: getattr(data.true_model, k) / getattr(data.nominal, k) - 1 for k in ("area_m2", "k_a_n_per_m",
                                                                                    "r_x_m_per_rad")}  # fmt: skip
     print("simulated gripper vs the nominal model: " + ", ".join(f"{k} {100 * v:+.1f} %" for k, v in mm.items()))
-    print(f"momentum observer: K_o = {params.k_o_per_s:g} /s, window w = {params.velocity_window}; "
+    print(f"momentum observer: K_o = {params.k_o_per_s:g} /s, window w = {params.velocity_window}, "
+          f"damping b = {params.damping_n_s_per_m:g} N·s/m; "
           f"σ = {params.sigma_n} N, Δ = {params.delta_n} N, k = {params.k}")  # fmt: skip
 
     # RMSE while in contact
@@ -465,8 +505,7 @@ def report(data: Dataset, replays: list[Replay], results: list[CycleResult], par
             es_ = np.concatenate(es) if es else np.zeros(0)
             ea_ = np.concatenate(ea) if ea else np.zeros(0)
             row += [f"{rms(es_):.3f}", f"{np.mean(es_) if len(es_) else math.nan:+.3f}", f"{rms(ea_):.3f}"]
-            if part == "all":
-                summary[f"rmse_{n}"] = rms(es_)
+            summary[f"rmse_{part}_{n}"] = rms(es_)
         rows.append(row)
     hdr = ["part"] + [f"{n} {h}" for n in names for h in ("RMSE", "bias", "RMSE all")]
     table("Fingertip force vs the oracle while in contact (N; settled: from 3/K_o after contact to the loss; "
@@ -479,11 +518,13 @@ def report(data: Dataset, replays: list[Replay], results: list[CycleResult], par
         ev = sum(r.per_est[n].get("false_loss_events", 0) for r in stable)
         grasps = sum(1 for r in stable if r.per_est[n].get("false_loss_events", 0))
         samples = sum(int(np.sum(np.isfinite(r.per_est[n]["err_all"]))) for r in stable if "err_all" in r.per_est[n])
-        rows.append([n, str(len(stable)), str(ev), str(grasps), f"{samples / 1000:.0f} s"])
+        worst = max((r.per_est[n].get("worst_drop", 0.0) for r in stable), default=0.0)
+        rows.append([n, str(len(stable)), str(ev), str(grasps), f"{samples / 1000:.0f} s", f"{worst:.2f}"])
         summary[f"false_losses_{n}"] = ev
     summary["stable_grasps"] = len(stable)
+    summary["k"] = params.k
     table("False contact-loss events (eq. 12) over stable grasps: contact, lift, move, hold (goal 0)",
-          ["estimator", "grasps", "events", "grasps with one", "time held"], rows)
+          ["estimator", "grasps", "events", "grasps with one", "time held", "worst k-sample drop (N)"], rows)
 
     # Loss detection and latency
     rows = []
@@ -504,14 +545,15 @@ def report(data: Dataset, replays: list[Replay], results: list[CycleResult], par
                     closed_lat.append(e["closed_i"] - r.true_i)
             lat_a = np.array(lat, dtype=float)
             cl = np.array(closed_lat, dtype=float)
-            rows.append([kind, n, str(len(sel)), str(len(sel) - missed), str(missed),
-                         f"{np.median(lat_a):.0f}" if len(lat_a) else "-", f"{np.percentile(lat_a, 95):.0f}" if len(lat_a) else "-",
-                         f"{lat_a.max():.0f}" if len(lat_a) else "-", f"{lat_a.max() * T * 1e3:.0f}" if len(lat_a) else "-",
+            stats = ([f"{np.median(lat_a):.0f}", f"{np.percentile(lat_a, 95):.0f}", f"{lat_a.max():.0f}",
+                      f"{lat_a.max() * T * 1e3:.0f}"] if len(lat_a) else ["-"] * 4)  # fmt: skip
+            rows.append([kind, n, str(len(sel)), str(len(sel) - missed), str(missed), *stats,
                          f"{np.median(cl):.0f}" if len(cl) else "-", str(len(not_injected))])  # fmt: skip
             if kind == "all":
                 summary[f"losses"] = len(sel)
                 summary[f"missed_{n}"] = missed
                 summary[f"latency_max_ms_{n}"] = float(lat_a.max() * T * 1e3) if len(lat_a) else math.nan
+                summary[f"latency_median_{n}"] = float(np.median(lat_a) * T * 1e3) if len(lat_a) else math.nan
     lag = params.velocity_window / 2 + 1.0 / (params.k_o_per_s * T)
     table(f"Contact-loss detection (eq. 12 within 100 ms of the true loss); latency in samples of 1 ms "
           f"(goal <= k + observer lag = {params.k} + {lag:.1f} samples, and < 10 ms)",
@@ -521,30 +563,30 @@ def report(data: Dataset, replays: list[Replay], results: list[CycleResult], par
     # Contact detection
     rows = []
     for part in ("rigid", "soft", "heavy", "pop"):
-        sel = [r for r in results if r.part == part and r.contact_true_i is not None]
+        sel = [r for r in results if r.part == part and r.touch_i is not None]
         for n in names:
-            lat = [r.per_est[n]["contact_i"] - r.contact_true_i for r in sel if r.per_est[n]["contact_i"] is not None]
+            lat = [r.per_est[n]["contact_i"] - r.touch_i for r in sel if r.per_est[n]["contact_i"] is not None]
             missed = len(sel) - len(lat)
+            if part in ("rigid", "soft"):
+                summary[f"contact_missed_{n}"] = summary.get(f"contact_missed_{n}", 0) + missed
             la = np.array(lat, dtype=float)
             rows.append([part, n, str(len(sel)), str(len(lat)), str(missed),
                          f"{np.median(la):.0f}" if len(la) else "-", f"{la.min():.0f}" if len(la) else "-",
                          f"{la.max():.0f}" if len(la) else "-"])  # fmt: skip
-    table("Contact detection (eq. 11, F_g > σ) against the oracle force passing σ; latency in samples",
+    table("Contact detection (eq. 11, F_g > σ) from the first touch of the part (oracle); latency in samples of 1 ms",
           ["part", "estimator", "grasps", "detected", "missed", "median", "min", "max"], rows)
 
     # Free motions
     a, b = data.free
-    xs = data.samples[a:b, 3]
-    m = data.nominal
-    away = (xs > m.closed_x_f_m + 1e-3) & (xs < m.x_open_m - 1e-3)
+    away = free_motion_mask(data.samples[a:b, 3], data.nominal, 1e-3, data.samples[a:b, 0], 0.025)
     rows = []
     for rep in replays:
         f = rep.force[a:b][away]
         rows.append([rep.name, f"{np.abs(f).max():.3f}", f"{f.max():.3f}", f"{f.min():.3f}",
-                     f"{np.abs(f).max() + 0.1:.2f}"])  # fmt: skip
+                     f"{np.abs(f).max() + 0.15:.2f}"])  # fmt: skip
         summary[f"mu_max_{rep.name}"] = float(np.abs(f).max())
-    table("Free open/close motions (no object; away from the stops): μ_max = max |F_g| (N)",
-          ["estimator", "μ_max", "max", "min", "σ = μ_max + 0.1"], rows)
+    table("Free open/close motions (no object; 1 mm and 25 ms away from the stops): μ_max = max |F_g| (N)",
+          ["estimator", "μ_max", "max", "min", "σ = μ_max + 0.15"], rows)
     for rep in replays:
         if rep.disagreements:
             print(f"warning: {rep.name}: per-sample eq. 12 flags disagree with {rep.disagreements} tick decisions")
@@ -554,15 +596,16 @@ def report(data: Dataset, replays: list[Replay], results: list[CycleResult], par
 # ----------------------------------------------------------------------- throughput
 
 
-def throughput(data: Dataset, params: MomentumObserverParams, seconds: float = 1.0) -> None:
+def throughput(data: Dataset, params: MomentumObserverParams, seconds: float = 1.0) -> float:
     s = data.samples[: min(len(data.samples), 60000)]
     rows = []
     rates: dict[tuple[str, int], float] = {}
     for batch_size in (1, 10):
         batches = [ProprioBatch(s[i : i + batch_size, 0], s[i : i + batch_size, 1], s[i : i + batch_size, 2],
                                 s[i : i + batch_size, 3]) for i in range(0, len(s), batch_size)]  # fmt: skip
-        for name, make in (("momentum_observer", lambda: MomentumObserverEstimator(params, data.nominal)),
-                           ("quasistatic", lambda: QuasiStaticContactEstimator(ContactThresholds(), data.nominal))):  # fmt: skip
+        makers = {"momentum_observer": lambda: MomentumObserverEstimator(params, data.nominal),
+                  "quasistatic": lambda: QuasiStaticContactEstimator(ContactThresholds(), data.nominal)}
+        for name, make in makers.items():
             best = 0.0
             for _ in range(3):
                 est = make()
@@ -579,10 +622,11 @@ def throughput(data: Dataset, params: MomentumObserverParams, seconds: float = 1
             rates[(name, batch_size)] = best
             rows.append([name, str(batch_size), f"{best / 1e3:.0f} kHz", f"{1e6 / best * batch_size:.1f} µs"])
     for batch_size in (1, 10):
-        rows.append(["ratio observer / quasistatic", str(batch_size),
-                     f"{rates[('momentum_observer', batch_size)] / rates[('quasistatic', batch_size)]:.2f}", ""])  # fmt: skip
+        ratio = rates[("momentum_observer", batch_size)] / rates[("quasistatic", batch_size)]
+        rows.append(["ratio observer / quasistatic", str(batch_size), f"{ratio:.2f}", ""])
     table("Throughput of the estimator chain (update: F_g, eq. 11, eq. 12) on one core; goal >= 20 kHz",
           ["estimator", "samples/update", "samples/s", "per update"], rows)
+    return rates[("momentum_observer", 1)]
 
 
 # ----------------------------------------------------------------------- main
@@ -590,7 +634,7 @@ def throughput(data: Dataset, params: MomentumObserverParams, seconds: float = 1
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--rigid", type=int, default=80, help="drop cycles on the rigid cuboid")
+    ap.add_argument("--rigid", type=int, default=90, help="drop cycles on the rigid cuboid")
     ap.add_argument("--soft", type=int, default=20, help="drop cycles on the soft block")
     ap.add_argument("--slips", type=int, default=20, help="slip cycles on the heavy cuboid at 4 N")
     ap.add_argument("--pops", type=int, default=10, help="pop-out cycles")
@@ -600,6 +644,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-couple", action="store_true", help="leave the two fingers uncoupled")
     ap.add_argument("--k-o", type=float, default=None, help="observer gain K_o (default: the estimator's)")
     ap.add_argument("--window", type=int, default=None, help="momentum window w (default: the estimator's)")
+    ap.add_argument("--damping", type=float, default=None, help="observer damping b, N·s/m (default: fitted)")
+    ap.add_argument("--k", type=int, default=3, help="eq. 12 difference interval in samples (paper: 3)")
     ap.add_argument("--dump", type=Path, help="save the simulated data (.npz)")
     ap.add_argument("--from-dump", type=Path, help="analyse saved data instead of simulating")
     ap.add_argument("--no-throughput", action="store_true")
@@ -613,21 +659,48 @@ def main(argv: list[str] | None = None) -> int:
         data = simulate(cycles, args.seed, args.mismatch, not args.no_couple, progress=True)
         if args.dump:
             data.save(args.dump)
-    over = {}
+    over: dict[str, Any] = {"k": args.k}
     if args.k_o is not None:
         over["k_o_per_s"] = args.k_o
     if args.window is not None:
         over["velocity_window"] = args.window
-    params = MomentumObserverParams(**over)
+    base = MomentumObserverParams(**over)
+    # The calibration pipeline on the free motions: b fitted, μ_max (σ stays the configured 0.8 N).
+    free_log = data.free_log()
+    cal = calibrate_contact(free_log, data.nominal, "momentum_observer", base, margin_n=0.15)
+    damping = args.damping if args.damping is not None else cal.damping_n_s_per_m
+    params = base.model_copy(update={"damping_n_s_per_m": damping})
+    print(f"calibration on the free motions: damping b = {cal.damping_n_s_per_m} N·s/m (the simulated fingers: "
+          f"{data.finger_damping:g}); μ_max {cal.mu_max_n:.3f} N, with b = 0 {cal.mu_max_without_damping_n:.3f} N",
+          file=sys.stderr)  # fmt: skip
     replays = [
-        Replay("momentum_observer", MomentumObserverEstimator(params, data.nominal), data),
-        Replay("quasistatic", QuasiStaticContactEstimator(ContactThresholds(), data.nominal), data),
+        Replay("observer", MomentumObserverEstimator(params, data.nominal), data),
+        Replay("observer_b0", MomentumObserverEstimator(base, data.nominal), data),
+        Replay("quasistatic", QuasiStaticContactEstimator(ContactThresholds(k=args.k), data.nominal), data),
     ]
     results = analyse(data, replays, params.k_o_per_s)
-    report(data, replays, results, params)
-    if not args.no_throughput:
-        throughput(data, params)
+    summary = report(data, replays, results, params)
+    rate = throughput(data, params) if not args.no_throughput else None
+    goals(summary, rate)
     return 0
+
+
+def goals(s: dict[str, Any], rate: float | None) -> None:
+    def line(ok: bool, text: str) -> None:
+        print(f"  [{'met' if ok else 'NOT met'}] {text}")
+
+    print(f"\nGoals (issue 5), momentum observer with the calibrated damping, k = {s['k']}:")
+    rmse = s["rmse_rigid_observer"]
+    line(rmse <= 0.2, f"force RMSE on rigid parts while in contact {rmse:.3f} N <= 0.2 N")
+    line(s["stable_grasps"] >= 100 and s["false_losses_observer"] == 0,
+         f"{s['stable_grasps']} stable grasps (>= 100) with {s['false_losses_observer']} false contact-loss events")
+    line(s["losses"] >= 100 and s["missed_observer"] == 0,
+         f"{s['losses']} injected losses (>= 100), {s['losses'] - s['missed_observer']} detected by eq. 12")
+    line(s["latency_max_ms_observer"] < 10, f"worst latency {s['latency_max_ms_observer']:.0f} ms < 10 ms "
+                                            f"(median {s['latency_median_observer']:.0f} ms)")
+    line(s["contact_missed_observer"] == 0, "contact detected on every rigid and soft grasp")
+    if rate is not None:
+        line(rate >= 20e3, f"throughput {rate / 1e3:.0f} kHz >= 20 kHz (one sample per update)")
 
 
 if __name__ == "__main__":

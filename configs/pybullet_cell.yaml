@@ -39,7 +39,11 @@ components:
   detector: {name: depth_segmentation}
   pose: {name: depth}
   tracker: {name: template}
-  contact: {name: quasistatic, sigma_n: 0.8, delta_n: 0.75, k: 3}
+  # The momentum observer of seed 000 eq. 8; its damping was fitted on free motions
+  # (`pickfsm calibrate contact configs/pybullet_cell.yaml --estimator momentum_observer`),
+  # giving μ_max 0.29 N, so σ = 0.8 N keeps a 0.5 N margin. k = 10: this cell's slips and
+  # drops of heavy or soft parts take 15-40 ms, which a 3-sample difference cannot see.
+  contact: {name: momentum_observer, sigma_n: 0.8, delta_n: 0.75, k: 10, damping_n_s_per_m: 1.97}
   fusion: {name: paper}
   selector: {name: optimization}
   planner: {name: placo}

@@ -147,7 +147,7 @@ def test_bad_yaml_fixture_file():
 def test_unknown_component_lists_the_known_ones():
     assert problems_of(minimal(components={"contact": {"name": "quasi"}})) == [
         "components.contact.name: unknown contact estimator 'quasi' (did you mean 'quasistatic'?); "
-        "known: quasistatic"
+        f"known: {', '.join(REGISTRY.names('contact_estimator'))}"
     ]
     (line,) = problems_of(minimal(components={"selector": {"name": "greedy"}}))
     assert line == "components.selector.name: unknown target selector 'greedy'; known: confidence, nearest, optimization, random"

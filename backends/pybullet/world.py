@@ -136,6 +136,11 @@ class PybulletWorld:
             pb.setJointMotorControl2(self.robot, j, pb.VELOCITY_CONTROL, force=0, physicsClientId=c)
             pb.changeDynamics(self.robot, j, lateralFriction=p.finger_friction, spinningFriction=0.01,
                               physicsClientId=c)  # fmt: skip
+        # The gripper's linkage drives both fingers together (one coordinate θ).
+        j1, j2 = self.finger_joints
+        self.finger_gear = pb.createConstraint(self.robot, j1, self.robot, j2, pb.JOINT_GEAR, [1, 0, 0],
+                                               [0, 0, 0], [0, 0, 0], physicsClientId=c)  # fmt: skip
+        pb.changeConstraint(self.finger_gear, gearRatio=-1, erp=0.1, maxForce=50, physicsClientId=c)
         self.q_hold = q0.copy()
         self.traj: Trajectory | None = None
         self.traj_t0 = 0.0

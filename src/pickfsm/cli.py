@@ -171,9 +171,11 @@ def validate(files: tuple[str, ...]) -> None:
               show_default=True, help="one log event per transition on stderr (auto: JSON unless a terminal)")
 @click.option("--record", "record_path", type=click.Path(dir_okay=False),
               help="record everything the machine saw and did to an MCAP file")
+@click.option("--proprio-log", "proprio_path", type=click.Path(dir_okay=False),
+              help="save P1, P2, x_f, F_g, the decisions and the states as .npz (for `pickfsm plot proprio`)")
 @click.option("--quiet", "-q", is_flag=True, help="print neither the summary nor the log")
 def run(file: str, seed: int, trace_path: str | None, summary_path: str | None, sets: tuple[str, ...],
-        log_format: str, record_path: str | None, quiet: bool) -> None:  # fmt: skip
+        log_format: str, record_path: str | None, proprio_path: str | None, quiet: bool) -> None:  # fmt: skip
     """Run a mission to its end and print what happened.
 
     Exits 0 when it ends Done, 1 when it ends Aborted, 2 on a bad file.
@@ -205,9 +207,23 @@ def run(file: str, seed: int, trace_path: str | None, summary_path: str | None, 
             return
         recorder.attach(mission)
         mission.closing.append(recorder.close)
+    ticks = []
+    if proprio_path:
+        from pickfsm.proprioception.recording import ProprioRecorder
+
+        proprio = ProprioRecorder()
+        proprio.attach(mission)
+        ticks.append(proprio.on_tick)
+        mission.closing.append(lambda summary: proprio.save(proprio_path))
     progress = _progress(mission, quiet)
+    if progress is not None:
+        ticks.append(progress)
+    def on_tick(m: Any) -> None:
+        for fn in ticks:
+            fn(m)
+
     try:
-        summary = mission.run(on_tick=progress)
+        summary = mission.run(on_tick=on_tick if ticks else None)
     except KeyboardInterrupt:
         summary = mission.summary()
         click.echo("interrupted: the mission was stopped safely", err=True)
@@ -404,10 +420,19 @@ def components(kind: str | None) -> None:
         click.echo(f"{KINDS[info.kind]:<22} {info.name:<14} {info.summary}")
 
 
+@click.group()
+def plot() -> None:
+    """Plots of recorded runs."""
+
+
 def _mount_subcommands() -> None:
     from pickfsm.calibration.cli import calibrate
+    from pickfsm.proprioception.cli import calibrate_contact, plot_proprio
 
+    calibrate.add_command(calibrate_contact)
     main.add_command(calibrate)
+    plot.add_command(plot_proprio)
+    main.add_command(plot)
 
 
 _mount_subcommands()

@@ -17,8 +17,9 @@ still pushes, the finger accelerates, and F_g falls to zero within a few
 Integration, sample by sample with the measured sample times: over each
 interval the input ṗ − τ_a is taken constant and eq. 8 is solved exactly,
 r_i = a_i·r_{i−1} + (1 − a_i)·(Δp/Δt − τ̄_a), a_i = exp(−K_o·Δt_i), so an
-irregular or long interval cannot make it unstable. The recursion is
-evaluated with numpy (closed form per block), not a Python loop.
+irregular or long interval cannot make it unstable. A few samples per call
+go through a plain float loop; longer batches through numpy, the recursion
+in closed form per block (the same result, however the samples are split).
 
 The momentum. The only kinematic measurement is x_f, and differentiating it
 sample to sample turns its noise σ_x into a momentum noise that eq. 8
@@ -29,17 +30,23 @@ the windowed equation of motion exactly; the observer then reports the
 eq. 8 output of the window-averaged external force (about w/2 samples late).
 w = 1 is the plain backward difference.
 
-Defaults, for the cells shipped here (1 kHz, σ_x = 20 µm, M from the cell's
-`gripper.inertia_kg_m2` = finger mass × r_x² = 0.1 kg × (0.04 m/rad)²):
-the contact-loss test differences F_g over k = 3 samples, and that
-difference's noise is ≈ 2·K_o·(M/r_x²)·σ_x/(w·T) = K_o·0.8 mN·s for w = 5.
-K_o = 100 /s puts it at 0.08 N, Δ/9 for Δ = 0.75 N (no false loss in
-millions of samples), while a grip of 4 N that vanishes still drops F_g by
-more than Δ within about 3/K_o·... in practice 5–8 samples (the window, then
-F·(1 − e^{−3·K_o·T}) ≈ 0.26·F per 3 samples), inside the 10 ms budget; a
-quarter of the quasi-static estimator's noise level is the price. Grips
-below Δ/(1 − e^{−3·K_o·T}) ≈ 2.9 N cannot show a Δ drop in 3 samples at any
-bandwidth this noise allows; the full-closure check catches those.
+Defaults, for the cells shipped here (1 kHz, σ_x = 20 µm; M from the cell's
+`gripper.inertia_kg_m2`, which is the finger's mass times r_x²: 0.1 kg ×
+(0.04 m/rad)² = 1.6e-4 kg·m² for the Panda finger of the pybullet cell).
+The contact-loss test (eq. 12) differences F_g over k = 3 samples; that
+difference's noise is σ_ΔF ≈ 2·K_o·(M/r_x²)·σ_x/(w·T), and the drop it can
+show when a grip F vanishes is bounded twice over: by the window (at most
+k/w·F in k samples) and by the bandwidth (at most F·(1 − e^(−k·K_o·T))).
+K_o = 200 /s (1/K_o = 5 ms) and w = 9 keep σ_ΔF at 0.09 N, Δ/8 for
+Δ = 0.75 N (no false loss over hours of holding), and let a 4 N grip that
+vanishes drop F_g by ~0.9 N in 3 samples about 6 samples after the loss;
+8 N, ~1.8 N after 4 samples (tests/test_observer.py, benchmarks/proprio.py).
+Smaller K_o or w cannot flag a 4 N loss with Δ = 0.75 N; larger ones add
+noise faster than signal. Grips below ≈ 3 N are beyond eq. 12 at this noise
+whatever the gains; the full-closure check catches those. Unknown viscous
+drag in the fingers reads as F_g = b·ẋ in motion; `damping_n_s_per_m` (0 by
+default, the paper's model) takes it into the model, and
+`pickfsm calibrate contact` fits it from the free motions.
 
 Gaps. A NaN sample never reaches the observer (ContactEstimatorBase skips
 it). A sample whose stamp does not advance is skipped too. When the time
@@ -55,8 +62,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import statistics
 from collections import deque
+from typing import Any
 
 import numpy as np
 from pydantic import Field
@@ -73,10 +80,14 @@ _BLOCK_DECAY = 40.0
 class MomentumObserverParams(ContactThresholds):
     """Contact thresholds (eq. 11–12) and the observer of eq. 8."""
 
-    k_o_per_s: float = Field(100.0, gt=0, le=1e4, description="observer gain K_o (eq. 8), its bandwidth in 1/s")
-    velocity_window: int = Field(5, ge=1, le=100, description="samples the momentum M·θ̇ is differenced over")
+    k_o_per_s: float = Field(200.0, gt=0, le=1e4, description="observer gain K_o (eq. 8), its bandwidth in 1/s")
+    velocity_window: int = Field(9, ge=1, le=100, description="samples the momentum M·θ̇ is differenced over")
     max_gap_samples: float = Field(
         3.0, gt=1, description="a stamp step longer than this many sample periods is a gap: hold, restart"
+    )
+    damping_n_s_per_m: float = Field(
+        0.0, ge=0, description="viscous damping of the fingers, at the fingertip (0: the paper's model; "
+        "`pickfsm calibrate contact` fits it from free motions)"
     )
 
 
@@ -95,7 +106,12 @@ class MomentumObserver:
     PERIOD_STEPS = 15
 
     def __init__(
-        self, model: GripperModel, k_o_per_s: float = 100.0, velocity_window: int = 5, max_gap_samples: float = 3.0
+        self,
+        model: GripperModel,
+        k_o_per_s: float = 200.0,
+        velocity_window: int = 9,
+        max_gap_samples: float = 3.0,
+        damping_n_s_per_m: float = 0.0,
     ) -> None:
         self.model = model
         self.k_o = float(k_o_per_s)
@@ -108,13 +124,15 @@ class MomentumObserver:
         self._x_open = m.x_open_m
         self._r_x = m.r_x_m_per_rad
         self._inertia = m.inertia_kg_m2
+        # Viscous damping of the linkage, D·θ̇ with D = b·r_x² (b at the fingertip), as D/M·p.
+        self._d_over_m = damping_n_s_per_m * m.r_x_m_per_rad**2 / m.inertia_kg_m2
         self._to_force = -1.0 / m.r_x_m_per_rad  # eq. 9: F_g = (∂x_f/∂θ)⁻¹·r, ∂x_f/∂θ = −r_x
         self.reset()
 
     def reset(self) -> None:
         """Forget everything: the next sample starts a new run with r = 0."""
         self.r = 0.0  # observer output, N·m (−τ_ext once converged)
-        self.dropped = 0  # missing or skipped samples since the last take_dropped()
+        self.skipped = 0  # samples skipped (stamp not advancing) since the last take_skipped()
         self._steps: deque[float] = deque(maxlen=self.PERIOD_STEPS)
         self._t_last = -math.inf
         self._clear_run()
@@ -134,10 +152,10 @@ class MomentumObserver:
     @property
     def period_s(self) -> float:
         """The sample period estimated from the stamps (NaN until two samples came)."""
-        return float(statistics.median(self._steps)) if self._steps else math.nan
+        return _median(self._steps) if self._steps else math.nan
 
-    def take_dropped(self) -> int:
-        n, self.dropped = self.dropped, 0
+    def take_skipped(self) -> int:
+        n, self.skipped = self.skipped, 0
         return n
 
     # ------------------------------------------------------------------ update
@@ -152,15 +170,13 @@ class MomentumObserver:
             np.asarray(x_f_m, dtype=float),
         )  # fmt: skip
 
-    def _gap_limits(self, steps: list[float] | np.ndarray) -> tuple[float, float]:
-        """(dropped-sample step, gap step) for this call: 1.5 and max_gap periods."""
+    def _gap_step(self, steps: list[float] | np.ndarray) -> float:
+        """The longest step the momentum is differenced across: max_gap periods."""
         period = self.period_s
-        if not math.isfinite(period):
-            finite = [s for s in steps if math.isfinite(s)]
-            period = float(statistics.median(finite)) if finite else math.nan
-        if not math.isfinite(period):
-            return math.inf, math.inf
-        return 1.5 * period, self.max_gap * period
+        if not math.isfinite(period):  # the first call: this call's own steps
+            finite = [s for s in steps if 0 < s < math.inf]
+            period = _median(finite) if finite else math.nan
+        return self.max_gap * period if math.isfinite(period) else math.inf
 
     def _update_scalar(self, t: list[float], p1: list[float], p2: list[float], x: list[float]) -> list[float]:
         out = []
@@ -168,18 +184,16 @@ class MomentumObserver:
         c_p, c_th, x_open, r_x = self._c_p, self._c_th, self._x_open, self._r_x
         t_last = self._t_last
         steps = [ti - t_last for ti in t[:1]] + [b - a for a, b in zip(t, t[1:])]
-        dropped_step, gap_step = self._gap_limits(steps)
+        gap_step = self._gap_step(steps)
         ht, hth, hu = self._ht, self._hth, self._hu
         for ti, p1i, p2i, xi in zip(t, p1, p2, x):
             dt = ti - t_last
             if not dt > 0.0:  # a stamp that does not advance: skipped, held
-                self.dropped += 1
+                self.skipped += 1
                 out.append(self.r * to_force)
                 continue
             if math.isfinite(dt):
                 self._steps.append(dt)
-                if dt > dropped_step:
-                    self.dropped += round(dt / (dropped_step / 1.5)) - 1
             if dt > gap_step:
                 self._clear_run()
                 ht, hth, hu = self._ht, self._hth, self._hu
@@ -197,7 +211,7 @@ class MomentumObserver:
                 span1 = ti - ht[1]
                 p_now = inertia * (th - hth[1]) / span1
                 tb_now = (u - hu[1]) / span1
-                c = (p_now - p_prev) / dt - 0.5 * (tb_now + tb_prev)
+                c = (p_now - p_prev) / dt - 0.5 * (tb_now + tb_prev) + 0.5 * self._d_over_m * (p_now + p_prev)
                 a = math.exp(-k_o * dt)
                 self.r = a * self.r + (1.0 - a) * c
             ht.append(ti)
@@ -222,17 +236,14 @@ class MomentumObserver:
         if idx is None:
             tu, thu, tauu, dtu = t, theta, tau, dt
         else:
-            self.dropped += n - idx.shape[0]
+            self.skipped += n - idx.shape[0]
             tu, thu, tauu, dtu = t[idx], theta[idx], tau[idx], dt[idx]
         m = tu.shape[0]
         if m == 0:
             return np.full(n, held)
-        dropped_step, gap_step = self._gap_limits(dtu)
+        gap_step = self._gap_step(dtu)
         finite = dtu[np.isfinite(dtu)]
         self._steps.extend(finite[-self.PERIOD_STEPS :].tolist())
-        long = np.isfinite(dtu) & (dtu > dropped_step)
-        if long.any():
-            self.dropped += int(np.sum(np.rint(dtu[long] / (dropped_step / 1.5)) - 1.0))
         breaks = np.flatnonzero(dtu > gap_step).tolist()
         forces_u = np.empty(m)
         start = 0
@@ -274,6 +285,8 @@ class MomentumObserver:
             i0 = first - w  # intervals first..N−1 use p[i − w] and p[i − w − 1]
             dti = T[first:] - T[first - 1 : -1]
             c = (p[i0:] - p[i0 - 1 : -1]) / dti - 0.5 * (tbar[i0:] + tbar[i0 - 1 : -1])
+            if self._d_over_m:
+                c += 0.5 * self._d_over_m * (p[i0:] + p[i0 - 1 : -1])
             r = self._recur(self.r, dti, c)
             self.r = float(r[-1])
             forces[first - m :] = r * self._to_force
@@ -302,6 +315,12 @@ class MomentumObserver:
         return out
 
 
+def _median(values: Any) -> float:
+    v = sorted(values)
+    n = len(v)
+    return float(v[n // 2]) if n % 2 else 0.5 * (float(v[n // 2 - 1]) + float(v[n // 2]))
+
+
 def _floats(a: np.ndarray | list[float]) -> list[float]:
     return a.tolist() if isinstance(a, np.ndarray) else [float(v) for v in a]
 
@@ -316,7 +335,11 @@ class MomentumObserverEstimator(ContactEstimatorBase):
 
     def __init__(self, params: MomentumObserverParams, model: GripperModel) -> None:
         self.params = params
-        self.observer = MomentumObserver(model, params.k_o_per_s, params.velocity_window, params.max_gap_samples)
+        self._stamp_max = -math.inf  # the latest finite stamp seen, valid sample or not
+        self._nan_stamps = 0  # samples since that one (without a stamp, or a stale one)
+        self.observer = MomentumObserver(
+            model, params.k_o_per_s, params.velocity_window, params.max_gap_samples, params.damping_n_s_per_m
+        )
         super().__init__(params, model)
 
     def reset_observer(self) -> None:
@@ -330,7 +353,47 @@ class MomentumObserverEstimator(ContactEstimatorBase):
 
     def update(self, batch: ProprioBatch) -> ContactReading:
         reading = super().update(batch)
-        dropped = self.observer.take_dropped()
-        if dropped:
-            reading = dataclasses.replace(reading, gap=reading.gap + dropped)
+        extra = self.observer.take_skipped() + self._missing(np.asarray(batch.stamp, dtype=float))
+        if extra:
+            reading = dataclasses.replace(reading, gap=reading.gap + extra)
         return reading
+
+    def _missing(self, stamp: np.ndarray) -> int:
+        """Samples that never arrived: steps between advancing stamps of more than 1.5 periods, less
+        the samples that did arrive in between (NaN or stale stamps, already counted)."""
+        if stamp.shape[0] <= MomentumObserver.SCALAR_MAX:
+            return self._missing_scalar(stamp.tolist())
+        with np.errstate(invalid="ignore"):
+            t = np.where(np.isfinite(stamp), stamp, -math.inf)
+        prev = np.maximum.accumulate(np.concatenate(([self._stamp_max], t)))[:-1]
+        anchors = np.flatnonzero(t > prev)
+        if anchors.shape[0] == 0:
+            self._nan_stamps += stamp.shape[0]
+            return 0
+        between = np.diff(np.concatenate(([-1 - self._nan_stamps], anchors))) - 1
+        steps = t[anchors] - prev[anchors]
+        self._stamp_max = float(t[anchors[-1]])
+        self._nan_stamps = stamp.shape[0] - 1 - int(anchors[-1])
+        period = self.observer.period_s
+        if not math.isfinite(period):
+            return 0
+        long = np.isfinite(steps) & (steps > 1.5 * period)
+        if not long.any():
+            return 0
+        expected = np.rint(steps[long] / period) - 1
+        return int(np.maximum(expected - between[long], 0).sum())
+
+    def _missing_scalar(self, stamps: list[float]) -> int:
+        period = self.observer.period_s
+        limit = 1.5 * period if math.isfinite(period) else math.inf
+        missing = 0
+        for t in stamps:
+            if not t > self._stamp_max:  # NaN, or not after the latest stamp
+                self._nan_stamps += 1
+                continue
+            step = t - self._stamp_max
+            if limit < step < math.inf:
+                missing += max(0, round(step / period) - 1 - self._nan_stamps)
+            self._stamp_max = t
+            self._nan_stamps = 0
+        return missing
