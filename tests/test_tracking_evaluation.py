@@ -216,3 +216,15 @@ def test_cli_bad_input_is_one_error_line_and_exit_2(tmp_path: Path, args: list[s
     lines = [ln for ln in res.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], res.output
     assert "Traceback" not in res.output
+
+
+def test_dataset_cli_bad_cell_is_one_error_line(tmp_path: Path) -> None:
+    from pickfsm.tracking.cli import dataset
+
+    res = CliRunner().invoke(dataset, ["tracking", "--out", str(tmp_path / "d"), "--sequences", "1",
+                                       "--cell", str(tmp_path / "nope.yaml")])  # fmt: skip
+    assert res.exit_code == 2
+    assert res.output.strip().startswith("error: --cell: no such file")
+    (tmp_path / "f").write_text("x")
+    res = CliRunner().invoke(dataset, ["tracking", "--out", str(tmp_path / "f"), "--sequences", "1"])
+    assert res.exit_code == 2 and "is not a folder" in res.output

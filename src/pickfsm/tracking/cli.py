@@ -68,8 +68,13 @@ def eval_tracking(directory: Path, trackers: str, out_dir: Path, runs: int, only
 
     Writes OUT/summary.json, OUT/results.md, OUT/precision.png, OUT/success.png
     and each tracker's boxes (OTB format) under OUT/results/TRACKER/SEQ.txt.
+    OpenCV runs on one thread, so every tracker's FPS is on one core.
     """
+    import cv2
+
     from .evaluation import EvaluationError, evaluate, read_dataset, write_report
+
+    cv2.setNumThreads(1)
 
     names = [t.strip() for t in trackers.split(",") if t.strip()]
     if not names:

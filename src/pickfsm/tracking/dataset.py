@@ -31,7 +31,11 @@ What covers the target:
   and the target dropped while lifting (`drop`, pick-up failure).
 
 Targets are bolts (metal, untextured, as in the mission) and boxes with
-letters printed on top (the seed's "TARGET" box, Fig. 8A).
+letters printed on top (the seed's "TARGET" box, Fig. 8A). The target must be
+in plain view in the first frame (at most 30% hidden), where trackers start;
+a pushed-away target leaves the gripper's path, so those sequences always
+have the occluding plate. A scene whose target cannot be planned for, or is
+hidden at the start, is drawn again.
 
 Written per sequence: `SEQ/img/0001.jpg …`, `SEQ/groundtruth_rect.txt` (one
 `x,y,w,h` per line, 1-based OTB pixels), `SEQ/occlusion.txt` (the share of

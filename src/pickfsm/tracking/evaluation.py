@@ -408,7 +408,7 @@ def write_report(result: EvaluationResult, out_dir: Path) -> list[Path]:
 
 
 COLOURS = [(0, 0, 220), (220, 0, 0), (0, 160, 0), (0, 140, 230), (160, 0, 160), (120, 120, 0), (60, 60, 60),
-           (0, 200, 200), (200, 100, 0)]  # BGR  # fmt: skip
+           (0, 200, 200), (200, 100, 0), (130, 0, 255), (0, 90, 140), (180, 180, 180)]  # BGR  # fmt: skip
 
 
 def plot_curves(path: Path, x: np.ndarray, curves: dict[str, np.ndarray], title: str, xlabel: str, ylabel: str) -> None:
@@ -471,6 +471,8 @@ def _plot_opencv(path: Path, x: np.ndarray, curves: dict[str, np.ndarray], title
     # Legend, best first, in the corner the curves leave free.
     lx = left + pw - 190 if x[-1] > 1 else left + 10
     ly = top + ph - 20 * len(curves) - 10
+    cv2.rectangle(img, (lx - 5, ly - 6), (lx + 180, ly + 20 * len(curves) + 2), (255, 255, 255), -1)
+    cv2.rectangle(img, (lx - 5, ly - 6), (lx + 180, ly + 20 * len(curves) + 2), (160, 160, 160), 1)
     for i, name in enumerate(curves):
         colour = COLOURS[i % len(COLOURS)]
         yy = ly + 20 * i + 10

@@ -24,9 +24,13 @@ Each frame:
 4. Location. Each reliable filter votes for the target centre (where it found
    its part, less its offset in the target at the new pose); the centre is the
    PSR-weighted median of the votes, averaged over the votes that agree. The
-   agreeing parts also give the target's rotation and per-axis scale (a
-   weighted Procrustes fit of the found parts on their offsets), blended into
-   the searched scale and the predicted rotation.
+   rotation comes from the whole-target filter tried at the predicted angle
+   and ±3° (refined by a parabola) while nothing is covered, otherwise from a
+   weighted Procrustes fit of the agreeing parts on their offsets; the
+   per-axis scale from the same parts' spread (only while most of them agree:
+   the parts at an occluder's edge are pulled by it), blended into the
+   searched scale. The motion model learns only from frames where most of the
+   target is seen, and its predicted growth is capped.
 5. Update. Only agreeing filters with a clear peak learn, from patches in the
    target's frame, so an occluder never becomes part of the model; the
    whole-target filter learns only when no part is covered.
@@ -34,8 +38,9 @@ Each frame:
    the state coasts on its velocities (which decay), nothing is learned, the
    result is flagged occluded, and after `lost_after` such frames lost. The
    whole-target filter searches a 3×3 lattice of windows around the predicted
-   place, and the target is re-acquired as soon as enough parts agree again
-   with a clear peak.
+   place at several scales (the camera keeps approaching), and the target is
+   re-acquired when the parts then agree there with a clear peak (otherwise
+   the tentative move is undone).
 
 The reported box is, as OTB annotates, the axis-aligned extent of the
 target's outline — the outline found in the first box (the pixels that
@@ -75,15 +80,18 @@ class PartCFParams(BaseModel):
     scale_step: float = Field(1.05, ge=1.0, description="ratio between the scales tried around the prediction")
     scale_count: int = Field(3, ge=1, le=9, description="scales tried (odd): step^-n..step^n around the prediction")
     max_scale_change: float = Field(1.25, ge=1.0, description="largest change of scale in one frame")
+    max_scale_rate: float = Field(1.15, ge=1.0, description="largest predicted change of scale per frame")
     shape_weight: float = Field(0.8, ge=0, le=1, description="weight of the parts' spread in the per-axis scale")
-    rotation: bool = Field(False, description="follow the target's in-plane rotation (parts' fit)")
+    shape_min_share: float = Field(0.7, ge=0, le=1, description="share of agreeing parts the per-axis fit needs")
+    rotation: bool = Field(True, description="follow the target's in-plane rotation")
     rotation_weight: float = Field(0.7, ge=0, le=1, description="weight of the parts' fit in the rotation")
-    rotation_step_deg: float = Field(0.0, ge=0, description="rotation search of the whole-target filter (0: none)")
+    rotation_step_deg: float = Field(3.0, ge=0, description="rotation search of the whole-target filter (0: none)")
     max_rotation_deg: float = Field(10.0, ge=0, description="largest change of rotation in one frame")
     velocity_damping: float = Field(0.7, ge=0, le=1, description="share of the last motion carried on")
     scale_damping: float = Field(0.9, ge=0, le=1, description="share of the last scale and rotation change carried on")
     coast_damping: float = Field(0.95, ge=0, le=1, description="per-frame decay of the motion while coasting")
     redetect_spacing: float = Field(0.6, gt=0, description="re-detection lattice step, in whole-filter windows")
+    redetect_scales: tuple[float, ...] = Field((0.8, 1.0, 1.25, 1.6, 2.0), description="scales re-detection tries")
     psr_reliable: float = Field(5.0, ge=0, description="PSR floor of a reliable filter")
     psr_relative: float = Field(0.35, ge=0, le=1, description="a reliable filter keeps this share of its mean PSR")
     psr_confident: float = Field(10.0, ge=0, description="a PSR this high is reliable whatever the filter's mean")
@@ -135,6 +143,10 @@ def outline_points(rgb: np.ndarray, box: Box, max_points: int = 48) -> np.ndarra
     inside = fg[y0 - Y0 : y1 - Y0, x0 - X0 : x1 - X0]
     if inside.sum() < 0.05 * inside.size:
         return corners
+    # The target is the largest blob: a neighbour or the gripper reaching into the box is not.
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(fg, connectivity=8)
+    if n > 2:
+        fg = (labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))).astype(np.uint8)
     pts = cv2.findNonZero(fg)
     hull = cv2.convexHull(pts).reshape(-1, 2).astype(float)
     # Pixel centres to pixel extents: the hull of the pixel squares.
@@ -172,6 +184,7 @@ class PartCFTracker:
         self._log_rate = 0.0  # log of the predicted scale change per frame
         self._spin = 0.0  # predicted rotation per frame
         self._occluded_frames = 0
+        self._before_redetect = None
         self.reliable_share = 1.0
 
     @property
@@ -273,8 +286,11 @@ class PartCFTracker:
         grey = to_grey(rgb)
         H, W = grey.shape
         full_occlusion = self._occluded_frames > 0
+        self._before_redetect: tuple[np.ndarray, np.ndarray] | None = None
         if full_occlusion:
-            self._redetect(grey)
+            # A tentative move: kept only if the parts then agree there.
+            self._before_redetect = (self._c.copy(), self._axes.copy())
+            self._redetect(grey, p.psr_reacquire)
         # 1. prediction
         c_pred = self._c + self._v
         rate = float(np.exp(self._log_rate))
@@ -335,10 +351,21 @@ class PartCFTracker:
         axes_ratio = np.clip(axes_new / self._axes, 1.0 / lim, lim)
         if full_occlusion:
             self._v[:] = 0.0  # re-acquired: no velocity from the jump back onto the target
-        else:
+            self._log_rate = 0.0
+        elif self.reliable_share >= p.occluded_below:
+            # The motion model learns only from frames where most of the target is seen, so an
+            # occluder sliding in does not drag the coasting velocity along with it.
             self._v = p.velocity_damping * (centre - self._c)
             self._log_rate = p.scale_damping * float(np.log(np.sqrt(axes_ratio.prod())))
             self._spin = p.scale_damping * _wrap(angle_new - self._angle)
+        else:
+            # Mostly covered: the motion model coasts, and the growth it predicts fades (a scale
+            # estimate from a few parts must not compound frame after frame).
+            self._v *= p.coast_damping
+            self._log_rate *= 0.5
+            self._spin *= 0.5
+        cap = float(np.log(p.max_scale_rate))
+        self._log_rate = float(np.clip(self._log_rate, -cap, cap))
         self._c = centre
         self._axes = self._axes * axes_ratio
         self._angle = angle_new
@@ -412,7 +439,8 @@ class PartCFTracker:
             lim = np.radians(p.max_rotation_deg)
             turn = float(np.clip(_wrap(fit - angle), -lim, lim))
             angle = angle + p.rotation_weight * turn
-        if p.shape_weight > 0:
+        if p.shape_weight > 0 and len(found) >= p.shape_min_share * self._n_parts:
+            # Only with most of the target in view: the parts at an occluder's edge are pulled by it.
             local = q @ _rot(angle)  # found parts in the target's frame
             out = axes.copy()
             for d in (0, 1):
@@ -426,7 +454,7 @@ class PartCFTracker:
             axes = out
         return angle, axes
 
-    def _redetect(self, grey: np.ndarray) -> None:
+    def _redetect(self, grey: np.ndarray, threshold: float) -> None:
         """While fully occluded: look for the target around the predicted place with the whole-target
         filter over a 3×3 lattice of windows; a clear peak moves the search there."""
         if self.whole is None:
@@ -436,15 +464,21 @@ class PartCFTracker:
         c_pred = self._c + self._v
         step = np.array([f.tw, f.th], dtype=float) * gs * self.p.redetect_spacing
         lattice = np.array([[ox, oy] for oy in (-1, 0, 1) for ox in (-1, 0, 1)], dtype=float)
-        centres = c_pred + (lattice * step) @ _rot(self._angle).T
-        dx, dy, _, ratio = f.detect(grey, centres, np.full(9, gs), np.zeros(9, int), self._angle)
+        # The camera keeps approaching while the target is hidden: look at larger scales too.
+        scales = np.array(self.p.redetect_scales)
+        centres = np.concatenate([c_pred + (lattice * step * k) @ _rot(self._angle).T for k in scales])
+        ks = np.repeat(scales, len(lattice))
+        dx, dy, _, ratio = f.detect(grey, centres, gs * ks, np.zeros(len(centres), int), self._angle)
         b = int(np.argmax(ratio))
-        if ratio[b] >= self.p.psr_reacquire:
-            self._c = centres[b] + (np.array([dx[b], dy[b]]) * gs) @ _rot(self._angle).T - self._v
+        if ratio[b] >= threshold:
+            self._c = centres[b] + (np.array([dx[b], dy[b]]) * gs * ks[b]) @ _rot(self._angle).T - self._v
+            self._axes = self._axes * ks[b]
 
     def _hallucinate(self, best_psr: np.ndarray, H: int, W: int) -> TrackResult:
         """Full occlusion: coast on the predicted motion, scale and rotation; learn nothing."""
         p = self.p
+        if self._before_redetect is not None:
+            self._c, self._axes = self._before_redetect
         self._occluded_frames += 1
         self._c = self._c + self._v
         self._axes = self._axes * float(np.exp(self._log_rate))
