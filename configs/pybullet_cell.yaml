@@ -38,7 +38,7 @@ gripper:                               # nominal model; the simulated one differ
 components:
   detector: {name: depth_segmentation}
   pose: {name: depth}
-  tracker: {name: template}
+  tracker: {name: partcf}            # seed 000 §3.2: part-based correlation filters
   # The momentum observer of seed 000 eq. 8; its damping was fitted on free motions
   # (`pickfsm calibrate contact configs/pybullet_cell.yaml --estimator momentum_observer`),
   # giving μ_max 0.29 N, so σ = 0.8 N keeps a 0.5 N margin. k = 10: this cell's slips and

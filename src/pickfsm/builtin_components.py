@@ -87,10 +87,11 @@ def register(registry: Registry) -> None:
     registry.add("target_selector", "nearest", _selector("nearest"), SelectorParams,
                  "nearest target first (Table 6 baseline)")
 
-    from pickfsm import planning, proprioception
+    from pickfsm import planning, proprioception, tracking
     from pickfsm.backends import fake, pybullet
 
     planning.register(registry)
     proprioception.register(registry)
+    tracking.register(registry)
     fake.register(registry)
     pybullet.register(registry)

@@ -428,11 +428,14 @@ def plot() -> None:
 def _mount_subcommands() -> None:
     from pickfsm.calibration.cli import calibrate
     from pickfsm.proprioception.cli import calibrate_contact, plot_proprio
+    from pickfsm.tracking.cli import dataset, eval_tracking
 
     calibrate.add_command(calibrate_contact)
     main.add_command(calibrate)
     plot.add_command(plot_proprio)
     main.add_command(plot)
+    main.add_command(eval_tracking)
+    main.add_command(dataset)
 
 
 _mount_subcommands()
