@@ -21,7 +21,6 @@ from pickfsm.config import (
     ConfigError,
     LoadedMission,
     format_errors,
-    load_mission,
     mission_from_data,
     read_yaml,
 )

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import copy
 import os
-import re
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -24,6 +23,7 @@ from pydantic import ValidationError
 
 from pickfsm.config import CameraConfig, ConfigError, format_errors, read_yaml
 from pickfsm.types import CameraIntrinsics
+from pickfsm.yamledit import top_level_block
 
 
 class CellFileError(ValueError):
@@ -100,33 +100,15 @@ def write_T_flange_cam(path: str | Path, T: np.ndarray) -> bool:
 
 
 def _edit_text(text: str, rows: list[list[float]]) -> str | None:
-    lines = text.splitlines(keepends=True)
-    newline = "\r\n" if text.endswith("\r\n") or "\r\n" in text[:200] else "\n"
-    content = [i for i, ln in enumerate(lines) if ln.strip() and not ln.lstrip().startswith("#")]
-
-    def indent(i: int) -> int:
-        return len(lines[i]) - len(lines[i].lstrip(" "))
-
-    cam = next((i for i in content if re.match(r"camera\s*:\s*(#.*)?$", lines[i].rstrip("\r\n"))), None)
-    if cam is None:
+    b = top_level_block(text, "camera")
+    if b is None:
         return None
-    body = []
-    for i in content:
-        if i <= cam:
-            continue
-        if indent(i) == 0:
-            break
-        body.append(i)
-    if not body:
-        return None
-    child = indent(body[0])
-    if any(indent(i) < child for i in body):
-        return None
+    lines, newline, body, child, indent = b.lines, b.newline, b.body, b.child, b.indent
     pad = " " * child
     block = [f"{pad}T_flange_cam:{newline}"] + [
         f"{pad}  - {yaml.safe_dump(row, default_flow_style=True).strip()}{newline}" for row in rows
     ]
-    key = next((i for i in body if indent(i) == child and re.match(r"T_flange_cam\s*:", lines[i].lstrip())), None)
+    key = b.child_key("T_flange_cam")
     if key is None:
         at = body[-1] + 1
         return "".join(lines[:at]) + ("" if lines[body[-1]].endswith(("\n", "\r")) else newline) + "".join(

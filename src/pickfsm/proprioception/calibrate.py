@@ -39,10 +39,17 @@ from typing import Any
 import numpy as np
 import yaml
 
-from pickfsm.proprioception.contact import ContactThresholds, QuasiStaticContactEstimator
+from pickfsm.proprioception.contact import (
+    ContactThresholds,
+    QuasiStaticContactEstimator,
+)
 from pickfsm.proprioception.gripper_model import GripperModel
-from pickfsm.proprioception.observer import MomentumObserverEstimator, MomentumObserverParams
+from pickfsm.proprioception.observer import (
+    MomentumObserverEstimator,
+    MomentumObserverParams,
+)
 from pickfsm.proprioception.recording import ProprioLog, ProprioRecorder
+from pickfsm.yamledit import top_level_block
 
 ESTIMATORS = ("quasistatic", "momentum_observer")
 PARAMS = {"quasistatic": ContactThresholds, "momentum_observer": MomentumObserverParams}
@@ -307,28 +314,10 @@ def _flow(mapping: dict[str, Any]) -> str:
 
 
 def _edit_contact(text: str, values: dict[str, Any], new_spec: dict[str, Any] | None) -> str | None:
-    nl = "\r\n" if "\r\n" in text else "\n"
-    lines = text.splitlines(keepends=True)
-    content = [i for i, ln in enumerate(lines) if ln.strip() and not ln.lstrip().startswith("#")]
-
-    def indent(i: int) -> int:
-        return len(lines[i]) - len(lines[i].lstrip(" "))
-
-    top = next((i for i in content if re.match(r"components\s*:\s*(#.*)?$", lines[i].rstrip("\r\n"))), None)
-    if top is None:
+    b = top_level_block(text, "components")
+    if b is None:
         return None
-    body = []
-    for i in content:
-        if i <= top:
-            continue
-        if indent(i) == 0:
-            break
-        body.append(i)
-    if not body:
-        return None
-    child = indent(body[0])
-    if any(indent(i) < child for i in body):
-        return None
+    nl, lines, body, child, indent = b.newline, b.lines, b.body, b.child, b.indent
     if new_spec is not None:  # no contact entry: add one at the end of the block
         at = body[-1] + 1
         line = f"{' ' * child}contact: {_flow(new_spec)}{nl}"
@@ -336,7 +325,7 @@ def _edit_contact(text: str, values: dict[str, Any], new_spec: dict[str, Any] | 
         if not prefix.endswith(("\n", "\r")):
             prefix += nl
         return prefix + line + "".join(lines[at:])
-    key = next((i for i in body if indent(i) == child and re.match(r"contact\s*:", lines[i].lstrip())), None)
+    key = b.child_key("contact")
     if key is None:
         return None
     raw = lines[key].rstrip("\r\n")

@@ -265,7 +265,7 @@ class PartCFTracker:
                     factors: tuple[float, ...]) -> tuple[np.ndarray, ...]:  # fmt: skip
         """Every filter at every scale factor: (K, n) arrays dx, dy (grid px, target frame), peak, psr."""
         assert self.bank is not None
-        P, K = self._n_parts, len(factors)
+        P = self._n_parts
         scale = float(np.sqrt(axes.prod()))
         out: list[list[np.ndarray]] = [[], [], [], []]
         for k in factors:
