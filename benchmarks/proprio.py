@@ -550,7 +550,7 @@ def report(data: Dataset, replays: list[Replay], results: list[CycleResult], par
             rows.append([kind, n, str(len(sel)), str(len(sel) - missed), str(missed), *stats,
                          f"{np.median(cl):.0f}" if len(cl) else "-", str(len(not_injected))])  # fmt: skip
             if kind == "all":
-                summary[f"losses"] = len(sel)
+                summary["losses"] = len(sel)
                 summary[f"missed_{n}"] = missed
                 summary[f"latency_max_ms_{n}"] = float(lat_a.max() * T * 1e3) if len(lat_a) else math.nan
                 summary[f"latency_median_{n}"] = float(np.median(lat_a) * T * 1e3) if len(lat_a) else math.nan

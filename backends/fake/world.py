@@ -15,7 +15,7 @@ meet nothing, forces fall. The world is the only place that knows the truth;
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
