@@ -159,27 +159,7 @@ def schedule(n_rigid: int, n_soft: int, n_slip: int, n_pop: int, seed: int) -> l
     return [cycles[i] for i in order]
 
 
-def couple_fingers(world: Any) -> bool:
-    """Couple the two Panda fingers (gear −1), as the paper's six-bar linkage does.
-
-    The observer's model has one coordinate θ for both fingers; two free
-    fingers let a held part drift sideways during moves until one finger
-    sits on its joint stop, and then a loss frees only the other finger.
-    Returns False when the world couples them itself.
-    """
-    if getattr(world, "finger_gear", None) is not None:
-        return False
-    from pickfsm.backends.pybullet.quiet import pb
-
-    j1, j2 = world.finger_joints
-    c = pb.createConstraint(world.robot, j1, world.robot, j2, pb.JOINT_GEAR, [1, 0, 0], [0, 0, 0], [0, 0, 0],
-                            physicsClientId=world.cid)  # fmt: skip
-    pb.changeConstraint(c, gearRatio=-1, erp=0.1, maxForce=50, physicsClientId=world.cid)
-    world.finger_gear = c
-    return True
-
-
-def simulate(cycles: list[Cycle], seed: int, mismatch: float | None, couple: bool, progress: bool) -> Dataset:
+def simulate(cycles: list[Cycle], seed: int, mismatch: float | None, progress: bool) -> Dataset:
     from pickfsm.backends.pybullet.quiet import pb
     from pickfsm.build import BuildContext, bins_from_config
     from pickfsm.config import mission_from_data
@@ -232,7 +212,6 @@ def simulate(cycles: list[Cycle], seed: int, mismatch: float | None, couple: boo
     loaded, build = mission(failures)
     backend = loaded.backend.info.factory(loaded.backend.params, build)
     world = backend.world
-    coupled = couple_fingers(world) if couple else False
     bodies = {o.category: o.body for o in world.objects}
     batches: list[np.ndarray] = []
     oracle = backend.oracle()
@@ -311,14 +290,11 @@ def simulate(cycles: list[Cycle], seed: int, mismatch: float | None, couple: boo
         truth[idx[ok]] = log[ok, 1]
         sim_s = world.t
         true_model = world.gripper_model
-        meta = {"finger_damping": world.params.finger_damping_n_s_per_m, "coupled": bool(couple), "seed": seed,
+        meta = {"finger_damping": world.params.finger_damping_n_s_per_m, "seed": seed,
                 "pressure_noise_kpa": world.params.pressure_noise_kpa,
                 "position_noise_m": world.params.position_noise_m}
     finally:
         backend.close()
-    if coupled:
-        print("note: the two fingers were coupled by the benchmark (gear −1); the world does not couple them",
-              file=sys.stderr)  # fmt: skip
     return Dataset(samples, tick_end, truth, cycles, loaded.config.cell.gripper, true_model, (free0, free1), sim_s,
                    time.perf_counter() - wall0, meta)  # fmt: skip
 
@@ -641,7 +617,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="4 rigid, 2 soft, 2 slips, 2 pops")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--mismatch", type=float, default=None, help="gripper_mismatch (default: the scenario's, 3 %%)")
-    ap.add_argument("--no-couple", action="store_true", help="leave the two fingers uncoupled")
     ap.add_argument("--k-o", type=float, default=None, help="observer gain K_o (default: the estimator's)")
     ap.add_argument("--window", type=int, default=None, help="momentum window w (default: the estimator's)")
     ap.add_argument("--damping", type=float, default=None, help="observer damping b, N·s/m (default: fitted)")
@@ -656,7 +631,7 @@ def main(argv: list[str] | None = None) -> int:
         data = Dataset.load(args.from_dump)
     else:
         cycles = schedule(args.rigid, args.soft, args.slips, args.pops, args.seed)
-        data = simulate(cycles, args.seed, args.mismatch, not args.no_couple, progress=True)
+        data = simulate(cycles, args.seed, args.mismatch, progress=True)
         if args.dump:
             data.save(args.dump)
     over: dict[str, Any] = {"k": args.k}

@@ -47,7 +47,7 @@ class PybulletOracle:
         return ok
 
     def contact_force(self) -> float:
-        """The true normal force of the fingertips (mean of the two fingers), N."""
+        """The true grip force: contact forces along the fingers' opening axes (mean of the two), N."""
         return self._w.finger_contact_force()
 
     def true_force_log(self) -> np.ndarray:

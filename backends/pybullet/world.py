@@ -136,6 +136,10 @@ class PybulletWorld:
             pb.setJointMotorControl2(self.robot, j, pb.VELOCITY_CONTROL, force=0, physicsClientId=c)
             pb.changeDynamics(self.robot, j, lateralFriction=p.finger_friction, spinningFriction=0.01,
                               physicsClientId=c)  # fmt: skip
+        # Opening axis of each finger joint, in its link frame (the oracle projects contact forces on it).
+        self._finger_axes = [
+            np.array(pb.getJointInfo(self.robot, j, physicsClientId=c)[13], dtype=float) for j in self.finger_joints
+        ]
         # The gripper's linkage drives both fingers together (one coordinate θ).
         j1, j2 = self.finger_joints
         self.finger_gear = pb.createConstraint(self.robot, j1, self.robot, j2, pb.JOINT_GEAR, [1, 0, 0],
@@ -370,11 +374,26 @@ class PybulletWorld:
         return (states[0][0] + states[1][0]) / 2.0, (states[0][1] + states[1][1]) / 2.0
 
     def finger_contact_force(self, obj: SimObject | None = None) -> float:
-        """Mean over the two fingers of the normal force they press on objects (the truth)."""
+        """The truth: mean over the two fingers of the contact force objects push them open with.
+
+        Each contact's whole force on the finger (normal plus both friction
+        components) is projected on the finger's opening axis: that is the
+        generalised force on the finger coordinate, what eq. 9 estimates and a
+        load cell along the closing axis would read. The normal force alone is
+        not it: a part that tilts in the grip leans on the pads' edges, and
+        friction there carries some of the grip.
+        """
         forces = []
-        for j in self.finger_joints:
-            pts = pb.getContactPoints(bodyA=self.robot, linkIndexA=j, physicsClientId=self.cid)
-            forces.append(sum(pt[9] for pt in pts if pt[2] != self.table and (obj is None or pt[2] == obj.body)))
+        for j, axis_local in zip(self.finger_joints, self._finger_axes):
+            orn = pb.getLinkState(self.robot, j, physicsClientId=self.cid)[5]
+            axis = np.array(pb.getMatrixFromQuaternion(orn)).reshape(3, 3) @ axis_local
+            total = np.zeros(3)
+            for pt in pb.getContactPoints(bodyA=self.robot, linkIndexA=j, physicsClientId=self.cid):
+                if pt[2] == self.table or (obj is not None and pt[2] != obj.body):
+                    continue
+                # Force on the finger (body A): contactNormalOnB points from B to A.
+                total += pt[9] * np.asarray(pt[7]) + pt[10] * np.asarray(pt[11]) + pt[12] * np.asarray(pt[13])
+            forces.append(float(total @ axis))
         return float(np.mean(forces))
 
     def pinched(self) -> SimObject | None:
