@@ -1,5 +1,6 @@
 """The part-based tracker keeps a target that is 60% covered, where the plain filter drifts;
-it coasts through full occlusion, re-acquires, and follows an approaching (growing) target."""
+it coasts through full occlusion, re-acquires, follows an approaching (growing) target, and
+re-measures the target's outline as perspective changes its shape."""
 
 from __future__ import annotations
 
@@ -132,3 +133,39 @@ def test_target_leaving_the_image_is_lost() -> None:
         img = scene(min(x, W - 80), 200) if x < W - 80 else cv2.cvtColor(BACKGROUND, cv2.COLOR_GRAY2RGB)
         res = t.update(img)
     assert res is not None and res.lost
+
+
+def _stretch_run(params: PartCFParams) -> list[float]:
+    """A bright target on the table stretches to 2.5x its height in 20 frames while its width stays
+    (perspective as the camera comes over a lying part): the IoU of the reported box per frame."""
+    target = _texture(4, 60, 60, blur=3.0) // 3 + 160
+    cx, cy = 320.0, 240.0
+    ious = []
+
+    def frame(k: float) -> tuple[np.ndarray, tuple[float, float, float, float]]:
+        t = cv2.resize(target, (60, int(round(60 * k))), interpolation=cv2.INTER_LINEAR)
+        img = BACKGROUND.copy()
+        x, y = int(cx - 30), int(round(cy - t.shape[0] / 2))
+        img[y : y + t.shape[0], x : x + 60] = t
+        return cv2.cvtColor(img, cv2.COLOR_GRAY2RGB), (float(x), float(y), 60.0, float(t.shape[0]))
+
+    img, box = frame(1.0)
+    tr = PartCFTracker(params)
+    tr.init(img, box)
+    for i in range(1, 21):
+        img, box = frame(2.5 ** (i / 20))
+        res = tr.update(img)
+        assert res.box is not None
+        (x, y, w, h), (gx, gy, gw, gh) = res.box, box
+        ix = max(0.0, min(x + w, gx + gw) - max(x, gx))
+        iy = max(0.0, min(y + h, gy + gh) - max(y, gy))
+        ious.append(ix * iy / (w * h + gw * gh - ix * iy))
+    return ious
+
+
+def test_outline_is_re_measured_as_perspective_changes_the_targets_shape() -> None:
+    ours = _stretch_run(PartCFParams())
+    assert np.mean(ours[-5:]) > 0.9 and min(ours) > 0.75, ours
+    # The outline of the first frame, carried by the tracked pose, falls behind.
+    frozen = _stretch_run(PartCFParams(outline_refresh=False))
+    assert np.mean(ours[-5:]) > np.mean(frozen[-5:]) + 0.1, (ours, frozen)

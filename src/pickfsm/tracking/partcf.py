@@ -27,9 +27,9 @@ Each frame:
    rotation comes from the whole-target filter tried at the predicted angle
    and ±3° (refined by a parabola) while nothing is covered, otherwise from a
    weighted Procrustes fit of the agreeing parts on their offsets; the
-   per-axis scale from the same parts' spread (only while most of them agree:
-   the parts at an occluder's edge are pulled by it), blended into the
-   searched scale. The motion model learns only from frames where most of the
+   per-axis scale from the same parts' spread, blended into the searched
+   scale. Both fits only while most of the parts agree: the parts at an
+   occluder's edge are pulled by it. The motion model learns only from frames where most of the
    target is seen, and its predicted growth is capped.
 5. Update. Only agreeing filters with a clear peak learn, from patches in the
    target's frame, so an occluder never becomes part of the model; the
@@ -43,9 +43,13 @@ Each frame:
    the tentative move is undone).
 
 The reported box is, as OTB annotates, the axis-aligned extent of the
-target's outline — the outline found in the first box (the pixels that
-differ from the surroundings) carried by the tracked pose — clipped to the
-image. `psr` is the median PSR of the agreeing filters (the best one's when
+target's outline carried by the tracked pose, clipped to the image. The
+outline is the convex hull of the pixels that differ from the target's
+surroundings, found in the first box and measured again in every frame where
+most of the target is seen and its surroundings are plain (perspective
+changes its shape as the camera comes over it); a measurement that merges
+with something else or jumps in size is dropped, and through occlusions the
+last one is carried by the pose. `psr` is the median PSR of the agreeing filters (the best one's when
 none agrees); `occluded` is set when fewer than `occluded_below` of the parts
 are reliable: the box is then a guess.
 """
@@ -82,7 +86,7 @@ class PartCFParams(BaseModel):
     max_scale_change: float = Field(1.25, ge=1.0, description="largest change of scale in one frame")
     max_scale_rate: float = Field(1.15, ge=1.0, description="largest predicted change of scale per frame")
     shape_weight: float = Field(0.8, ge=0, le=1, description="weight of the parts' spread in the per-axis scale")
-    shape_min_share: float = Field(0.7, ge=0, le=1, description="share of agreeing parts the per-axis fit needs")
+    shape_min_share: float = Field(0.7, ge=0, le=1, description="agreeing parts the rotation and shape fits need")
     rotation: bool = Field(True, description="follow the target's in-plane rotation")
     rotation_weight: float = Field(0.7, ge=0, le=1, description="weight of the parts' fit in the rotation")
     rotation_step_deg: float = Field(3.0, ge=0, description="rotation search of the whole-target filter (0: none)")
@@ -103,6 +107,8 @@ class PartCFParams(BaseModel):
     lost_after: int = Field(10, ge=1, description="fully occluded frames in a row before the target is lost")
     min_target_px: float = Field(12.0, ge=2, description="smaller boxes are tracked as this size around the centre")
     outline: bool = Field(True, description="report the extent of the target's outline (else the turned box)")
+    outline_refresh: bool = Field(True, description="re-measure the outline while the target is seen")
+    outline_change: float = Field(1.2, ge=1.0, description="largest change of the outline's extent in a frame")
     init_perturbations: int = Field(4, ge=0)
     seed: int = 0
 
@@ -147,19 +153,69 @@ def outline_points(rgb: np.ndarray, box: Box, max_points: int = 48) -> np.ndarra
     n, labels, stats, _ = cv2.connectedComponentsWithStats(fg, connectivity=8)
     if n > 2:
         fg = (labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))).astype(np.uint8)
-    pts = cv2.findNonZero(fg)
-    hull = cv2.convexHull(pts).reshape(-1, 2).astype(float)
-    # Pixel centres to pixel extents: the hull of the pixel squares.
-    hull = np.concatenate([hull + d for d in ([0, 0], [1, 0], [0, 1], [1, 1])])
-    hull = cv2.convexHull(hull.astype(np.float32)).reshape(-1, 2).astype(float)
-    hull += [X0, Y0]
+    hull = _pixel_hull(fg, max_points) + [X0, Y0]
     # Hull extent vs the box: an outline much smaller than the box is not the target's.
     ext = hull.max(axis=0) - hull.min(axis=0)
     if ext[0] < 0.7 * w or ext[1] < 0.7 * h:
         return corners
+    return hull - [x + w / 2, y + h / 2]
+
+
+def _pixel_hull(mask: np.ndarray, max_points: int) -> np.ndarray:
+    """Convex hull of a mask's pixel squares (not their centres), at most `max_points` vertices."""
+    hull = cv2.convexHull(cv2.findNonZero(mask)).reshape(-1, 2).astype(float)
+    hull = np.concatenate([hull + d for d in ([0, 0], [1, 0], [0, 1], [1, 1])])
+    hull = cv2.convexHull(hull.astype(np.float32)).reshape(-1, 2).astype(float)
     if len(hull) > max_points:
         hull = hull[np.linspace(0, len(hull) - 1, max_points).astype(int)]
-    return hull - [x + w / 2, y + h / 2]
+    return hull
+
+
+def measured_outline(rgb: np.ndarray, predicted: np.ndarray, max_change: float,
+                     max_points: int = 48) -> np.ndarray | None:  # fmt: skip
+    """The target's outline (image px) measured around its predicted outline (image px): the convex
+    hull of the blob that differs from the surroundings and covers most of the prediction. None
+    when the measurement is not trustworthy: the region leaves the image, the surroundings are not
+    plain (another object, the gripper), the blob reaches the region's edge (it merges with
+    something) or its extent differs from the prediction by more than `max_change` per axis."""
+    H, W = rgb.shape[:2]
+    lo, hi = predicted.min(axis=0), predicted.max(axis=0)
+    ext = hi - lo
+    if ext.min() < 4:
+        return None
+    m = np.maximum(6.0, 0.3 * ext)
+    X0, Y0 = int(np.floor(lo[0] - m[0])), int(np.floor(lo[1] - m[1]))
+    X1, Y1 = int(np.ceil(hi[0] + m[0])), int(np.ceil(hi[1] + m[1]))
+    if X0 < 0 or Y0 < 0 or X1 > W or Y1 > H:
+        return None
+    region = rgb[Y0:Y1, X0:X1].astype(np.float32)
+    inside = np.zeros(region.shape[:2], np.uint8)
+    cv2.fillPoly(inside, [np.round(predicted - [X0, Y0]).astype(np.int32)], 1)
+    grown = cv2.dilate(inside, np.ones((5, 5), np.uint8), iterations=max(1, int(0.1 * ext.max() / 2)))
+    ring = grown == 0
+    if ring.sum() < 20 or inside.sum() < 16:
+        return None
+    ref = np.median(region[ring], axis=0)
+    dist = np.sqrt(((region - ref) ** 2).sum(axis=2))
+    noise = float(np.median(dist[ring]))
+    fg = (dist > max(4.0 * noise, 20.0)).astype(np.uint8)
+    if fg[ring].mean() > 0.1:
+        return None  # the surroundings are not plain: no clean segmentation here
+    fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(fg, connectivity=8)
+    if n < 2:
+        return None
+    cover = np.bincount(labels[inside > 0], minlength=n)[1:]
+    k = 1 + int(np.argmax(cover))
+    if cover[k - 1] < 0.3 * inside.sum():
+        return None
+    x, y, w, h = stats[k, :4]
+    if x == 0 or y == 0 or x + w >= X1 - X0 or y + h >= Y1 - Y0:
+        return None  # it runs out of the region: merged with something, or far bigger than predicted
+    ratio = np.array([w, h], float) / np.maximum(ext, 1.0)
+    if (ratio > max_change).any() or (ratio < 1.0 / max_change).any():
+        return None
+    return _pixel_hull((labels == k).astype(np.uint8), max_points) + [X0, Y0]
 
 
 class PartCFTracker:
@@ -375,11 +431,21 @@ class PartCFTracker:
         # 5. learn from the agreeing filters only; the whole-target one only when no part is covered
         if p.learning_rate > 0:
             self._learn(grey, agree_idx[d_psr[agree_idx] >= p.psr_update])
+        if p.outline and p.outline_refresh and self.reliable_share >= p.occluded_below:
+            self._refresh_outline(rgb)
         psr_out = float(np.median(d_psr[agree_idx]))
         box = self._visible_box(H, W)
         if box is None:
             return TrackResult(None, psr_out, occluded=False, lost=True)
         return TrackResult(box, psr_out, occluded=self.reliable_share < p.occluded_below)
+
+    def _refresh_outline(self, rgb: np.ndarray) -> None:
+        """The outline re-measured from the image, kept in the target's frame so the pose carries it
+        through later occlusions (perspective changes its shape as the camera comes closer)."""
+        predicted = self._c + (self._outline * self._axes) @ _rot(self._angle).T
+        found = measured_outline(rgb, predicted, self.p.outline_change)
+        if found is not None:
+            self._outline = ((found - self._c) @ _rot(self._angle)) / self._axes
 
     def _learn(self, grey: np.ndarray, learn: np.ndarray) -> None:
         assert self.bank is not None
@@ -432,15 +498,16 @@ class PartCFTracker:
         wm = w / w.sum()
         q = found - (wm[:, None] * found).sum(axis=0)
         o = offsets - (wm[:, None] * offsets).sum(axis=0)
-        if fit_rotation and p.rotation and p.rotation_weight > 0:
+        # Both fits only with most of the target in view: the parts at an occluder's edge are pulled by it.
+        most_seen = len(found) >= p.shape_min_share * self._n_parts
+        if fit_rotation and p.rotation and p.rotation_weight > 0 and most_seen:
             # Weighted Procrustes: the rotation that best turns the offsets onto the found parts.
             M = (wm[:, None, None] * (o * axes)[:, :, None] * q[:, None, :]).sum(axis=0)
             fit = float(np.arctan2(M[0, 1] - M[1, 0], M[0, 0] + M[1, 1]))
             lim = np.radians(p.max_rotation_deg)
             turn = float(np.clip(_wrap(fit - angle), -lim, lim))
             angle = angle + p.rotation_weight * turn
-        if p.shape_weight > 0 and len(found) >= p.shape_min_share * self._n_parts:
-            # Only with most of the target in view: the parts at an occluder's edge are pulled by it.
+        if p.shape_weight > 0 and most_seen:
             local = q @ _rot(angle)  # found parts in the target's frame
             out = axes.copy()
             for d in (0, 1):
