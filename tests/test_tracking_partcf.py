@@ -169,3 +169,35 @@ def test_outline_is_re_measured_as_perspective_changes_the_targets_shape() -> No
     # The outline of the first frame, carried by the tracked pose, falls behind.
     frozen = _stretch_run(PartCFParams(outline_refresh=False))
     assert np.mean(ours[-5:]) > np.mean(frozen[-5:]) + 0.1, (ours, frozen)
+
+
+def _squeezed_out(params: PartCFParams) -> list[float]:
+    """The target is hidden under an object for 15 frames, then shows up 200 px away at 0.6 of its
+    size (squeezed out of the fingers while the arm lifts); the old place stays covered. The centre
+    errors of the frames after it shows up."""
+    t = PartCFTracker(params)
+    x0, y0 = 160.0, 160.0
+    t.init(scene(x0, y0), (x0, y0, 80.0, 80.0))
+    covered = scene(x0, y0, cover=1.6)
+    for i in range(1, 4):
+        t.update(scene(x0, y0))
+    for i in range(15):
+        t.update(covered)
+    small = cv2.resize(TARGET, None, fx=0.6, fy=0.6, interpolation=cv2.INTER_AREA)
+    nx, ny = 400, 300
+    img = cv2.cvtColor(covered, cv2.COLOR_RGB2GRAY)
+    img[ny : ny + small.shape[0], nx : nx + small.shape[1]] = small
+    img = cv2.cvtColor(img, cv2.COLOR_GRAY2RGB)
+    errors = []
+    for _ in range(5):
+        res = t.update(img)
+        errors.append(centre_error(res, nx, ny, 48.0) if res.box is not None else float("inf"))
+    return errors
+
+
+def test_a_lost_target_is_found_again_anywhere_in_the_image() -> None:
+    found = _squeezed_out(PartCFParams())
+    assert found[-1] < 5.0, found
+    # Around its last place only, the tracker never sees it again.
+    local = _squeezed_out(PartCFParams(image_search=False))
+    assert min(local) > 50.0, local

@@ -41,6 +41,12 @@ Each frame:
    place at several scales (the camera keeps approaching), and the target is
    re-acquired when the parts then agree there with a clear peak (otherwise
    the tentative move is undone).
+7. Lost. After `lost_after` frames in a row with most of the target hidden,
+   it may be anywhere: squeezed out of the fingers or dropped, and smaller
+   (the arm lifts), or the tracker may be following something else. The
+   whole-target filter is then also tried over the whole image at smaller
+   scales, and its best clear peak wins if most of the parts agree there,
+   and more of them than where the tracker is.
 
 The reported box is, as OTB annotates, the axis-aligned extent of the
 target's outline carried by the tracked pose, clipped to the image. The
@@ -56,6 +62,7 @@ are reliable: the box is then a guess.
 
 from __future__ import annotations
 
+import copy
 from typing import Literal
 
 import cv2
@@ -96,6 +103,8 @@ class PartCFParams(BaseModel):
     coast_damping: float = Field(0.95, ge=0, le=1, description="per-frame decay of the motion while coasting")
     redetect_spacing: float = Field(0.6, gt=0, description="re-detection lattice step, in whole-filter windows")
     redetect_scales: tuple[float, ...] = Field((0.8, 1.0, 1.25, 1.6, 2.0), description="scales re-detection tries")
+    image_search: bool = Field(True, description="search the whole image once the target is lost (see lost_after)")
+    search_scales: tuple[float, ...] = Field((0.3, 0.45, 0.65, 1.0), description="scales of the whole-image search")
     psr_reliable: float = Field(5.0, ge=0, description="PSR floor of a reliable filter")
     psr_relative: float = Field(0.35, ge=0, le=1, description="a reliable filter keeps this share of its mean PSR")
     psr_confident: float = Field(10.0, ge=0, description="a PSR this high is reliable whatever the filter's mean")
@@ -241,6 +250,7 @@ class PartCFTracker:
         self._spin = 0.0  # predicted rotation per frame
         self._occluded_frames = 0
         self._before_redetect = None
+        self._hidden_frames = 0  # frames in a row with most of the target hidden
         self.reliable_share = 1.0
 
     @property
@@ -262,6 +272,7 @@ class PartCFTracker:
         w, h = self._size
         self._axes, self._angle = np.ones(2), 0.0
         self._v, self._log_rate, self._spin, self._occluded_frames = np.zeros(2), 0.0, 0.0, 0
+        self._hidden_frames = 0
         rng = np.random.default_rng(p.seed)
         rows, cols = p.grid
         cw, ch = w / cols, h / rows
@@ -338,6 +349,53 @@ class PartCFTracker:
     def update(self, rgb: np.ndarray) -> TrackResult:
         if self.bank is None:
             raise RuntimeError("tracker used before init()")
+        p = self.p
+        search = p.image_search and self._hidden_frames >= p.lost_after
+        before = copy.deepcopy(self.__dict__) if search else None
+        res = self._update(rgb)
+        if before is not None and self.reliable_share < p.occluded_below:
+            # Hidden for long (squeezed out, dropped, or followed onto something else): the target
+            # may be anywhere, and smaller (the arm lifts). A candidate from the whole image is
+            # kept only if most of the parts agree there, and more than where the tracker is.
+            here, share_here = self.__dict__, self.reliable_share
+            self.__dict__ = before
+            if self._search_image(to_grey(rgb)):
+                found = self._update(rgb)
+                if self.reliable_share >= p.occluded_below and self.reliable_share > share_here:
+                    res, here = found, self.__dict__
+            self.__dict__ = here
+        self._hidden_frames = self._hidden_frames + 1 if self.reliable_share < p.occluded_below else 0
+        return res
+
+    def _search_image(self, grey: np.ndarray) -> bool:
+        """The whole-target filter over a lattice covering the image at `search_scales`; the best
+        clear peak moves the target there (True)."""
+        if self.whole is None:
+            return False
+        f = self.whole
+        H, W = grey.shape
+        gs = self._grid_scale[-1] * self._scale
+        cs, ks = [], []
+        for k in self.p.search_scales:
+            # Windows overlapping by 40 %, at most 12 × 9 per scale.
+            window = np.array([f.tw, f.th], dtype=float) * gs * k
+            st = np.maximum(window * self.p.redetect_spacing, [W / 12, H / 9])
+            g = np.stack(np.meshgrid(np.arange(st[0] / 2, W, st[0]), np.arange(st[1] / 2, H, st[1])), axis=-1)
+            cs.append(g.reshape(-1, 2))
+            ks.append(np.full(len(cs[-1]), k))
+        centres, scales = np.concatenate(cs), np.concatenate(ks)
+        dx, dy, _, ratio = f.detect(grey, centres, gs * scales, np.zeros(len(centres), int), self._angle)
+        b = int(np.argmax(ratio))
+        if ratio[b] < self.p.psr_confident:
+            return False
+        self._c = centres[b] + (np.array([dx[b], dy[b]]) * gs * scales[b]) @ _rot(self._angle).T
+        self._axes = self._axes * scales[b]
+        self._v[:] = 0.0
+        self._log_rate = self._spin = 0.0
+        self._occluded_frames = 0
+        return True
+
+    def _update(self, rgb: np.ndarray) -> TrackResult:
         p = self.p
         grey = to_grey(rgb)
         H, W = grey.shape
