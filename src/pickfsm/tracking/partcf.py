@@ -377,9 +377,9 @@ class PartCFTracker:
         gs = self._grid_scale[-1] * self._scale
         cs, ks = [], []
         for k in self.p.search_scales:
-            # Windows overlapping by 40 %, at most 12 × 9 per scale.
+            # Windows overlapping by 40 %, at most 8 × 6 per scale.
             window = np.array([f.tw, f.th], dtype=float) * gs * k
-            st = np.maximum(window * self.p.redetect_spacing, [W / 12, H / 9])
+            st = np.maximum(window * self.p.redetect_spacing, [W / 8, H / 6])
             g = np.stack(np.meshgrid(np.arange(st[0] / 2, W, st[0]), np.arange(st[1] / 2, H, st[1])), axis=-1)
             cs.append(g.reshape(-1, 2))
             ks.append(np.full(len(cs[-1]), k))
