@@ -29,8 +29,9 @@ Each frame:
    weighted Procrustes fit of the agreeing parts on their offsets; the
    per-axis scale from the same parts' spread, blended into the searched
    scale. Both fits only while most of the parts agree: the parts at an
-   occluder's edge are pulled by it. The motion model learns only from frames where most of the
-   target is seen, and its predicted growth is capped.
+   occluder's edge are pulled by it. The motion model learns only from
+   frames where most of the target is seen, and its predicted growth is
+   capped.
 5. Update. Only agreeing filters with a clear peak learn, from patches in the
    target's frame, so an occluder never becomes part of the model; the
    whole-target filter learns only when no part is covered.
@@ -45,8 +46,9 @@ Each frame:
    it may be anywhere: squeezed out of the fingers or dropped, and smaller
    (the arm lifts), or the tracker may be following something else. The
    whole-target filter is then also tried over the whole image at smaller
-   scales, and its best clear peak wins if most of the parts agree there,
-   and more of them than where the tracker is.
+   scales (every other frame: it costs about as much as the update), and
+   its best clear peak wins if most of the parts agree there, and more of
+   them than where the tracker is.
 
 The reported box is, as OTB annotates, the axis-aligned extent of the
 target's outline carried by the tracked pose, clipped to the image. The
@@ -55,9 +57,9 @@ surroundings, found in the first box and measured again in every frame where
 most of the target is seen and its surroundings are plain (perspective
 changes its shape as the camera comes over it); a measurement that merges
 with something else or jumps in size is dropped, and through occlusions the
-last one is carried by the pose. `psr` is the median PSR of the agreeing filters (the best one's when
-none agrees); `occluded` is set when fewer than `occluded_below` of the parts
-are reliable: the box is then a guess.
+last one is carried by the pose. `psr` is the median PSR of the agreeing
+filters (the best one's when none agrees); `occluded` is set when fewer than
+`occluded_below` of the parts are reliable: the box is then a guess.
 """
 
 from __future__ import annotations
@@ -113,7 +115,7 @@ class PartCFParams(BaseModel):
     vote_tolerance: float = Field(0.2, gt=0, description="votes within this share of the target size agree")
     min_reliable: int = Field(2, ge=1, description="fewer agreeing filters than this: full occlusion")
     occluded_below: float = Field(0.5, ge=0, le=1, description="flag occluded below this share of reliable parts")
-    lost_after: int = Field(10, ge=1, description="fully occluded frames in a row before the target is lost")
+    lost_after: int = Field(10, ge=1, description="hidden frames in a row before the target is lost, and searched")
     min_target_px: float = Field(12.0, ge=2, description="smaller boxes are tracked as this size around the centre")
     outline: bool = Field(True, description="report the extent of the target's outline (else the turned box)")
     outline_refresh: bool = Field(True, description="re-measure the outline while the target is seen")
@@ -350,10 +352,13 @@ class PartCFTracker:
         if self.bank is None:
             raise RuntimeError("tracker used before init()")
         p = self.p
-        search = p.image_search and self._hidden_frames >= p.lost_after
+        # Every other frame: the search costs about as much as the update itself.
+        lost_for = self._hidden_frames - p.lost_after
+        search = p.image_search and lost_for >= 0 and lost_for % 2 == 0
         before = copy.deepcopy(self.__dict__) if search else None
         res = self._update(rgb)
         if before is not None and self.reliable_share < p.occluded_below:
+            # (The whole state is swapped: the search starts from the state before this frame.)
             # Hidden for long (squeezed out, dropped, or followed onto something else): the target
             # may be anywhere, and smaller (the arm lifts). A candidate from the whole image is
             # kept only if most of the parts agree there, and more than where the tracker is.
@@ -377,9 +382,9 @@ class PartCFTracker:
         gs = self._grid_scale[-1] * self._scale
         cs, ks = [], []
         for k in self.p.search_scales:
-            # Windows overlapping by 40 %, at most 8 × 6 per scale.
+            # Windows `redetect_spacing` of a window apart, at most 12 × 9 of them per scale.
             window = np.array([f.tw, f.th], dtype=float) * gs * k
-            st = np.maximum(window * self.p.redetect_spacing, [W / 8, H / 6])
+            st = np.maximum(window * self.p.redetect_spacing, [W / 12, H / 9])
             g = np.stack(np.meshgrid(np.arange(st[0] / 2, W, st[0]), np.arange(st[1] / 2, H, st[1])), axis=-1)
             cs.append(g.reshape(-1, 2))
             ks.append(np.full(len(cs[-1]), k))
