@@ -185,24 +185,25 @@ def _pixel_hull(mask: np.ndarray, max_points: int) -> np.ndarray:
 def measured_outline(rgb: np.ndarray, predicted: np.ndarray, max_change: float,
                      max_points: int = 48) -> np.ndarray | None:  # fmt: skip
     """The target's outline (image px) measured around its predicted outline (image px): the convex
-    hull of the blob that differs from the surroundings and covers most of the prediction. None
-    when the measurement is not trustworthy: the region leaves the image, the surroundings are not
-    plain (another object, the gripper), the blob reaches the region's edge (it merges with
-    something) or its extent differs from the prediction by more than `max_change` per axis."""
+    hull of the blob that differs from the surroundings and covers most of the prediction. Where
+    the blob reaches the image's border, the predicted outline beyond it is kept. None when the
+    measurement is not trustworthy: the surroundings are not plain (another object, the gripper),
+    the blob reaches the region's edge inside the image (it merges with something) or its extent
+    differs from the prediction's (both within the image) by more than `max_change` per axis."""
     H, W = rgb.shape[:2]
     lo, hi = predicted.min(axis=0), predicted.max(axis=0)
-    ext = hi - lo
+    ext = np.minimum(hi, [W, H]) - np.maximum(lo, 0.0)
     if ext.min() < 4:
         return None
-    m = np.maximum(6.0, 0.3 * ext)
-    X0, Y0 = int(np.floor(lo[0] - m[0])), int(np.floor(lo[1] - m[1]))
-    X1, Y1 = int(np.ceil(hi[0] + m[0])), int(np.ceil(hi[1] + m[1]))
-    if X0 < 0 or Y0 < 0 or X1 > W or Y1 > H:
-        return None
-    region = rgb[Y0:Y1, X0:X1].astype(np.float32)
+    m = np.maximum(6.0, 0.3 * (hi - lo))
+    X0, Y0 = max(int(np.floor(lo[0] - m[0])), 0), max(int(np.floor(lo[1] - m[1])), 0)
+    X1, Y1 = min(int(np.ceil(hi[0] + m[0])), W), min(int(np.ceil(hi[1] + m[1])), H)
+    # A large region is measured at a lower resolution: the outline needs a few pixels' accuracy.
+    f = max(1, int(np.ceil(max(X1 - X0, Y1 - Y0) / 160)))
+    region = rgb[Y0:Y1:f, X0:X1:f].astype(np.float32)
     inside = np.zeros(region.shape[:2], np.uint8)
-    cv2.fillPoly(inside, [np.round(predicted - [X0, Y0]).astype(np.int32)], 1)
-    grown = cv2.dilate(inside, np.ones((5, 5), np.uint8), iterations=max(1, int(0.1 * ext.max() / 2)))
+    cv2.fillPoly(inside, [np.round((predicted - [X0, Y0]) / f).astype(np.int32)], 1)
+    grown = cv2.dilate(inside, np.ones((5, 5), np.uint8), iterations=max(1, int(0.1 * ext.max() / f / 2)))
     ring = grown == 0
     if ring.sum() < 20 or inside.sum() < 16:
         return None
@@ -221,12 +222,20 @@ def measured_outline(rgb: np.ndarray, predicted: np.ndarray, max_change: float,
     if cover[k - 1] < 0.3 * inside.sum():
         return None
     x, y, w, h = stats[k, :4]
-    if x == 0 or y == 0 or x + w >= X1 - X0 or y + h >= Y1 - Y0:
+    at_left, at_top = x == 0, y == 0
+    at_right, at_bottom = x + w >= region.shape[1], y + h >= region.shape[0]
+    if (at_left and X0 > 0) or (at_top and Y0 > 0) or (at_right and X1 < W) or (at_bottom and Y1 < H):
         return None  # it runs out of the region: merged with something, or far bigger than predicted
-    ratio = np.array([w, h], float) / np.maximum(ext, 1.0)
+    ratio = f * np.array([w, h], float) / np.maximum(ext, 1.0)
     if (ratio > max_change).any() or (ratio < 1.0 / max_change).any():
         return None
-    return _pixel_hull((labels == k).astype(np.uint8), max_points) + [X0, Y0]
+    hull = f * _pixel_hull((labels == k).astype(np.uint8), max_points) + [X0, Y0]
+    if at_left or at_top or at_right or at_bottom:
+        beyond = (predicted < 0).any(axis=1) | (predicted[:, 0] > W) | (predicted[:, 1] > H)
+        if beyond.any():
+            both = np.concatenate([hull, predicted[beyond]]).astype(np.float32)
+            hull = cv2.convexHull(both).reshape(-1, 2).astype(float)
+    return hull
 
 
 class PartCFTracker:
