@@ -201,3 +201,21 @@ def test_a_lost_target_is_found_again_anywhere_in_the_image() -> None:
     # Around its last place only, the tracker never sees it again.
     local = _squeezed_out(PartCFParams(image_search=False))
     assert min(local) > 50.0, local
+
+
+def test_outline_measured_up_to_the_image_border_keeps_the_prediction_beyond_it() -> None:
+    from pickfsm.tracking.partcf import measured_outline
+
+    img = np.full((H, W, 3), 60, np.uint8)
+    img[200:300, 0:90] = 200  # a bright part cut by the left border: it spans x = -40 .. 90
+    predicted = np.array([[-40.0, 195.0], [85.0, 195.0], [85.0, 305.0], [-40.0, 305.0]])  # a little off
+    hull = measured_outline(img, predicted, max_change=1.2)
+    assert hull is not None
+    inside = hull[hull[:, 0] > 1]
+    lo, hi = inside.min(axis=0), inside.max(axis=0)
+    # Measured where it is seen (the prediction said x = 85, y = 195 .. 305) ...
+    assert abs(hi[0] - 90) <= 1 and abs(lo[1] - 200) <= 1 and abs(hi[1] - 300) <= 1, hull
+    assert hull[:, 0].min() == -40.0, "... and the predicted outline kept beyond the border"
+    # Something else touching the part inside the image: no measurement.
+    img[250:260, 90:400] = 200
+    assert measured_outline(img, predicted, max_change=1.2) is None
