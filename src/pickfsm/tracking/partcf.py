@@ -150,11 +150,7 @@ def outline_points(rgb: np.ndarray, box: Box, max_points: int = 48) -> np.ndarra
     ring[y0 - Y0 : y1 - Y0, x0 - X0 : x1 - X0] = False
     if ring.sum() < 10:
         return corners
-    ref = np.median(region[ring], axis=0)
-    dist = np.sqrt(((region - ref) ** 2).sum(axis=2))
-    # The surroundings may hold other things (the gripper, a neighbour): a robust noise level.
-    noise = float(np.median(dist[ring]))
-    fg = (dist > max(4.0 * noise, 20.0)).astype(np.uint8)
+    fg = _differs_from(region, ring)
     fg[ring] = 0
     fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
     inside = fg[y0 - Y0 : y1 - Y0, x0 - X0 : x1 - X0]
@@ -170,6 +166,16 @@ def outline_points(rgb: np.ndarray, box: Box, max_points: int = 48) -> np.ndarra
     if ext[0] < 0.7 * w or ext[1] < 0.7 * h:
         return corners
     return hull - [x + w / 2, y + h / 2]
+
+
+def _differs_from(region: np.ndarray, ring: np.ndarray) -> np.ndarray:
+    """uint8 mask of the region's pixels whose colour differs from the surroundings (`ring`): the
+    ring's median colour is the reference, and the noise level is robust to other things in it
+    (the gripper, a neighbour)."""
+    ref = np.median(region[ring], axis=0)
+    dist = np.sqrt(((region - ref) ** 2).sum(axis=2))
+    noise = float(np.median(dist[ring]))
+    return (dist > max(4.0 * noise, 20.0)).astype(np.uint8)
 
 
 def _pixel_hull(mask: np.ndarray, max_points: int) -> np.ndarray:
@@ -207,10 +213,7 @@ def measured_outline(rgb: np.ndarray, predicted: np.ndarray, max_change: float,
     ring = grown == 0
     if ring.sum() < 20 or inside.sum() < 16:
         return None
-    ref = np.median(region[ring], axis=0)
-    dist = np.sqrt(((region - ref) ** 2).sum(axis=2))
-    noise = float(np.median(dist[ring]))
-    fg = (dist > max(4.0 * noise, 20.0)).astype(np.uint8)
+    fg = _differs_from(region, ring)
     if fg[ring].mean() > 0.1:
         return None  # the surroundings are not plain: no clean segmentation here
     fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
@@ -397,13 +400,11 @@ class PartCFTracker:
             g = np.stack(np.meshgrid(np.arange(st[0] / 2, W, st[0]), np.arange(st[1] / 2, H, st[1])), axis=-1)
             cs.append(g.reshape(-1, 2))
             ks.append(np.full(len(cs[-1]), k))
-        centres, scales = np.concatenate(cs), np.concatenate(ks)
-        dx, dy, _, ratio = f.detect(grey, centres, gs * scales, np.zeros(len(centres), int), self._angle)
-        b = int(np.argmax(ratio))
-        if ratio[b] < self.p.psr_confident:
+        found = self._whole_peak(grey, np.concatenate(cs), np.concatenate(ks), self.p.psr_confident)
+        if found is None:
             return False
-        self._c = centres[b] + (np.array([dx[b], dy[b]]) * gs * scales[b]) @ _rot(self._angle).T
-        self._axes = self._axes * scales[b]
+        self._c, k = found
+        self._axes = self._axes * k
         self._v[:] = 0.0
         self._log_rate = self._spin = 0.0
         self._occluded_frames = 0
@@ -606,12 +607,22 @@ class PartCFTracker:
         # The camera keeps approaching while the target is hidden: look at larger scales too.
         scales = np.array(self.p.redetect_scales)
         centres = np.concatenate([c_pred + (lattice * step * k) @ _rot(self._angle).T for k in scales])
-        ks = np.repeat(scales, len(lattice))
-        dx, dy, _, ratio = f.detect(grey, centres, gs * ks, np.zeros(len(centres), int), self._angle)
+        found = self._whole_peak(grey, centres, np.repeat(scales, len(lattice)), threshold)
+        if found is not None:
+            self._c = found[0] - self._v
+            self._axes = self._axes * found[1]
+
+    def _whole_peak(self, grey: np.ndarray, centres: np.ndarray, ks: np.ndarray,
+                    threshold: float) -> tuple[np.ndarray, float] | None:  # fmt: skip
+        """The whole-target filter in windows at `centres` (image px) and scale factors `ks`: where
+        its best peak is and at which factor, if that peak's PSR reaches `threshold`."""
+        assert self.whole is not None
+        gs = self._grid_scale[-1] * self._scale
+        dx, dy, _, ratio = self.whole.detect(grey, centres, gs * ks, np.zeros(len(centres), int), self._angle)
         b = int(np.argmax(ratio))
-        if ratio[b] >= threshold:
-            self._c = centres[b] + (np.array([dx[b], dy[b]]) * gs * ks[b]) @ _rot(self._angle).T - self._v
-            self._axes = self._axes * ks[b]
+        if ratio[b] < threshold:
+            return None
+        return centres[b] + (np.array([dx[b], dy[b]]) * gs * ks[b]) @ _rot(self._angle).T, float(ks[b])
 
     def _hallucinate(self, best_psr: np.ndarray, H: int, W: int) -> TrackResult:
         """Full occlusion: coast on the predicted motion, scale and rotation; learn nothing."""
