@@ -134,7 +134,9 @@ class Detection:
 
 
 def features_spectrum(patches: np.ndarray, window: np.ndarray, features: str) -> np.ndarray:
-    """FFT of the windowed, normalised features of (N, th, tw) patches: (N, C, th, tw) complex.
+    """FFT of the windowed, normalised features of (N, th, tw) patches: (N, C, th, tw // 2 + 1)
+    complex (the half spectrum of real signals: every product the filters take of two such
+    spectra is again one, so nothing is lost and the transforms cost half).
 
     MOSSE's preprocessing: log of the grey levels, zero mean, unit norm, cosine window;
     `grey_grad` adds the x and y gradients of the log image as two more channels."""
@@ -149,7 +151,7 @@ def features_spectrum(patches: np.ndarray, window: np.ndarray, features: str) ->
         stack = x[:, None]
     stack = stack - stack.mean(axis=(2, 3), keepdims=True)
     norm = np.sqrt(np.square(stack).sum(axis=(2, 3), keepdims=True)) + 1e-5
-    return np.fft.fft2(stack / norm * window)
+    return np.fft.rfft2(stack / norm * window)
 
 
 class FilterBank:
@@ -171,7 +173,7 @@ class FilterBank:
         self.n = n
         self.th, self.tw = template_hw
         self.window = _cosine_window(self.th, self.tw)
-        self.G = np.fft.fft2(_gaussian_label(self.th, self.tw, sigma)).astype(np.complex64)
+        self.G = np.fft.rfft2(_gaussian_label(self.th, self.tw, sigma)).astype(np.complex64)
         self.lam = lam
         self.features = features
         self.A: np.ndarray | None = None  # numerators (n, C, th, tw)
@@ -200,8 +202,8 @@ class FilterBank:
         which = np.asarray(which)
         C = spectra.shape[1]
         if self.A is None:
-            self.A = np.zeros((self.n, C, self.th, self.tw), np.complex64)
-            self.B = np.zeros((self.n, self.th, self.tw), np.float32)
+            self.A = np.zeros((self.n, C) + spectra.shape[2:], np.complex64)
+            self.B = np.zeros((self.n,) + spectra.shape[2:], np.float32)
         assert self.B is not None
         A_new = np.conj(self.G)[None, None] * spectra
         B_new = (spectra * np.conj(spectra)).real.sum(axis=1)
@@ -224,7 +226,7 @@ class FilterBank:
         assert self.A is not None and self.B is not None
         if self._Hc is None:
             self._Hc = (np.conj(self.A) / (self.B + self.lam)[:, None]).astype(np.complex64)
-        return np.fft.ifft2((self._Hc[which] * Z).sum(axis=1)).real.astype(np.float32)
+        return np.fft.irfft2((self._Hc[which] * Z).sum(axis=1), s=(self.th, self.tw)).astype(np.float32)
 
     def detect(self, grey: np.ndarray, centres: np.ndarray, scales: np.ndarray, which: np.ndarray,
                angle: float = 0.0) -> tuple[np.ndarray, ...]:  # fmt: skip
