@@ -171,10 +171,12 @@ def test_outline_is_re_measured_as_perspective_changes_the_targets_shape() -> No
     assert np.mean(ours[-5:]) > np.mean(frozen[-5:]) + 0.1, (ours, frozen)
 
 
-def _squeezed_out(params: PartCFParams) -> list[float]:
+def _squeezed_out(params: PartCFParams, run_off: float = 1.0, forget_seen: bool = False) -> list[float]:
     """The target is hidden under an object for 15 frames, then shows up 200 px away at 0.6 of its
     size (squeezed out of the fingers while the arm lifts); the old place stays covered. The centre
-    errors of the frames after it shows up."""
+    errors of the frames after it shows up. `run_off` multiplies the tracked scale while hidden (as
+    a re-acquisition on the gripper at a wrong scale does); `forget_seen` drops the scale the
+    target had when last seen well."""
     t = PartCFTracker(params)
     x0, y0 = 160.0, 160.0
     t.init(scene(x0, y0), (x0, y0, 80.0, 80.0))
@@ -183,6 +185,9 @@ def _squeezed_out(params: PartCFParams) -> list[float]:
         t.update(scene(x0, y0))
     for i in range(15):
         t.update(covered)
+    t._axes = t._axes * run_off
+    if forget_seen:
+        t._seen_axes = t._axes.copy()
     small = cv2.resize(TARGET, None, fx=0.6, fy=0.6, interpolation=cv2.INTER_AREA)
     nx, ny = 400, 300
     img = cv2.cvtColor(covered, cv2.COLOR_RGB2GRAY)
@@ -201,6 +206,26 @@ def test_a_lost_target_is_found_again_anywhere_in_the_image() -> None:
     # Around its last place only, the tracker never sees it again.
     local = _squeezed_out(PartCFParams(image_search=False))
     assert min(local) > 50.0, local
+
+
+def test_a_lost_target_is_searched_for_at_the_scale_it_was_last_seen_at() -> None:
+    # The tracked scale ran off 3x while the target was hidden: the search from the scale it had
+    # when last seen well still finds it; from the run-off scale alone it does not.
+    found = _squeezed_out(PartCFParams(), run_off=3.0)
+    assert found[-1] < 5.0, found
+    lost = _squeezed_out(PartCFParams(), run_off=3.0, forget_seen=True)
+    assert min(lost) > 50.0, lost
+
+
+def test_search_with_a_target_larger_than_the_image_does_not_fail() -> None:
+    t = PartCFTracker()
+    t.init(scene(160.0, 160.0), (160.0, 160.0, 80.0, 80.0))
+    covered = scene(160.0, 160.0, cover=1.6)
+    for _ in range(12):
+        t.update(covered)
+    t._axes = np.full(2, 40.0)  # windows far larger than the image: the lattice keeps one, at its centre
+    res = t.update(covered)
+    assert res.occluded or res.lost
 
 
 def test_outline_measured_up_to_the_image_border_keeps_the_prediction_beyond_it() -> None:

@@ -43,12 +43,16 @@ Each frame:
    re-acquired when the parts then agree there with a clear peak (otherwise
    the tentative move is undone).
 7. Lost. After `lost_after` frames in a row with most of the target hidden,
-   it may be anywhere: squeezed out of the fingers or dropped, and smaller
-   (the arm lifts), or the tracker may be following something else. The
-   whole-target filter is then also tried over the whole image at smaller
-   scales (every other frame: it costs about as much as the update), and
-   its best clear peak wins if most of the parts agree there, and more of
-   them than where the tracker is.
+   it may be anywhere: squeezed out of the fingers or dropped, smaller (the
+   arm lifts) or larger (the camera kept approaching), or the tracker may be
+   following something else. Until most of the parts agree again, the
+   whole-target filter is also tried over the whole image every fourth
+   frame, at 0.3–2.2 of the tracked scale and, if that ran off, of the scale
+   the target had when last seen well; its best clear peaks are measured
+   again in windows centred on them, and the best wins if most of the parts
+   agree there, and more of them than where the tracker is. A target is
+   never re-acquired where most of its box would be outside the image:
+   parts beyond the border see the image's replicated edge.
 
 The reported box is, as OTB annotates, the axis-aligned extent of the
 target's outline carried by the tracked pose, clipped to the image. The
@@ -106,7 +110,8 @@ class PartCFParams(BaseModel):
     redetect_spacing: float = Field(0.6, gt=0, description="re-detection lattice step, in whole-filter windows")
     redetect_scales: tuple[float, ...] = Field((0.8, 1.0, 1.25, 1.6, 2.0), description="scales re-detection tries")
     image_search: bool = Field(True, description="search the whole image once the target is lost (see lost_after)")
-    search_scales: tuple[float, ...] = Field((0.3, 0.45, 0.65, 1.0), description="scales of the whole-image search")
+    search_scales: tuple[float, ...] = Field((0.3, 0.45, 0.65, 1.0, 1.5, 2.2),
+                                             description="scales of the whole-image search")  # fmt: skip
     psr_reliable: float = Field(5.0, ge=0, description="PSR floor of a reliable filter")
     psr_relative: float = Field(0.35, ge=0, le=1, description="a reliable filter keeps this share of its mean PSR")
     psr_confident: float = Field(10.0, ge=0, description="a PSR this high is reliable whatever the filter's mean")
@@ -265,6 +270,9 @@ class PartCFTracker:
         self._occluded_frames = 0
         self._before_redetect = None
         self._hidden_frames = 0  # frames in a row with most of the target hidden
+        self._searching = False  # lost: the image is searched until the target is seen well again
+        self._search_tick = 0
+        self._seen_axes = np.ones(2)  # the scale when the target was last seen well
         self.reliable_share = 1.0
 
     @property
@@ -287,6 +295,7 @@ class PartCFTracker:
         self._axes, self._angle = np.ones(2), 0.0
         self._v, self._log_rate, self._spin, self._occluded_frames = np.zeros(2), 0.0, 0.0, 0
         self._hidden_frames = 0
+        self._searching, self._search_tick, self._seen_axes = False, 0, np.ones(2)
         rng = np.random.default_rng(p.seed)
         rows, cols = p.grid
         cw, ch = w / cols, h / rows
@@ -329,6 +338,13 @@ class PartCFTracker:
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         return (float(lo[0]), float(lo[1]), float(hi[0] - lo[0]), float(hi[1] - lo[1]))
 
+    def _visible_share(self, c: np.ndarray, axes: np.ndarray, H: int, W: int) -> float:
+        """Share of the target's box (at centre `c`, scale `axes`) inside the image."""
+        pts = c + (self._outline * axes) @ _rot(self._angle).T
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        inside = np.clip(np.minimum(hi, [W, H]) - np.maximum(lo, 0.0), 0.0, None)
+        return float(inside.prod() / max((hi - lo).prod(), 1e-9))
+
     def _visible_box(self, H: int, W: int) -> Box | None:
         """The box clipped to the image (as OTB annotates), None when none of it is inside."""
         x, y, w, h = self.box()
@@ -364,40 +380,57 @@ class PartCFTracker:
         if self.bank is None:
             raise RuntimeError("tracker used before init()")
         p = self.p
-        # Every other frame: the search costs about as much as the update itself.
-        lost_for = self._hidden_frames - p.lost_after
-        search = p.image_search and lost_for >= 0 and lost_for % 2 == 0
+        # Every fourth frame: a search costs about as much as one or two updates.
+        self._searching = self._searching or self._hidden_frames >= p.lost_after
+        search = p.image_search and self._searching and self._search_tick % 4 == 0
+        self._search_tick = self._search_tick + 1 if self._searching else 0
         before = copy.deepcopy(self.__dict__) if search else None
         res = self._update(rgb)
-        if before is not None and self.reliable_share < p.occluded_below:
-            # (The whole state is swapped: the search starts from the state before this frame.)
-            # Hidden for long (squeezed out, dropped, or followed onto something else): the target
-            # may be anywhere, and smaller (the arm lifts). A candidate from the whole image is
-            # kept only if most of the parts agree there, and more than where the tracker is.
-            here, share_here = self.__dict__, self.reliable_share
-            self.__dict__ = before
-            if self._search_image(to_grey(rgb)):
-                found = self._update(rgb)
-                if self.reliable_share >= p.occluded_below and self.reliable_share > share_here:
-                    res, here = found, self.__dict__
+        if before is not None and self.reliable_share < p.shape_min_share:
+            # (The whole state is swapped: each search starts from the state before this frame.)
+            # Lost (squeezed out, dropped, or followed onto something else): the target may be
+            # anywhere, and smaller (the arm lifts), at a scale relative to the tracked one or,
+            # if that ran off, to the one it had when last seen well. A candidate from the whole
+            # image is kept only if most of the parts agree there, and more than where the
+            # tracker is.
+            here, best_share = self.__dict__, self.reliable_share
+            grey = to_grey(rgb)
+            refs = [before["_axes"]]
+            ratio = float(np.sqrt((before["_seen_axes"] / before["_axes"]).prod()))
+            if not 0.8 <= ratio <= 1.25:
+                refs.append(before["_seen_axes"])
+            for axes in refs:
+                self.__dict__ = copy.deepcopy(before)
+                if self._search_image(grey, axes):
+                    found = self._update(rgb)
+                    if self.reliable_share >= p.occluded_below and self.reliable_share > best_share:
+                        res, here, best_share = found, self.__dict__, self.reliable_share
             self.__dict__ = here
         self._hidden_frames = self._hidden_frames + 1 if self.reliable_share < p.occluded_below else 0
+        if self.reliable_share >= p.shape_min_share:
+            # Seen well again: a re-acquisition after a loss is trusted only then (the parts can
+            # agree on the gripper's edges at a wrong scale for a while).
+            self._searching = False
+            self._seen_axes = self._axes.copy()
         return res
 
-    def _search_image(self, grey: np.ndarray) -> bool:
-        """The whole-target filter over a lattice covering the image at `search_scales`; the best
-        clear peak moves the target there (True)."""
+    def _search_image(self, grey: np.ndarray, axes: np.ndarray) -> bool:
+        """The whole-target filter over a lattice covering the image at `search_scales` of `axes`;
+        the best clear peak moves the target there (True)."""
         if self.whole is None:
             return False
         f = self.whole
         H, W = grey.shape
+        self._axes = axes.copy()
         gs = self._grid_scale[-1] * self._scale
         cs, ks = [], []
         for k in self.p.search_scales:
             # Windows `redetect_spacing` of a window apart, at most 12 × 9 of them per scale.
             window = np.array([f.tw, f.th], dtype=float) * gs * k
             st = np.maximum(window * self.p.redetect_spacing, [W / 12, H / 9])
-            g = np.stack(np.meshgrid(np.arange(st[0] / 2, W, st[0]), np.arange(st[1] / 2, H, st[1])), axis=-1)
+            # (At least one window, at the image's centre, when the window is larger than the image.)
+            x0, y0 = min(st[0] / 2, W / 2), min(st[1] / 2, H / 2)
+            g = np.stack(np.meshgrid(np.arange(x0, W, st[0]), np.arange(y0, H, st[1])), axis=-1)
             cs.append(g.reshape(-1, 2))
             ks.append(np.full(len(cs[-1]), k))
         found = self._whole_peak(grey, np.concatenate(cs), np.concatenate(ks), self.p.psr_confident)
@@ -462,6 +495,10 @@ class PartCFTracker:
         self.reliable[agree_idx] = True
         self.reliable_share = float(self.reliable[: self._n_parts].mean())
         if centre is None or len(agree_idx) < p.min_reliable:
+            return self._hallucinate(best_psr, H, W)
+        if full_occlusion and self._visible_share(centre, axes_new, H, W) < 0.3:
+            # Parts beyond the border see the image's replicated edge, not the target: a target is
+            # re-acquired only where it can be seen.
             return self._hallucinate(best_psr, H, W)
         # The pose from the agreeing parts: rotation and per-axis scale, blended into the prediction;
         # when the whole target is in view its filter measures the rotation directly.
@@ -615,14 +652,25 @@ class PartCFTracker:
     def _whole_peak(self, grey: np.ndarray, centres: np.ndarray, ks: np.ndarray,
                     threshold: float) -> tuple[np.ndarray, float] | None:  # fmt: skip
         """The whole-target filter in windows at `centres` (image px) and scale factors `ks`: where
-        its best peak is and at which factor, if that peak's PSR reaches `threshold`."""
+        its best peak is and at which factor, if that peak's PSR reaches `threshold`. A target off
+        a window's centre is dimmed by the cosine window, so the three best peaks are measured
+        again in windows centred on them."""
         assert self.whole is not None
         gs = self._grid_scale[-1] * self._scale
-        dx, dy, _, ratio = self.whole.detect(grey, centres, gs * ks, np.zeros(len(centres), int), self._angle)
+        rot = _rot(self._angle).T
+
+        def detect(c: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            assert self.whole is not None
+            dx, dy, _, ratio = self.whole.detect(grey, c, gs * k, np.zeros(len(c), int), self._angle)
+            return c + (np.stack([dx, dy], axis=1) * (gs * k)[:, None]) @ rot, ratio
+
+        at, ratio = detect(centres, ks)
+        top = np.argsort(-ratio)[:3]
+        at, ratio = detect(at[top], ks[top])
         b = int(np.argmax(ratio))
         if ratio[b] < threshold:
             return None
-        return centres[b] + (np.array([dx[b], dy[b]]) * gs * ks[b]) @ _rot(self._angle).T, float(ks[b])
+        return at[b], float(ks[top][b])
 
     def _hallucinate(self, best_psr: np.ndarray, H: int, W: int) -> TrackResult:
         """Full occlusion: coast on the predicted motion, scale and rotation; learn nothing."""
