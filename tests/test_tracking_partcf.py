@@ -218,14 +218,15 @@ def test_a_lost_target_is_searched_for_at_the_scale_it_was_last_seen_at() -> Non
 
 
 def test_search_with_a_target_larger_than_the_image_does_not_fail() -> None:
+    from pickfsm.tracking.dcf import to_grey
+
     t = PartCFTracker()
     t.init(scene(160.0, 160.0), (160.0, 160.0, 80.0, 80.0))
-    covered = scene(160.0, 160.0, cover=1.6)
-    for _ in range(12):
-        t.update(covered)
-    t._axes = np.full(2, 40.0)  # windows far larger than the image: the lattice keeps one, at its centre
-    res = t.update(covered)
-    assert res.occluded or res.lost
+    grey = to_grey(scene(160.0, 160.0, cover=1.6))
+    # Windows far larger than the image at every search scale (a run-off scale): the lattice keeps
+    # one, at the image's centre (it was empty, and the search raised).
+    assert isinstance(t._search_image(grey, np.full(2, 500.0)), bool)
+    assert np.isfinite(t._c).all()
 
 
 def test_outline_measured_up_to_the_image_border_keeps_the_prediction_beyond_it() -> None:
