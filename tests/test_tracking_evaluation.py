@@ -228,3 +228,28 @@ def test_dataset_cli_bad_cell_is_one_error_line(tmp_path: Path) -> None:
     (tmp_path / "f").write_text("x")
     res = CliRunner().invoke(dataset, ["tracking", "--out", str(tmp_path / "f"), "--sequences", "1"])
     assert res.exit_code == 2 and "is not a folder" in res.output
+
+
+def test_repeated_runs_give_a_seeded_tracker_another_seed_each_run(tmp_path: Path) -> None:
+    from pickfsm.tracking import make_tracker_factory
+
+    s = read_sequence(write_sequence(tmp_path / "seq", [(10, 10, 20, 16)] * 3))
+    make = make_tracker_factory("partcf", {"seed": 5})
+    seeds = []
+
+    def recording(run: int = 0):  # type: ignore[no-untyped-def]
+        t = make(run=run)
+        seeds.append(t.p.seed)
+        return t
+
+    evaluate([s], {"partcf": recording}, runs=3)
+    assert seeds == [5, 6, 7]
+    # A factory that takes no run index (a tracker class) is still called as before.
+    class Still:
+        def init(self, rgb, box):  # type: ignore[no-untyped-def]
+            self.box = box
+
+        def update(self, rgb):  # type: ignore[no-untyped-def]
+            return TrackResult(self.box, 10.0)
+
+    assert evaluate([s], {"still": Still}, runs=2).trackers["still"].sequences["seq"].op50 == 1.0

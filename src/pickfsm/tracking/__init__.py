@@ -67,8 +67,16 @@ def tracker_registry() -> Registry:
     return reg
 
 
-def make_tracker_factory(name: str, params: dict[str, Any] | None = None) -> Callable[[], Any]:
-    """A zero-argument function that makes a fresh tracker `name` (raises LookupError if unknown)."""
+def make_tracker_factory(name: str, params: dict[str, Any] | None = None) -> Callable[..., Any]:
+    """A function `make(run=0)` that makes a fresh tracker `name` (raises LookupError if unknown).
+    A tracker with a `seed` parameter (its random initialisation) gets `seed + run`, so repeated
+    runs of a stochastic tracker differ."""
     info = tracker_registry().get("tracker", name)
     p = info.params(**(params or {}))
-    return lambda: info.factory(p, None)
+
+    def make(run: int = 0) -> Any:
+        if run and "seed" in type(p).model_fields:
+            return info.factory(p.model_copy(update={"seed": p.seed + run}), None)
+        return info.factory(p, None)
+
+    return make

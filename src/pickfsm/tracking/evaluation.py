@@ -28,13 +28,15 @@ Protocol, as the OTB toolkit computes it (`calcSeqErrRobust.m`, `calcRectInt.m`,
   `op50` (overlap precision at t₀ = 0.5, the seed's OP) is the value at 0.5.
 - `cle` (centre location error, the seed's CLE) is the mean centre error over
   the frames with valid ground truth.
-- Curves are computed per sequence (averaged over the runs when `runs` > 1),
+- Curves are computed per sequence (averaged over the runs when `runs` > 1;
+  a tracker with a random initialisation gets another seed in each run),
   then averaged over the sequences; `cle` likewise. `fps` is frames over the
   tracker's own time (init and updates, not image decoding), over all runs.
 """
 
 from __future__ import annotations
 
+import inspect
 import json
 import math
 import re
@@ -344,6 +346,16 @@ def run_tracker(tracker: Any, seq: OTBSequence) -> tuple[np.ndarray, float]:
     return boxes, spent
 
 
+def _make(make: Callable[..., Any], run: int) -> Any:
+    """A fresh tracker for run `run`: a factory that takes the run index (`make_tracker_factory`'s:
+    stochastic trackers get another seed per run) gets it."""
+    try:
+        takes_run = "run" in inspect.signature(make).parameters
+    except (TypeError, ValueError):
+        takes_run = False
+    return make(run=run) if takes_run else make()
+
+
 def evaluate(
     sequences: Sequence[OTBSequence],
     factories: dict[str, Callable[[], Any]],
@@ -360,7 +372,7 @@ def evaluate(
             succ, prec, cles = [], [], []
             frames, seconds = 0, 0.0
             for r in range(runs):
-                boxes, spent = run_tracker(make(), seq)
+                boxes, spent = run_tracker(_make(make, r), seq)
                 if r == 0:
                     tr.boxes[seq.name] = boxes
                 e = sequence_errors(to_otb(boxes), gt)
