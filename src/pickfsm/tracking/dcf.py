@@ -136,7 +136,7 @@ class Detection:
 def features_spectrum(patches: np.ndarray, window: np.ndarray, features: str) -> np.ndarray:
     """FFT of the windowed, normalised features of (N, th, tw) patches: (N, C, th, tw // 2 + 1)
     complex (the half spectrum of real signals: every product the filters take of two such
-    spectra is again one, so nothing is lost and the transforms cost half).
+    spectra is again one, so nothing is lost and the transforms cost about a third).
 
     MOSSE's preprocessing: log of the grey levels, zero mean, unit norm, cosine window;
     `grey_grad` adds the x and y gradients of the log image as two more channels."""
@@ -176,8 +176,8 @@ class FilterBank:
         self.G = np.fft.rfft2(_gaussian_label(self.th, self.tw, sigma)).astype(np.complex64)
         self.lam = lam
         self.features = features
-        self.A: np.ndarray | None = None  # numerators (n, C, th, tw)
-        self.B: np.ndarray | None = None  # shared denominators (n, th, tw)
+        self.A: np.ndarray | None = None  # numerators (n, C, th, tw // 2 + 1): half spectra
+        self.B: np.ndarray | None = None  # shared denominators (n, th, tw // 2 + 1)
         self._Hc: np.ndarray | None = None  # conj(H) = conj(A) / (B + λ), cached
 
     def sample(self, grey: np.ndarray, centres: np.ndarray, scales: np.ndarray, angle: float = 0.0) -> np.ndarray:

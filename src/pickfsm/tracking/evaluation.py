@@ -358,7 +358,7 @@ def _make(make: Callable[..., Any], run: int) -> Any:
 
 def evaluate(
     sequences: Sequence[OTBSequence],
-    factories: dict[str, Callable[[], Any]],
+    factories: dict[str, Callable[..., Any]],
     runs: int = 1,
     on_run: Callable[[str, str], None] | None = None,
 ) -> EvaluationResult:
