@@ -332,15 +332,19 @@ class PartCFTracker:
         spectra = np.stack(perturbed_spectra(one, grey, float(c[0]), float(c[1]), gs, self.p.init_perturbations, rng))
         bank.train(spectra, np.full(len(spectra), j))
 
+    def _outline_at(self, c: np.ndarray, axes: np.ndarray) -> np.ndarray:
+        """The target's outline (image px) at centre `c`, scale `axes` and the tracked rotation."""
+        return c + (self._outline * axes) @ _rot(self._angle).T
+
     def box(self) -> Box:
         """The extent of the target's outline at the tracked pose (it may reach outside the image)."""
-        pts = self._c + (self._outline * self._axes) @ _rot(self._angle).T
+        pts = self._outline_at(self._c, self._axes)
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         return (float(lo[0]), float(lo[1]), float(hi[0] - lo[0]), float(hi[1] - lo[1]))
 
     def _visible_share(self, c: np.ndarray, axes: np.ndarray, H: int, W: int) -> float:
         """Share of the target's box (at centre `c`, scale `axes`) inside the image."""
-        pts = c + (self._outline * axes) @ _rot(self._angle).T
+        pts = self._outline_at(c, axes)
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         inside = np.clip(np.minimum(hi, [W, H]) - np.maximum(lo, 0.0), 0.0, None)
         return float(inside.prod() / max((hi - lo).prod(), 1e-9))
@@ -552,7 +556,7 @@ class PartCFTracker:
     def _refresh_outline(self, rgb: np.ndarray) -> None:
         """The outline re-measured from the image, kept in the target's frame so the pose carries it
         through later occlusions (perspective changes its shape as the camera comes closer)."""
-        predicted = self._c + (self._outline * self._axes) @ _rot(self._angle).T
+        predicted = self._outline_at(self._c, self._axes)
         found = measured_outline(rgb, predicted, self.p.outline_change)
         if found is not None:
             self._outline = ((found - self._c) @ _rot(self._angle)) / self._axes
