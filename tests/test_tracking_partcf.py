@@ -171,12 +171,13 @@ def test_outline_is_re_measured_as_perspective_changes_the_targets_shape() -> No
     assert np.mean(ours[-5:]) > np.mean(frozen[-5:]) + 0.1, (ours, frozen)
 
 
-def _squeezed_out(params: PartCFParams, run_off: float = 1.0, forget_seen: bool = False) -> list[float]:
+def _squeezed_out(params: PartCFParams, run_off: float = 1.0, forget_seen: bool = False, turn_deg: float = 0.0,
+                  frames: int = 5) -> list[float]:  # fmt: skip
     """The target is hidden under an object for 15 frames, then shows up 200 px away at 0.6 of its
-    size (squeezed out of the fingers while the arm lifts); the old place stays covered. The centre
-    errors of the frames after it shows up. `run_off` multiplies the tracked scale while hidden (as
-    a re-acquisition on the gripper at a wrong scale does); `forget_seen` drops the scale the
-    target had when last seen well."""
+    size (squeezed out of the fingers while the arm lifts), turned by `turn_deg` (clockwise on the
+    screen); the old place stays covered. The centre errors of the `frames` frames after it shows
+    up. `run_off` multiplies the tracked scale while hidden (as a re-acquisition on the gripper at
+    a wrong scale does); `forget_seen` drops the scale the target had when last seen well."""
     t = PartCFTracker(params)
     x0, y0 = 160.0, 160.0
     t.init(scene(x0, y0), (x0, y0, 80.0, 80.0))
@@ -191,10 +192,18 @@ def _squeezed_out(params: PartCFParams, run_off: float = 1.0, forget_seen: bool 
     small = cv2.resize(TARGET, None, fx=0.6, fy=0.6, interpolation=cv2.INTER_AREA)
     nx, ny = 400, 300
     img = cv2.cvtColor(covered, cv2.COLOR_RGB2GRAY)
-    img[ny : ny + small.shape[0], nx : nx + small.shape[1]] = small
+    # The target turned about its centre, pasted over the background (its corners turn out of its box).
+    pad = 16
+    turn = cv2.getRotationMatrix2D((23.5 + pad, 23.5 + pad), -turn_deg, 1.0)
+    canvas = np.zeros((48 + 2 * pad, 48 + 2 * pad), np.uint8)
+    canvas[pad:-pad, pad:-pad] = small
+    turned = cv2.warpAffine(canvas, turn, canvas.shape[::-1], flags=cv2.INTER_LINEAR)
+    inside = cv2.warpAffine(np.pad(np.ones_like(small), pad), turn, canvas.shape[::-1], flags=cv2.INTER_NEAREST) > 0
+    region = img[ny - pad : ny + 48 + pad, nx - pad : nx + 48 + pad]
+    region[inside] = turned[inside]
     img = cv2.cvtColor(img, cv2.COLOR_GRAY2RGB)
     errors = []
-    for _ in range(5):
+    for _ in range(frames):
         res = t.update(img)
         errors.append(centre_error(res, nx, ny, 48.0) if res.box is not None else float("inf"))
     return errors
@@ -215,6 +224,14 @@ def test_a_lost_target_is_searched_for_at_the_scale_it_was_last_seen_at() -> Non
     assert found[-1] < 5.0, found
     lost = _squeezed_out(PartCFParams(), run_off=3.0, forget_seen=True)
     assert min(lost) > 50.0, lost
+
+
+def test_a_lost_target_that_turned_is_searched_for_turned() -> None:
+    # It shows up turned by 30°: the search tries the tracked rotation and, in turn, -30° and
+    # +30° from it (every fourth frame: the first search after it shows up is at -30°, the next at +30°).
+    found = _squeezed_out(PartCFParams(), turn_deg=30.0, frames=12)
+    assert found[-1] < 5.0, found
+    assert min(_squeezed_out(PartCFParams(search_turns_deg=()), turn_deg=30.0, frames=12)) > 50.0
 
 
 def test_search_with_a_target_larger_than_the_image_does_not_fail() -> None:

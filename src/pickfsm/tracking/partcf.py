@@ -48,7 +48,9 @@ Each frame:
    following something else. Until most of the parts agree again, the
    whole-target filter is also tried over the whole image every fourth
    frame, at 0.3–2.2 of the tracked scale and, if that ran off, of the scale
-   the target had when last seen well; its best clear peaks are measured
+   the target had when last seen well, at the tracked rotation and at one
+   turned by ±30° (in turn: it may have turned while hidden, the wrist turns
+   the camera and a pushed box turns); its best clear peaks are measured
    again in windows centred on them, and the best wins if most of the parts
    agree there, and more of them than where the tracker is. A target is
    never re-acquired where most of its box would be outside the image:
@@ -112,6 +114,8 @@ class PartCFParams(BaseModel):
     image_search: bool = Field(True, description="search the whole image once the target is lost (see lost_after)")
     search_scales: tuple[float, ...] = Field((0.3, 0.45, 0.65, 1.0, 1.5, 2.2),
                                              description="scales of the whole-image search")  # fmt: skip
+    search_turns_deg: tuple[float, ...] = Field((-30.0, 30.0), description="turns from the tracked rotation the "
+                                                "whole-image search also tries, one per search in turn")  # fmt: skip
     psr_reliable: float = Field(5.0, ge=0, description="PSR floor of a reliable filter")
     psr_relative: float = Field(0.35, ge=0, le=1, description="a reliable filter keeps this share of its mean PSR")
     psr_confident: float = Field(10.0, ge=0, description="a PSR this high is reliable whatever the filter's mean")
@@ -387,6 +391,9 @@ class PartCFTracker:
         # Every fourth frame: a search costs about as much as one or two updates.
         self._searching = self._searching or self._hidden_frames >= p.lost_after
         search = p.image_search and self._searching and self._search_tick % 4 == 0
+        turns = [0.0]
+        if p.search_turns_deg:
+            turns.append(p.search_turns_deg[(self._search_tick // 4) % len(p.search_turns_deg)])
         self._search_tick = self._search_tick + 1 if self._searching else 0
         before = copy.deepcopy(self.__dict__) if search else None
         res = self._update(rgb)
@@ -396,15 +403,17 @@ class PartCFTracker:
             # anywhere, and smaller (the arm lifts), at a scale relative to the tracked one or,
             # if that ran off, to the one it had when last seen well. A candidate from the whole
             # image is kept only if most of the parts agree there, and more than where the
-            # tracker is.
+            # tracker is. It may also have turned (the wrist turns the camera while it is hidden,
+            # a pushed box turns): the search also tries it turned, by one of `search_turns_deg`.
             here, best_share = self.__dict__, self.reliable_share
             grey = to_grey(rgb)
             refs = [before["_axes"]]
             ratio = float(np.sqrt((before["_seen_axes"] / before["_axes"]).prod()))
             if not 0.8 <= ratio <= 1.25:
                 refs.append(before["_seen_axes"])
-            for axes in refs:
+            for axes, turn in [(a, t) for a in refs for t in turns]:
                 self.__dict__ = copy.deepcopy(before)
+                self._angle += np.radians(turn)
                 if self._search_image(grey, axes):
                     found = self._update(rgb)
                     if self.reliable_share >= p.occluded_below and self.reliable_share > best_share:
