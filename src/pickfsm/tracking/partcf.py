@@ -388,7 +388,7 @@ class PartCFTracker:
         if self.bank is None:
             raise RuntimeError("tracker used before init()")
         p = self.p
-        # Every fourth frame: a search costs about as much as one or two updates.
+        # Every fourth frame: a search (two rotations) costs about as much as three or four updates.
         self._searching = self._searching or self._hidden_frames >= p.lost_after
         search = p.image_search and self._searching and self._search_tick % 4 == 0
         turns = [0.0]
