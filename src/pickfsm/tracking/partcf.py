@@ -340,16 +340,19 @@ class PartCFTracker:
         """The target's outline (image px) at centre `c`, scale `axes` and the tracked rotation."""
         return c + (self._outline * axes) @ _rot(self._angle).T
 
+    def _extent(self, c: np.ndarray, axes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Corners (top-left, bottom-right) of the outline's axis-aligned extent at centre `c`, scale `axes`."""
+        pts = self._outline_at(c, axes)
+        return pts.min(axis=0), pts.max(axis=0)
+
     def box(self) -> Box:
         """The extent of the target's outline at the tracked pose (it may reach outside the image)."""
-        pts = self._outline_at(self._c, self._axes)
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        lo, hi = self._extent(self._c, self._axes)
         return (float(lo[0]), float(lo[1]), float(hi[0] - lo[0]), float(hi[1] - lo[1]))
 
     def _visible_share(self, c: np.ndarray, axes: np.ndarray, H: int, W: int) -> float:
         """Share of the target's box (at centre `c`, scale `axes`) inside the image."""
-        pts = self._outline_at(c, axes)
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        lo, hi = self._extent(c, axes)
         inside = np.clip(np.minimum(hi, [W, H]) - np.maximum(lo, 0.0), 0.0, None)
         return float(inside.prod() / max((hi - lo).prod(), 1e-9))
 
