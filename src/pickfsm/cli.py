@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import click
 import yaml
@@ -24,44 +24,20 @@ from pickfsm.config import (
     mission_from_data,
     read_yaml,
 )
-from pickfsm.registry import KINDS, Registry, UnknownComponent, load_registry
-
-EXIT_ABORTED = 1
-EXIT_BAD_INPUT = 2
+from pickfsm.cliutil import EXIT_ABORTED, EXIT_BAD_INPUT, fail, load_registry_with_warnings, parse_sets
+from pickfsm.registry import KINDS, Registry, UnknownComponent
 
 
-def _fail(problems: list[str], where: str | None = None) -> None:
-    for line in problems:
-        click.echo(f"error: {where}: {line}" if where else f"error: {line}", err=True)
-    sys.exit(EXIT_BAD_INPUT)
+def _fail(problems: list[str], where: str | None = None) -> NoReturn:
+    fail(problems, where)
 
 
-def _fail_config(exc: ConfigError, path: str) -> None:
-    _fail(exc.problems, None if exc.located else path)
-
-
-def _registry() -> Registry:
-    registry = load_registry()
-    for line in registry.load_errors:
-        click.echo(f"warning: {line}", err=True)
-    return registry
-
-
-def _parse_sets(values: tuple[str, ...]) -> dict[str, Any]:
-    out = {}
-    for item in values:
-        key, sep, raw = item.partition("=")
-        if not sep or not key:
-            _fail([f"--set {item!r}: expected KEY=VALUE (e.g. components.contact.sigma_n=0.9)"])
-        try:
-            out[key] = yaml.safe_load(raw)
-        except yaml.YAMLError as exc:
-            _fail([f"--set {item!r}: value is not valid YAML: {exc}"])
-    return out
+def _fail_config(exc: ConfigError, path: str) -> NoReturn:
+    fail(exc.problems, None if exc.located else path)
 
 
 def _load(path: str, registry: Registry, sets: tuple[str, ...] = ()) -> LoadedMission:
-    overrides = _parse_sets(sets)
+    overrides = parse_sets(sets)
     try:
         data = read_yaml(Path(path))
         return mission_from_data(data, registry, path=Path(path), overrides=overrides)
@@ -123,7 +99,7 @@ def validate(files: tuple[str, ...]) -> None:
     from pickfsm.engine import ChartError
     from pickfsm.mission import chart_for_inspection
 
-    registry = _registry()
+    registry = load_registry_with_warnings()
     bad = False
     for name in files:
         path = Path(name)
@@ -182,7 +158,7 @@ def run(file: str, seed: int, trace_path: str | None, summary_path: str | None, 
     from pickfsm.log import make_logger, transition_listener
     from pickfsm.mission import MissionRun, save_trace
 
-    registry = _registry()
+    registry = load_registry_with_warnings()
     loaded = _load(file, registry, sets)
     try:
         mission = MissionRun(loaded, seed=seed)
@@ -293,95 +269,6 @@ def _print_summary(s: dict[str, Any]) -> None:
         console.print(f"[red]aborted:[/red] {s['abort_reason']}")
 
 
-# ----------------------------------------------------------------------- logs
-
-
-@main.command()
-@click.argument("log", type=click.Path(dir_okay=False))
-@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
-              help="replay with another parameter, e.g. --set components.contact.delta_n=0.5")
-@click.option("--proprio-only", is_flag=True,
-              help="only re-run the contact estimator over the recorded proprioception (fast)")
-@click.option("--json", "as_json", is_flag=True, help="print the report as JSON")
-def replay(log: str, sets: tuple[str, ...], proprio_only: bool, as_json: bool) -> None:
-    """Re-run a recorded mission's machine over its log and compare.
-
-    Prints whether the transition sequence and the commands are identical and,
-    where they diverge, the first divergence. With --proprio-only, compares the
-    contact and contact-loss decisions tick by tick. Exits 0 identical, 1
-    diverged, 2 bad file.
-    """
-    from pickfsm.recording.log import LogError
-    from pickfsm.recording.replay import replay_log, replay_proprio
-
-    try:
-        if proprio_only:
-            pr = replay_proprio(log, _registry(), _parse_sets(sets) or None)
-        else:
-            report = replay_log(log, _registry(), _parse_sets(sets) or None)
-    except (LogError, ConfigError, ValueError) as exc:
-        _fail(exc.problems if isinstance(exc, ConfigError) else [str(exc)])
-        return
-    if proprio_only:
-        if as_json:
-            click.echo(json.dumps(pr.__dict__, indent=2))
-        else:
-            verdict = "identical" if pr.identical else "DIFFERENT"
-            click.echo(f"{log}: contact decisions {verdict} over {pr.ticks} ticks, {pr.samples} samples "
-                       f"({pr.sim_time_s:.1f} s)")  # fmt: skip
-            for line in pr.changed[:20]:
-                click.echo(f"  {line}")
-            if len(pr.changed) > 20:
-                click.echo(f"  ... {len(pr.changed) - 20} more")
-        sys.exit(0 if pr.identical else 1)
-    if as_json:
-        out = {k: v for k, v in report.__dict__.items() if k not in ("trace",)}
-        click.echo(json.dumps(out, indent=2, default=str))
-    else:
-        verdict = "identical" if report.identical else "DIVERGED"
-        click.echo(f"{log}: {verdict}: {report.replayed_transitions} transitions replayed "
-                   f"({report.recorded_transitions} recorded), {report.commands_checked} commands compared")  # fmt: skip
-        for slot, why in report.replayed_components.items():
-            click.echo(f"  components.{slot}: served from the log ({why})")
-        if report.truncated:
-            click.echo("  the log is truncated: replayed up to its last complete chunk")
-        if report.first_divergence:
-            click.echo(f"  first divergence: {report.first_divergence}")
-        click.echo(f"  replay ended {report.summary.get('final_state')} at t={report.summary.get('sim_time_s')} s")
-    sys.exit(0 if report.identical else 1)
-
-
-@main.command()
-@click.argument("log", type=click.Path(dir_okay=False))
-@click.option("--json", "as_json", is_flag=True, help="print as JSON")
-def inspect(log: str, as_json: bool) -> None:
-    """Channels, rates, duration, transitions and failures of a recorded log."""
-    from pickfsm.recording.log import LogError, inspect_log
-
-    try:
-        info = inspect_log(log)
-    except LogError as exc:
-        _fail([str(exc)])
-        return
-    if as_json:
-        click.echo(json.dumps(info, indent=2))
-        return
-    click.echo(f"{info['path']}: mission {info['mission']!r}, backend {info['backend']}, seed {info['seed']}, "
-               f"{info['duration_s']:.2f} s, written by pickfsm {info['pickfsm']}"
-               + (" (TRUNCATED)" if info["truncated"] else ""))  # fmt: skip
-    click.echo(f"final state: {info['final_state']}")
-    click.echo(f"{'channel':<24} {'messages':>9} {'rate Hz':>9}")
-    for topic, ch in info["channels"].items():
-        rate = f"{ch['rate_hz']:9.1f}" if ch["rate_hz"] else f"{'':>9}"
-        click.echo(f"{topic:<24} {ch['messages']:>9} {rate}")
-    click.echo(f"{len(info['transitions'])} transitions:")
-    for tr in info["transitions"]:
-        click.echo(f"  {tr['t']:9.3f}  {tr['from']:>12} --{tr['event']}--> {tr['to']:<12} {tr['reason']}")
-    click.echo(f"{len(info['failures'])} failures detected:")
-    for f_ in info["failures"]:
-        click.echo(f"  {f_['t']:9.3f}  phase {f_['phase']} {f_['event']} in {f_['state']}: {f_['reason']}")
-
-
 # ----------------------------------------------------------------------- graph
 
 
@@ -394,7 +281,7 @@ def graph(file: str, fmt: str, active: tuple[str, ...], out: str | None) -> None
     """Export the mission's state chart as Mermaid or Graphviz DOT."""
     from pickfsm.mission import chart_for_inspection
 
-    loaded = _load(file, _registry())
+    loaded = _load(file, load_registry_with_warnings())
     chart = chart_for_inspection(loaded.config)
     unknown = [a for a in active if a not in chart.by_name]
     if unknown:
@@ -413,7 +300,7 @@ def graph(file: str, fmt: str, active: tuple[str, ...], out: str | None) -> None
 @click.option("--kind", type=click.Choice(sorted(KINDS)), help="only this kind")
 def components(kind: str | None) -> None:
     """List the registered components a mission file can name."""
-    for info in _registry():
+    for info in load_registry_with_warnings():
         if kind and info.kind != kind:
             continue
         click.echo(f"{KINDS[info.kind]:<22} {info.name:<14} {info.summary}")
@@ -426,6 +313,7 @@ def plot() -> None:
 
 def _mount_subcommands() -> None:
     from pickfsm.calibration.cli import calibrate
+    from pickfsm.recording.cli import inspect, replay
     from pickfsm.proprioception.cli import calibrate_contact, plot_proprio
     from pickfsm.tracking.cli import dataset, eval_tracking
 
@@ -435,6 +323,8 @@ def _mount_subcommands() -> None:
     main.add_command(plot)
     main.add_command(eval_tracking)
     main.add_command(dataset)
+    main.add_command(replay)
+    main.add_command(inspect)
 
 
 _mount_subcommands()

@@ -200,6 +200,14 @@ class LoadedMission:
 # ----------------------------------------------------------------------- loading
 
 
+def parse_yaml_value(text: str, where: str) -> Any:
+    """One value given on the command line (`--set KEY=VALUE`), read as YAML."""
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError([f"{where}: value is not valid YAML: {exc}"]) from None
+
+
 def read_yaml(path: Path) -> Any:
     try:
         text = path.read_text(encoding="utf-8")

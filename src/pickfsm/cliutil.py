@@ -1,0 +1,59 @@
+"""What every `pickfsm` command shares: exit codes, one-line errors, text safe to print.
+
+Exit codes: 0 success; 1 the mission ended Aborted (or a replay diverged);
+2 a bad file, bad arguments or an output that cannot be written (one line per
+problem on stderr, never a traceback); 3 the mission ended Done with objects
+it was asked to place still in the cell; 128 + N stopped by signal N
+(130 Ctrl-C, 143 SIGTERM, 129 SIGHUP).
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Any, NoReturn
+
+import click
+
+from pickfsm.registry import Registry, load_registry
+
+EXIT_ABORTED = 1
+EXIT_BAD_INPUT = 2
+EXIT_INCOMPLETE = 3
+
+
+def printable(text: str) -> str:
+    """`text` with every control character escaped: text from a file cannot move the
+    cursor, clear the screen or start a new line on the user's terminal."""
+    return "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in str(text))
+
+
+def fail(problems: list[str] | str, where: str | None = None, code: int = EXIT_BAD_INPUT) -> NoReturn:
+    """Print one `error:` line per problem and exit (2 unless told otherwise)."""
+    for line in [problems] if isinstance(problems, str) else problems:
+        text = printable(f"{where}: {line}" if where else line)
+        click.echo(f"error: {text}", err=True)
+    sys.exit(code)
+
+
+def load_registry_with_warnings() -> Registry:
+    """The registry, with a warning line for each plugin that failed to load."""
+    registry = load_registry()
+    for line in registry.load_errors:
+        click.echo(f"warning: {printable(line)}", err=True)
+    return registry
+
+
+def parse_sets(values: tuple[str, ...]) -> dict[str, Any]:
+    """`--set KEY=VALUE` options as {dotted key: YAML value}."""
+    from pickfsm.config import ConfigError, parse_yaml_value
+
+    out = {}
+    for item in values:
+        key, sep, raw = item.partition("=")
+        if not sep or not key:
+            fail([f"--set {item!r}: expected KEY=VALUE (e.g. components.contact.sigma_n=0.9)"])
+        try:
+            out[key] = parse_yaml_value(raw, f"--set {key}")
+        except ConfigError as exc:
+            fail(exc.problems)
+    return out
