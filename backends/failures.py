@@ -14,11 +14,41 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field, Strict, StrictFloat, StrictInt, field_validator
+
+from pickfsm.params import MAX_DURATION_S, Offset, Params, SignedForce
+
+MAX_ATTEMPT = 1000
+MAX_FAILURES = 100  # scripted failures in one mission
+
+# An object a two-finger gripper can take: each extent in (0, 0.5] m.
+ObjectSize = Annotated[float, Strict(), Field(gt=0, le=0.5)]
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class _Strict(Params):
+    @field_validator("message", "category", check_fields=False)
+    @classmethod
+    def _one_printable_line(cls, v: str | None) -> str | None:
+        # Messages end up in summaries printed on a terminal.
+        if v is not None and (not v.isprintable() or len(v) > 200):
+            raise ValueError("must be one line of at most 200 printable characters")
+        return v
+
+
+def _attempt() -> Any:
+    return Field(1, ge=1, le=MAX_ATTEMPT, description="the how-many-th occurrence of the phase")
+
+
+def _delay(default: float) -> Any:
+    return Field(default, ge=0, le=MAX_DURATION_S)
+
+
+def _when() -> Any:
+    return Field(ge=0, le=MAX_DURATION_S, description="sim time, s")
+
+
+def _lasting(default: float | None = None) -> Any:
+    return Field(default, gt=0, le=MAX_DURATION_S) if default is not None else Field(gt=0, le=MAX_DURATION_S)
 
 
 class Displace(_Strict):
@@ -26,19 +56,19 @@ class Displace(_Strict):
     a push out of the close-range view is 'lost'."""
 
     kind: Literal["displace"]
-    attempt: int = Field(1, ge=1)
+    attempt: StrictInt = _attempt()
     category: str | None = Field(None, description="count only phases on objects of this category")
-    after_s: float = Field(0.3, ge=0)
-    offset_m: tuple[float, float] = (0.03, 0.0)
+    after_s: StrictFloat = _delay(0.3)
+    offset_m: tuple[Offset, Offset] = (0.03, 0.0)
 
 
 class SqueezeOut(_Strict):
     """The object slides out between the closing fingers: full closure, no contact."""
 
     kind: Literal["squeeze_out"]
-    attempt: int = Field(1, ge=1)
+    attempt: StrictInt = _attempt()
     category: str | None = Field(None, description="count only phases on objects of this category")
-    offset_m: tuple[float, float] = (0.0, 0.03)
+    offset_m: tuple[Offset, Offset] = (0.0, 0.03)
 
 
 class PopOut(_Strict):
@@ -49,37 +79,37 @@ class PopOut(_Strict):
     the fused visual-proprioceptive check (eq. 13–16) catches it."""
 
     kind: Literal["pop_out"]
-    attempt: int = Field(1, ge=1)
+    attempt: StrictInt = _attempt()
     category: str | None = Field(None, description="count only phases on objects of this category")
-    after_s: float = Field(0.12, ge=0)
-    over_s: float = Field(0.0, ge=0)
-    offset_m: tuple[float, float] = (0.04, 0.0)
+    after_s: StrictFloat = _delay(0.12)
+    over_s: StrictFloat = _delay(0.0)
+    offset_m: tuple[Offset, Offset] = (0.04, 0.0)
 
 
 class Drop(_Strict):
     """The held object falls during the `attempt`-th transport (an external knock)."""
 
     kind: Literal["drop"]
-    attempt: int = Field(1, ge=1)
+    attempt: StrictInt = _attempt()
     category: str | None = Field(None, description="count only phases on objects of this category")
-    after_s: float = Field(0.5, ge=0)
+    after_s: StrictFloat = _delay(0.5)
 
 
 class CameraDropout(_Strict):
     kind: Literal["camera_dropout"]
-    start_s: float = Field(ge=0)
-    duration_s: float = Field(gt=0)
+    start_s: StrictFloat = _when()
+    duration_s: StrictFloat = _lasting()
 
 
 class ProprioNaN(_Strict):
     kind: Literal["proprio_nan"]
-    start_s: float = Field(ge=0)
-    duration_s: float = Field(gt=0)
+    start_s: StrictFloat = _when()
+    duration_s: StrictFloat = _lasting()
 
 
 class ArmFault(_Strict):
     kind: Literal["arm_fault"]
-    at_s: float = Field(ge=0)
+    at_s: StrictFloat = _when()
     message: str = "joint 3 over-current"
 
 
@@ -87,7 +117,7 @@ class DeviceError(_Strict):
     """A driver call that raises once, at its first use after `at_s`."""
 
     kind: Literal["device_error"]
-    at_s: float = Field(ge=0)
+    at_s: StrictFloat = _when()
     device: Literal["camera", "proprio", "arm", "gripper"]
     message: str = "driver error"
 
@@ -96,9 +126,9 @@ class Disturbance(_Strict):
     """An external push on the object nearest the tool, at a time (a collision, a knock)."""
 
     kind: Literal["disturbance"]
-    at_s: float = Field(ge=0)
-    force_n: tuple[float, float, float] = (0.0, 0.0, -20.0)
-    duration_s: float = Field(0.05, gt=0)
+    at_s: StrictFloat = _when()
+    force_n: tuple[SignedForce, SignedForce, SignedForce] = (0.0, 0.0, -20.0)
+    duration_s: StrictFloat = _lasting(0.05)
 
 
 Failure = Annotated[

@@ -32,7 +32,7 @@ BROKEN = {
     "unknown_failure.yaml": ["scenario.failures[0].kind: unknown kind 'explode' (one of: 'displace'"],
     "unknown_key.yaml": ["retries.relocat: unknown key (did you mean 'relocate'?"],
     "wrong_type.yaml": ["limits.tick_s: expected a number, got 'fast'"],
-    "several_problems.yaml": ["limits.tick_s: must be > 0", "retries.pick: must be >= 0", "colour: unknown key"],
+    "several_problems.yaml": ["limits.tick_s: must be >= 0.0001", "retries.pick: must be >= 0", "colour: unknown key"],
     "bad_cell.yaml": ["gripper.area_m2: must be > 0", "camera.colour: unknown key"],
 }
 
@@ -94,7 +94,7 @@ def test_validate_cell_reports_schema_and_component_problems_together(tmp_path):
     assert result.exit_code == 2
     lines = result.stderr.splitlines()
     assert any("gripper.area_m2: must be > 0" in line for line in lines)
-    assert any("backend.proprio_rate_hz: must be > 0" in line for line in lines)
+    assert any("backend.proprio_rate_hz: must be >= 10" in line for line in lines)
 
 
 def test_validate_through_the_installed_script_never_prints_a_traceback():

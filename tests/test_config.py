@@ -132,7 +132,7 @@ def test_bad_yaml_syntax_gives_line_and_column(tmp_path):
     with pytest.raises(ConfigError) as exc:
         load_mission(path, REGISTRY)
     # Line 2, column 16 is the '}' that closes a flow list still open.
-    assert exc.value.problems == [f"{path}:2:16: YAML syntax error: expected ',' or ']', but got '}}'"]
+    assert exc.value.problems == [f"{path}:2:16: YAML syntax error: did not find expected ',' or ']'"]
 
 
 def test_bad_yaml_fixture_file():
@@ -237,7 +237,7 @@ def test_several_problems_are_all_reported():
         [
             "foo: unknown key (allowed: version, name, description, cell, scenario, components, bins, "
             "retries, grasp, monitors, limits)",
-            "limits.tick_s: must be > 0",
+            "limits.tick_s: must be >= 0.0001",
             "retries.pick: must be >= 0",
         ]
     )

@@ -8,18 +8,18 @@ pixel noise. Only the fake backend can serve them.
 from __future__ import annotations
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field, StrictFloat
+
+from pickfsm.params import Params
 
 from pickfsm.types import Box, Detection, Frame, TrackResult
 
 from .world import FakeWorld, WorldObject
 
 
-class FakeTrackerParams(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    noise_px: float = Field(0.5, ge=0)
-    min_visible: float = Field(0.3, gt=0, le=1, description="visible fraction below which it is lost")
+class FakeTrackerParams(Params):
+    noise_px: StrictFloat = Field(0.5, ge=0, le=100)
+    min_visible: StrictFloat = Field(0.3, gt=0, le=1, description="visible fraction below which it is lost")
 
 
 def project_box(

@@ -12,7 +12,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field, StrictFloat, model_validator
+
+from pickfsm.params import CELL_M, Angle, Coordinate, Params, PositiveReal
 
 from pickfsm.motion import quintic_duration, quintic_trajectory
 from pickfsm.protocols import PlanningError
@@ -21,21 +23,27 @@ from pickfsm.types import BinSpec, Candidate, PickPlacePlan, Trajectory
 from .world import GANTRY_JOINTS, tool_pose
 
 
-class GantryPlannerParams(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class GantryPlannerParams(Params):
+    pregrasp_height_m: StrictFloat = Field(0.10, gt=0, le=CELL_M, description="pre-grasp pose above the grasp point")
+    lift_height_m: StrictFloat = Field(0.12, gt=0, le=CELL_M)
+    bin_height_m: StrictFloat = Field(0.25, gt=0, le=CELL_M, description="transfer height above the bin")
+    release_height_m: StrictFloat = Field(0.06, gt=0, le=CELL_M, description="release height above the bin")
+    v_max: tuple[PositiveReal, PositiveReal, PositiveReal, PositiveReal] = Field(
+        (0.5, 0.5, 0.4, 1.5), description="x, y, z (m/s), yaw (rad/s)"
+    )
+    a_max: tuple[PositiveReal, PositiveReal, PositiveReal, PositiveReal] = (1.0, 1.0, 1.0, 3.0)
+    cartesian_speed_m_s: StrictFloat = Field(0.15, gt=0, le=10)
+    cartesian_acc_m_s2: StrictFloat = Field(0.5, gt=0, le=100)
+    workspace_min: tuple[Coordinate, Coordinate, Coordinate] = (0.05, -0.6, 0.0)
+    workspace_max: tuple[Coordinate, Coordinate, Coordinate] = (0.85, 0.6, 0.6)
+    camera_q: tuple[Coordinate, Coordinate, Coordinate, Angle] = (0.45, 0.0, 0.40, 0.0)
+    dt_s: StrictFloat = Field(0.01, ge=1e-4, le=1, description="trajectory sample period")
 
-    pregrasp_height_m: float = Field(0.10, gt=0, description="pre-grasp pose above the grasp point")
-    lift_height_m: float = Field(0.12, gt=0)
-    bin_height_m: float = Field(0.25, gt=0, description="transfer height above the bin")
-    release_height_m: float = Field(0.06, gt=0, description="release height above the bin")
-    v_max: tuple[float, float, float, float] = (0.5, 0.5, 0.4, 1.5)
-    a_max: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 3.0)
-    cartesian_speed_m_s: float = Field(0.15, gt=0)
-    cartesian_acc_m_s2: float = Field(0.5, gt=0)
-    workspace_min: tuple[float, float, float] = (0.05, -0.6, 0.0)
-    workspace_max: tuple[float, float, float] = (0.85, 0.6, 0.6)
-    camera_q: tuple[float, float, float, float] = (0.45, 0.0, 0.40, 0.0)
-    dt_s: float = Field(0.01, gt=0)
+    @model_validator(mode="after")
+    def _workspace_is_a_box(self) -> GantryPlannerParams:
+        if any(lo >= hi for lo, hi in zip(self.workspace_min, self.workspace_max)):
+            raise ValueError("workspace_min must be below workspace_max on every axis")
+        return self
 
 
 class GantryPlanner:

@@ -2,23 +2,28 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import Field, StrictFloat, StrictInt, field_validator, model_validator
 
-from pickfsm.backends.failures import Failure
+from pickfsm.backends.failures import MAX_FAILURES, Failure, ObjectSize
+from pickfsm.params import MAX_ANGLE_RAD, MAX_GAIN, MAX_PRESSURE_KPA, Coordinate, Params
 
 from .bolts import CATEGORIES
 
+MAX_OBJECTS = 100  # bodies on the table: each costs collision checks every physics step
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+_Strict = Params
+
+
+def _yaw() -> Any:
+    return Field(0.0, ge=-MAX_ANGLE_RAD, le=MAX_ANGLE_RAD)
 
 
 class BoltSpec(_Strict):
     category: str
-    position_m: tuple[float, float]
-    yaw_rad: float = 0.0
+    position_m: tuple[Coordinate, Coordinate]
+    yaw_rad: StrictFloat = _yaw()
     upright: bool = False
 
     @field_validator("category")
@@ -33,22 +38,32 @@ class PartSpec(_Strict):
     """A non-bolt object (seed 000 §4.3): a heavy cuboid, a cylinder, or a soft (compliant) block."""
 
     shape: Literal["cuboid", "cylinder", "soft"]
-    category: str = Field(description="the bin category it is sorted into")
-    position_m: tuple[float, float]
-    yaw_rad: float = 0.0
-    size_m: tuple[float, float, float] = Field((0.05, 0.03, 0.03), description="x, y, z (cylinder: d, d, h)")
-    mass_kg: float = Field(0.1, gt=0)
-    friction: float = Field(0.6, gt=0)
-    stiffness_n_per_m: float = Field(600.0, gt=0, description="soft only: contact stiffness")
-    damping_n_s_per_m: float = Field(20.0, ge=0, description="soft only: contact damping")
+    category: str = Field(max_length=100, description="the bin category it is sorted into")
+    position_m: tuple[Coordinate, Coordinate]
+    yaw_rad: StrictFloat = _yaw()
+    size_m: tuple[ObjectSize, ObjectSize, ObjectSize] = Field(
+        (0.05, 0.03, 0.03), description="x, y, z (cylinder: d, d, h)"
+    )
+    mass_kg: StrictFloat = Field(0.1, gt=0, le=50)
+    friction: StrictFloat = Field(0.6, gt=0, le=10)
+    stiffness_n_per_m: StrictFloat = Field(600.0, gt=0, le=MAX_GAIN, description="soft only: contact stiffness")
+    damping_n_s_per_m: StrictFloat = Field(20.0, ge=0, le=MAX_GAIN, description="soft only: contact damping")
 
 
 class RandomBolts(_Strict):
-    count: int = Field(4, ge=1, le=12)
-    categories: tuple[str, ...] = tuple(CATEGORIES)
+    count: StrictInt = Field(4, ge=1, le=12)
+    categories: tuple[str, ...] = Field(tuple(CATEGORIES), min_length=1, max_length=len(CATEGORIES))
     placement: Literal["upright", "horizontal", "mixed"] = "mixed"
-    region_m: tuple[tuple[float, float], tuple[float, float]] = ((0.40, 0.62), (-0.14, 0.14))
-    min_spacing_m: float = Field(0.09, gt=0)
+    region_m: tuple[tuple[Coordinate, Coordinate], tuple[Coordinate, Coordinate]] = Field(
+        ((0.40, 0.62), (-0.14, 0.14)), description="(x min, x max), (y min, y max)"
+    )
+    min_spacing_m: StrictFloat = Field(0.09, gt=0, le=1)
+
+    @model_validator(mode="after")
+    def _region_is_a_box(self) -> RandomBolts:
+        if any(lo >= hi for lo, hi in self.region_m):
+            raise ValueError("region_m: each (min, max) must have min < max")
+        return self
 
     @field_validator("categories")
     @classmethod
@@ -60,11 +75,11 @@ class RandomBolts(_Strict):
 
 
 class PybulletScenario(_Strict):
-    bolts: list[BoltSpec] = Field(default_factory=list)
+    bolts: list[BoltSpec] = Field(default_factory=list, max_length=MAX_OBJECTS)
     random_bolts: RandomBolts | None = None
-    parts: list[PartSpec] = Field(default_factory=list)
-    failures: list[Failure] = Field(default_factory=list)
-    gripper_mismatch: float = Field(0.03, ge=0, lt=0.5, description="true vs nominal gripper parameters")
+    parts: list[PartSpec] = Field(default_factory=list, max_length=MAX_OBJECTS)
+    failures: list[Failure] = Field(default_factory=list, max_length=MAX_FAILURES)
+    gripper_mismatch: StrictFloat = Field(0.03, ge=0, lt=0.5, description="true vs nominal gripper parameters")
 
     def problems(self, mission: object) -> list[str]:
         bins = getattr(mission, "bins", {})
@@ -87,33 +102,45 @@ class DepthNoise(_Strict):
     """A D435-like depth error model: σ_z = k·z² (stereo disparity noise), holes on
     specular (metal) surfaces, at grazing angles and at depth edges, and a range gate."""
 
-    k_per_m: float = Field(0.0026, ge=0, description="σ_z = k·z²  (0.08 px subpixel, 50 mm baseline)")
-    min_range_m: float = Field(0.10, ge=0)
-    max_range_m: float = Field(3.0, gt=0)
-    specular_dropout: float = Field(0.35, ge=0, le=1, description="fraction of metal pixels without depth")
-    grazing_deg: float = Field(80.0, gt=0, le=90)
-    edge_jump_m: float = Field(0.01, gt=0, description="depth step that invalidates the pixels beside it")
+    k_per_m: StrictFloat = Field(0.0026, ge=0, le=1, description="σ_z = k·z²  (0.08 px subpixel, 50 mm baseline)")
+    min_range_m: StrictFloat = Field(0.10, ge=0, le=10)
+    max_range_m: StrictFloat = Field(3.0, gt=0, le=20)
+    specular_dropout: StrictFloat = Field(0.35, ge=0, le=1, description="fraction of metal pixels without depth")
+    grazing_deg: StrictFloat = Field(80.0, gt=0, le=90)
+    edge_jump_m: StrictFloat = Field(0.01, gt=0, le=1, description="depth step that invalidates the pixels beside it")
+
+    @model_validator(mode="after")
+    def _range(self) -> DepthNoise:
+        if self.min_range_m >= self.max_range_m:
+            raise ValueError("min_range_m must be below max_range_m")
+        return self
 
 
 class PybulletBackendParams(_Strict):
     gui: bool = False
-    physics_hz: float = Field(1000.0, ge=240)
-    solver_iterations: int = Field(60, ge=10)
+    physics_hz: StrictFloat = Field(1000.0, ge=240, le=10_000, description="physics steps per second")
+    solver_iterations: StrictInt = Field(60, ge=10, le=1000)
     renderer: Literal["tiny", "egl"] = "tiny"
     shadows: bool = Field(False, description="cast shadows (doubles the rendering time)")
     depth_noise: DepthNoise = DepthNoise()
-    rgb_noise: float = Field(2.0, ge=0, description="σ of the colour noise, 8-bit levels")
-    jpeg_quality: int | None = Field(95, ge=1, le=100, description="colour stream compression; null: lossless PNG")
-    depth_unit_m: float = Field(1e-4, gt=0, description="z16 depth step (D435 default 1 mm; 0.1 mm here)")
-    settle_s: float = Field(0.5, ge=0)
+    rgb_noise: StrictFloat = Field(2.0, ge=0, le=255, description="σ of the colour noise, 8-bit levels")
+    jpeg_quality: StrictInt | None = Field(
+        95, ge=1, le=100, description="colour stream compression; null: lossless PNG"
+    )
+    depth_unit_m: StrictFloat = Field(
+        1e-4, ge=1e-5, le=0.01, description="z16 depth step (D435 default 1 mm; 0.1 mm here)"
+    )
+    settle_s: StrictFloat = Field(0.5, ge=0, le=60)
     # The simulated gripper (true parameters come from the cell's nominal ones and the mismatch).
-    pressure_rate_kpa_s: float = Field(100.0, gt=0, description="valve flow limit while filling")
-    exhaust_rate_kpa_s: float = Field(300.0, gt=0)
-    pneumatic_time_constant_s: float = Field(0.01, gt=0)
-    bellows_length_m: float = Field(0.05, gt=0, description="passive bellows length at rest")
-    finger_damping_n_s_per_m: float = Field(2.0, ge=0)
-    finger_friction: float = Field(1.0, gt=0)
-    pressure_noise_kpa: float = Field(0.2, ge=0)
-    position_noise_m: float = Field(2e-5, ge=0)
-    arm_position_gain: float = Field(0.3, gt=0)
-    arm_velocity_gain: float = Field(1.0, gt=0)
+    pressure_rate_kpa_s: StrictFloat = Field(
+        100.0, gt=0, le=MAX_PRESSURE_KPA * 100, description="valve flow limit while filling"
+    )
+    exhaust_rate_kpa_s: StrictFloat = Field(300.0, gt=0, le=MAX_PRESSURE_KPA * 100)
+    pneumatic_time_constant_s: StrictFloat = Field(0.01, gt=0, le=10)
+    bellows_length_m: StrictFloat = Field(0.05, gt=0, le=1, description="passive bellows length at rest")
+    finger_damping_n_s_per_m: StrictFloat = Field(2.0, ge=0, le=MAX_GAIN)
+    finger_friction: StrictFloat = Field(1.0, gt=0, le=10)
+    pressure_noise_kpa: StrictFloat = Field(0.2, ge=0, le=100)
+    position_noise_m: StrictFloat = Field(2e-5, ge=0, le=0.01)
+    arm_position_gain: StrictFloat = Field(0.3, gt=0, le=100)
+    arm_velocity_gain: StrictFloat = Field(1.0, gt=0, le=100)

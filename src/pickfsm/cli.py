@@ -7,6 +7,7 @@ arguments (one line per problem, never a traceback).
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Any, NoReturn
@@ -24,7 +25,17 @@ from pickfsm.config import (
     mission_from_data,
     read_yaml,
 )
-from pickfsm.cliutil import EXIT_ABORTED, EXIT_BAD_INPUT, fail, load_registry_with_warnings, parse_sets
+from pickfsm.cliutil import (
+    EXIT_ABORTED,
+    EXIT_BAD_INPUT,
+    EXIT_INCOMPLETE,
+    fail,
+    load_registry_with_warnings,
+    parse_sets,
+    printable,
+)
+from pickfsm.safeio import FileProblem, check_output, describe_os_error, write_atomic
+from pickfsm.signals import NAMES, Interrupted, StopSignals
 from pickfsm.registry import KINDS, Registry, UnknownComponent
 
 
@@ -91,13 +102,13 @@ def _validate_cell(data: dict[str, Any], registry: Registry) -> list[str]:
 @main.command()
 @click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False))
 def validate(files: tuple[str, ...]) -> None:
-    """Check mission and cell files: schema, component names and parameters, the chart.
+    """Check mission and cell files: everything `run` checks before it starts a backend.
 
-    A mission has a `cell:` key; a cell file has a `backend:` key. Prints one
+    The schema, component names and parameters, the planner against the cell
+    (every bin reachable, the survey pose within the joint limits), the chart. A mission has a `cell:` key; a cell file has a `backend:` key. Prints one
     line per problem with its dotted path and exits 2 if there is any.
     """
-    from pickfsm.engine import ChartError
-    from pickfsm.mission import chart_for_inspection
+    from pickfsm.mission import chart_for_inspection, preflight
 
     registry = load_registry_with_warnings()
     bad = False
@@ -116,12 +127,10 @@ def validate(files: tuple[str, ...]) -> None:
         else:
             try:
                 loaded = mission_from_data(data, registry, path=path)
-                chart = chart_for_inspection(loaded.config)
-                problems, what = [], f"mission, {len(chart.nodes)} states"
+                problems = preflight(loaded)  # what `run` checks before it starts the backend
+                what = "mission" if problems else f"mission, {len(chart_for_inspection(loaded.config).nodes)} states"
             except ConfigError as exc:
                 problems, what = exc.problems, "mission"
-            except ChartError as exc:
-                problems, what = [f"chart: {p}" for p in exc.problems], "mission"
         if problems:
             bad = True
             for line in problems:
@@ -153,66 +162,163 @@ def run(file: str, seed: int, trace_path: str | None, summary_path: str | None, 
         log_format: str, record_path: str | None, proprio_path: str | None, quiet: bool) -> None:  # fmt: skip
     """Run a mission to its end and print what happened.
 
-    Exits 0 when it ends Done, 1 when it ends Aborted, 2 on a bad file.
+    Exits 0 when it ends Done with every object placed, 3 when it ends Done with
+    objects left in the cell, 1 when it ends Aborted, 2 on a bad file or an output
+    that cannot be written, 128 + N when stopped by signal N (130 Ctrl-C, 143
+    SIGTERM, 129 SIGHUP: the arm is stopped and every output written first).
     """
+    signals = StopSignals.install().reset()
+    try:
+        code = _run(file, seed, sets, log_format, quiet, signals,
+                    {"--trace": trace_path, "--summary": summary_path, "--record": record_path,
+                     "--proprio-log": proprio_path})  # fmt: skip
+    except Interrupted as exc:
+        click.echo(f"interrupted: {exc} while starting up; nothing was moved", err=True)
+        code = exc.exit_code
+    sys.exit(code)
+
+
+def _run(file: str, seed: int, sets: tuple[str, ...], log_format: str, quiet: bool, signals: StopSignals,
+         outputs: dict[str, str | None]) -> int:  # fmt: skip
     from pickfsm.log import make_logger, transition_listener
-    from pickfsm.mission import MissionRun, save_trace
+    from pickfsm.mission import MissionRun
 
     registry = load_registry_with_warnings()
     loaded = _load(file, registry, sets)
+    _check_outputs(outputs, loaded)
     try:
         mission = MissionRun(loaded, seed=seed)
     except ConfigError as exc:
         _fail_config(exc, file)
-        return
     except (ValueError, OSError) as exc:
         _fail([f"{file}: cannot set up the cell: {exc}"])
-        return
+    signals.attach(mission.request_stop)
     if log_format != "off" and not quiet:
         logger = make_logger(fmt=log_format, mission=loaded.config.name, seed=seed)
         mission.machine.add_listener(transition_listener(logger, mission.chart))
+    progress, on_tick = _attach_outputs(mission, outputs, quiet)
+    try:
+        summary = mission.run(on_tick=on_tick)
+    except (KeyboardInterrupt, Interrupted):
+        summary = mission.summary()
+    finally:
+        signals.finalising = True
+        if progress is not None:
+            progress.close()
+    problems = _write_outputs(mission, summary, outputs)
+    if signals.received is not None:
+        click.echo(f"interrupted: stopped by {NAMES.get(signals.received, signals.received)}; "
+                   "the arm was stopped safely", err=True)  # fmt: skip
+    if not quiet:
+        _print_summary(summary)
+    return _exit_code(summary, problems, signals)
+
+
+def _check_outputs(outputs: dict[str, str | None], loaded: LoadedMission) -> None:
+    """Every output can be written, and none is an input, a folder or another output."""
+    inputs = [p for p in (loaded.path, loaded.cell_path) if p is not None]
+    urdf = loaded.config.cell.robot.urdf
+    if urdf:
+        inputs.append(loaded.cell_dir / urdf)
+    problems: list[str] = []
+    seen: dict[str, str] = {}
+    for label, path in outputs.items():
+        if not path:
+            continue
+        try:
+            check_output(path, label, inputs=inputs)
+        except FileProblem as exc:
+            problems.append(str(exc))
+            continue
+        other = next((lbl for lbl, q in seen.items() if _same_path(q, path)), None)
+        if other is not None:
+            problems.append(f"{label} {path}: the same file as {other}")
+        seen[label] = path
+    if problems:
+        _fail(problems)
+
+
+def _same_path(a: str, b: str) -> bool:
+    return os.path.realpath(a) == os.path.realpath(b)
+
+
+def _attach_outputs(mission: Any, outputs: dict[str, str | None], quiet: bool) -> tuple[Any, Any]:
+    """The recorders and the progress bar on the run; (progress, on_tick)."""
+    ticks = []
+    record_path, proprio_path = outputs["--record"], outputs["--proprio-log"]
     if record_path:
         from pickfsm.recording.recorder import McapRecorder
 
         try:
-            recorder = McapRecorder(record_path)
+            recorder = McapRecorder(
+                record_path, on_error=lambda why: mission.request_stop(f"recording failed: {why}", "recording_failed")
+            )
         except OSError as exc:
             mission.backend.close()
-            _fail([f"--record {record_path}: {exc}"])
-            return
+            _fail([f"--record {record_path}: {describe_os_error(exc)}"])
         recorder.attach(mission)
         mission.closing.append(recorder.close)
-    ticks = []
+        mission.recorder = recorder
     if proprio_path:
         from pickfsm.proprioception.recording import ProprioRecorder
 
         proprio = ProprioRecorder()
         proprio.attach(mission)
         ticks.append(proprio.on_tick)
-        mission.closing.append(lambda summary: proprio.save(proprio_path))
+        mission.proprio_recorder = proprio
     progress = _progress(mission, quiet)
     if progress is not None:
         ticks.append(progress)
+
     def on_tick(m: Any) -> None:
         for fn in ticks:
             fn(m)
 
-    try:
-        summary = mission.run(on_tick=on_tick if ticks else None)
-    except KeyboardInterrupt:
-        summary = mission.summary()
-        click.echo("interrupted: the mission was stopped safely", err=True)
-    finally:
-        if progress is not None:
-            progress.close()
-        if trace_path:
-            save_trace(mission.machine.trace, trace_path)
-    if summary_path:
-        Path(summary_path).write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n", encoding="utf-8")
-    if not quiet:
-        _print_summary(summary)
+    return progress, (on_tick if ticks else None)
+
+
+def _write_outputs(mission: Any, summary: dict[str, Any], outputs: dict[str, str | None]) -> list[str]:
+    """Write the trace, the summary and the proprio log, each whole or not at all.
+    Returns one line per output that could not be written, and says what was kept."""
+    from pickfsm.mission import trace_text
+
+    writes: list[tuple[str, str, Any]] = []
+    if outputs["--trace"]:
+        writes.append(("--trace", outputs["--trace"], lambda p: write_atomic(p, trace_text(mission.machine.trace))))
+    if outputs["--summary"]:
+        text = json.dumps(summary, indent=2, sort_keys=True) + "\n"
+        writes.append(("--summary", outputs["--summary"], lambda p: write_atomic(p, text)))
+    if outputs["--proprio-log"]:
+        writes.append(("--proprio-log", outputs["--proprio-log"], mission.proprio_recorder.save))
+    problems, kept = [], []
+    for label, path, write in writes:
+        try:
+            write(path)
+            kept.append(f"{label} {path}")
+        except (OSError, FileProblem) as exc:
+            why = describe_os_error(exc) if isinstance(exc, OSError) else str(exc)
+            problems.append(f"{label} {path}: not written: {why}")
+    recorder = getattr(mission, "recorder", None)
+    if recorder is not None and recorder.error:
+        problems.append(f"--record {outputs['--record']}: {recorder.error}")
+    problems += [f"closing the run: {line}" for line in mission.closing_errors]
+    if problems:
+        for line in problems:
+            click.echo(f"error: {printable(line)}", err=True)
+        click.echo(f"kept: {', '.join(kept) or 'nothing else'}; the summary is printed below", err=True)
+    return problems
+
+
+def _exit_code(summary: dict[str, Any], problems: list[str], signals: StopSignals) -> int:
+    if problems:
+        return EXIT_BAD_INPUT
+    if signals.exit_code is not None:
+        return signals.exit_code
     if summary["final_state"] != "Done":
-        sys.exit(EXIT_ABORTED)
+        return EXIT_ABORTED
+    if summary.get("objects_left"):
+        return EXIT_INCOMPLETE
+    return 0
 
 
 class _Progress:
@@ -243,30 +349,41 @@ def _progress(mission: Any, quiet: bool) -> _Progress | None:
     return _Progress(mission.config.limits.max_sim_time_s)
 
 
+def _shown(value: Any) -> str:
+    """Text from a file (names, reasons, messages) as the summary prints it: no control
+    characters for the terminal, no markup for rich."""
+    from rich.markup import escape
+
+    return escape(printable(str(value)))
+
+
 def _print_summary(s: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    console = Console()
+    console = Console(highlight=False)
     f = s["failures_detected"]
-    console.print(f"[bold]{s['mission']}[/bold] ended [bold]{s['final_state']}[/bold] after "
+    console.print(f"[bold]{_shown(s['mission'])}[/bold] ended [bold]{s['final_state']}[/bold] after "
                   f"{s['sim_time_s']:.1f} s sim time ({s['transitions']} transitions)")  # fmt: skip
     objects = s.get("objects")
     console.print(f"placed {s['placed']} of {objects if objects is not None else '?'} objects"
                   + (f", {s['correct_bin']} in the correct bin" if "correct_bin" in s else ""))
+    if s["final_state"] == "Done" and s.get("objects_left"):
+        console.print(f"[yellow]incomplete:[/yellow] {s['objects_left']} object(s) left in the cell")
     console.print(f"failures detected: phase 1 (approach) {f['phase1']}, phase 2 (grasp) {f['phase2']}, "
                   f"phase 3 (pick-up) {f['phase3']}; recovered from {s['recoveries']}")  # fmt: skip
     names = {1: "approach", 2: "grasp", 3: "pick-up"}
     for f_ in s.get("failures", []):
         console.print(f"  t={f_['t']:7.2f} s  phase {f_['phase']} ({names[f_['phase']]}) in {f_['state']}: "
-                      f"{f_['event']} -> {f_['to']}: {f_['reason']}", highlight=False)  # fmt: skip
+                      f"{f_['event']} -> {f_['to']}: {_shown(f_['reason'])}")  # fmt: skip
     if s["per_object"]:
         table = Table("#", "object", "bin", "sim time (s)", "attempts")
         for i, p in enumerate(s["per_object"], 1):
-            table.add_row(str(i), p["category"], p["bin"], f"{p['cycle_time_s']:.2f}", str(p["attempts"]))
+            table.add_row(str(i), _shown(p["category"]), _shown(p["bin"]), f"{p['cycle_time_s']:.2f}",
+                          str(p["attempts"]))  # fmt: skip
         console.print(table)
     if "abort_reason" in s:
-        console.print(f"[red]aborted:[/red] {s['abort_reason']}")
+        console.print(f"[red]aborted:[/red] {_shown(s['abort_reason'])}")
 
 
 # ----------------------------------------------------------------------- graph

@@ -14,17 +14,12 @@ from typing import Any, NoReturn
 
 import click
 
+from pickfsm.config import printable
 from pickfsm.registry import Registry, load_registry
 
 EXIT_ABORTED = 1
 EXIT_BAD_INPUT = 2
 EXIT_INCOMPLETE = 3
-
-
-def printable(text: str) -> str:
-    """`text` with every control character escaped: text from a file cannot move the
-    cursor, clear the screen or start a new line on the user's terminal."""
-    return "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in str(text))
 
 
 def fail(problems: list[str] | str, where: str | None = None, code: int = EXIT_BAD_INPUT) -> NoReturn:

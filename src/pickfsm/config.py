@@ -15,16 +15,30 @@ from __future__ import annotations
 
 import copy
 import difflib
+import os
 import typing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, StrictFloat, StrictInt, ValidationError, model_validator
 
+from pickfsm.params import (
+    CELL_M,
+    MAX_DURATION_S,
+    MAX_FORCE_N,
+    MAX_PIXELS,
+    Angle,
+    Coordinate,
+    Extent,
+    Params,
+    Real,
+)
 from pickfsm.proprioception.gripper_model import GripperModel
 from pickfsm.registry import ComponentInfo, Registry, UnknownComponent
+from pickfsm.safeio import FileProblem, read_input
+from pickfsm.yamlfile import YamlProblem, load_yaml
 
 # Mission slot -> registry kind, and the component used when nobody names one.
 SLOTS: dict[str, str] = {
@@ -43,62 +57,97 @@ DEFAULT_COMPONENTS: dict[str, str] = {
 }
 
 
+# A key, or a string value, longer than this is shortened in messages: a file
+# named as `cell:` may be anything, and errors should not print it back.
+MAX_SHOWN = 40
+
+
 class ConfigError(Exception):
     """Problems with a file, one line each. `located`: the lines already name their file."""
 
     def __init__(self, problems: list[str], *, located: bool = False) -> None:
         # One problem, one line: keys and values from a file may hold control characters.
-        self.problems = [_printable(p) for p in problems]
+        self.problems = [printable(p) for p in problems]
         self.located = located
         super().__init__("\n".join(self.problems))
 
 
-def _printable(text: str) -> str:
-    return "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in text)
+def printable(text: str) -> str:
+    """`text` with every control character escaped: text from a file cannot move the
+    cursor, clear the screen or start a new line on the user's terminal."""
+    return "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in str(text))
 
 
-class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+def shorten(text: str, limit: int = MAX_SHOWN) -> str:
+    """A key or a value from a file as messages show it: at most `limit` characters."""
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+Strict = Params  # the models of this module: unknown keys, NaN and inf refused
+
+MAX_OBJECTS = 200  # objects, bins or failures in one mission
 
 
 class ComponentSpec(BaseModel):
     """`name:` picks a registered component; the other keys are its parameters."""
 
     model_config = ConfigDict(extra="allow", frozen=True)
-    name: str
+    name: str = Field(max_length=100)
 
     @property
     def params(self) -> dict[str, Any]:
         return dict(self.model_extra or {})
 
 
-Matrix4 = tuple[
-    tuple[float, float, float, float],
-    tuple[float, float, float, float],
-    tuple[float, float, float, float],
-    tuple[float, float, float, float],
-]
+Row4 = tuple[Real, Real, Real, Real]
+Matrix4 = tuple[Row4, Row4, Row4, Row4]
 IDENTITY4: Matrix4 = ((1, 0, 0, 0), (0, 1, 0, 0), (0, 0, 1, 0), (0, 0, 0, 1))
 
 
 class RobotConfig(Strict):
     urdf: str | None = Field(None, description="arm URDF (relative to the cell file); None: backend default")
     tool_frame: str | None = None
-    camera_q: tuple[float, ...] | None = Field(
-        None, description="joint configuration of the survey (image-acquisition) pose"
+    camera_q: tuple[Angle, ...] | None = Field(
+        None, max_length=32, description="joint configuration of the survey (image-acquisition) pose"
     )
 
 
 class CameraConfig(Strict):
-    width: int = Field(640, gt=0)
-    height: int = Field(480, gt=0)
-    fx: float = Field(615.0, gt=0)
-    fy: float = Field(615.0, gt=0)
-    cx: float = 320.0
-    cy: float = 240.0
-    rate_hz: float = Field(30.0, gt=0)
-    dist: tuple[float, ...] = Field((), description="OpenCV distortion coefficients (k1, k2, p1, p2[, k3]); empty: none")
+    width: StrictInt = Field(640, ge=16, le=4096, description="pixels (rendering and every image buffer scale with it)")
+    height: StrictInt = Field(480, ge=16, le=4096)
+    fx: StrictFloat = Field(615.0, gt=0, le=MAX_PIXELS, description="focal length, px")
+    fy: StrictFloat = Field(615.0, gt=0, le=MAX_PIXELS)
+    cx: StrictFloat = Field(320.0, ge=0, le=4096, description="principal point, px: inside the image")
+    cy: StrictFloat = Field(240.0, ge=0, le=4096)
+    rate_hz: StrictFloat = Field(30.0, gt=0, le=1000)
+    dist: tuple[Real, ...] = Field(
+        (), max_length=14, description="OpenCV distortion coefficients (k1, k2, p1, p2[, k3]); empty: none"
+    )
     T_flange_cam: Matrix4 = IDENTITY4
+
+    @model_validator(mode="after")
+    def _principal_point_inside(self) -> CameraConfig:
+        if self.cx > self.width or self.cy > self.height:
+            raise ValueError(f"the principal point (cx, cy) must lie inside the {self.width}x{self.height} image")
+        if self.dist and len(self.dist) not in (4, 5, 8, 12, 14):
+            raise ValueError("dist: OpenCV takes 4, 5, 8, 12 or 14 coefficients")
+        problem = rigid_transform_problem(self.T_flange_cam)
+        if problem:
+            raise ValueError(f"T_flange_cam: {problem}")
+        return self
+
+
+def rigid_transform_problem(T: Matrix4) -> str | None:
+    """Why the 4x4 matrix `T` is not a rigid transform in a cell (None when it is)."""
+    m = np.asarray(T, dtype=float)
+    if not np.allclose(m[3], (0, 0, 0, 1)):
+        return "the last row must be 0 0 0 1"
+    R = m[:3, :3]
+    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+        return "the rotation part must be orthonormal with determinant +1"
+    if np.abs(m[:3, 3]).max() > CELL_M:
+        return f"the translation must be within {CELL_M:g} m"
+    return None
 
 
 class CellConfig(Strict):
@@ -113,33 +162,33 @@ class CellConfig(Strict):
 
 
 class BinConfig(Strict):
-    position_m: tuple[float, float, float] = Field(description="centre of the bin's floor, on the table")
-    categories: tuple[str, ...] = Field(min_length=1)
-    size_m: tuple[float, float, float] = Field((0.16, 0.16, 0.07), description="outer x, y, wall height")
-    wall_m: float = Field(0.004, gt=0)
+    position_m: tuple[Coordinate, Coordinate, Coordinate] = Field(description="centre of the bin's floor, on the table")
+    categories: tuple[str, ...] = Field(min_length=1, max_length=MAX_OBJECTS)
+    size_m: tuple[Extent, Extent, Extent] = Field((0.16, 0.16, 0.07), description="outer x, y, wall height")
+    wall_m: StrictFloat = Field(0.004, gt=0, le=0.1)
 
     @model_validator(mode="after")
     def _walls_fit(self) -> BinConfig:
-        if min(self.size_m) <= 0 or 2 * self.wall_m >= min(self.size_m[:2]):
-            raise ValueError("size_m must be positive and wider than two walls")
+        if 2 * self.wall_m >= min(self.size_m[:2]):
+            raise ValueError("size_m must be wider than two walls")
         return self
 
 
 class RetryBudgets(Strict):
     """How many times each recovery edge may be taken for one object."""
 
-    relocate: int = Field(5, ge=0, description="phase 1: target moved while approaching")
-    grasp: int = Field(3, ge=0, description="phase 2: grasp failed")
-    pick: int = Field(3, ge=0, description="phase 3: contact lost while lifting or moving")
-    reset: int = Field(3, ge=0, description="target lost / not found again / camera gone")
+    relocate: StrictInt = Field(5, ge=0, le=1000, description="phase 1: target moved while approaching")
+    grasp: StrictInt = Field(3, ge=0, le=1000, description="phase 2: grasp failed")
+    pick: StrictInt = Field(3, ge=0, le=1000, description="phase 3: contact lost while lifting or moving")
+    reset: StrictInt = Field(3, ge=0, le=1000, description="target lost / not found again / camera gone")
 
 
 class GraspPolicy(Strict):
     """Commanded grasp force: seed 000 §4.3.3 starts at 4 N and retries at 8 N."""
 
-    initial_force_n: float = Field(4.0, gt=0)
-    force_step_n: float = Field(4.0, ge=0)
-    max_force_n: float = Field(12.0, gt=0)
+    initial_force_n: StrictFloat = Field(4.0, gt=0, le=MAX_FORCE_N)
+    force_step_n: StrictFloat = Field(4.0, ge=0, le=MAX_FORCE_N)
+    max_force_n: StrictFloat = Field(12.0, gt=0, le=MAX_FORCE_N)
 
     @model_validator(mode="after")
     def _ordered(self) -> GraspPolicy:
@@ -148,33 +197,53 @@ class GraspPolicy(Strict):
         return self
 
 
+def _seconds(default: float, description: str = "") -> Any:
+    return Field(default, gt=0, le=MAX_DURATION_S, description=description)
+
+
 class MonitorConfig(Strict):
-    moved_m: float = Field(0.015, gt=0, description="phase 1: target displacement that counts as moved")
-    lost_frames: int = Field(6, ge=1, description="phase 1: frames without the target before 'lost'")
-    verify_s: float = Field(0.3, gt=0, description="phase 2: shortest observation after contact")
-    verify_max_s: float = Field(3.0, gt=0, description="phase 2: longest wait for the grip to build up")
-    force_settle_fraction: float = Field(0.95, gt=0, le=1, description="phase 2: grip built up at this share of the command")
-    grasp_timeout_s: float = Field(4.0, gt=0, description="close without contact or closure")
-    release_timeout_s: float = Field(2.0, gt=0)
-    motion_timeout_s: float = Field(30.0, gt=0, description="no motion segment may take longer")
-    survey_timeout_s: float = Field(3.0, gt=0, description="no usable frame for this long: reset")
-    relocate_radius_m: float = Field(0.08, gt=0, description="re-detection search radius")
-    relocate_view_height_m: float = Field(0.2, gt=0, description="tool height from which to look again")
+    moved_m: StrictFloat = Field(0.015, gt=0, le=1, description="phase 1: target displacement that counts as moved")
+    lost_frames: StrictInt = Field(6, ge=1, le=10_000, description="phase 1: frames without the target before 'lost'")
+    verify_s: StrictFloat = _seconds(0.3, "phase 2: shortest observation after contact")
+    verify_max_s: StrictFloat = _seconds(3.0, "phase 2: longest wait for the grip to build up")
+    force_settle_fraction: StrictFloat = Field(
+        0.95, gt=0, le=1, description="phase 2: grip built up at this share of the command"
+    )
+    grasp_timeout_s: StrictFloat = _seconds(4.0, "close without contact or closure")
+    release_timeout_s: StrictFloat = _seconds(2.0)
+    motion_timeout_s: StrictFloat = _seconds(30.0, "no motion segment may take longer")
+    survey_timeout_s: StrictFloat = _seconds(3.0, "no usable frame for this long: reset")
+    relocate_radius_m: StrictFloat = Field(0.08, gt=0, le=CELL_M, description="re-detection search radius")
+    relocate_view_height_m: StrictFloat = Field(
+        0.2, gt=0, le=CELL_M, description="tool height from which to look again"
+    )
+
+
+MAX_TICKS = 10_000_000  # control periods in one mission: about an hour of wall time here at best
 
 
 class MissionLimits(Strict):
-    max_sim_time_s: float = Field(900.0, gt=0, description="watchdog: abort after this much sim time")
-    tick_s: float = Field(0.01, gt=0, description="control period")
+    max_sim_time_s: StrictFloat = Field(900.0, gt=0, le=MAX_DURATION_S, description="watchdog: abort after this much sim time")
+    tick_s: StrictFloat = Field(0.01, ge=1e-4, le=1.0, description="control period")
+
+    @model_validator(mode="after")
+    def _runnable(self) -> MissionLimits:
+        if self.max_sim_time_s / self.tick_s > MAX_TICKS:
+            raise ValueError(
+                f"max_sim_time_s / tick_s is {self.max_sim_time_s / self.tick_s:.3g} control periods; "
+                f"at most {MAX_TICKS:.0e} (raise tick_s or lower max_sim_time_s)"
+            )
+        return self
 
 
 class MissionConfig(Strict):
     version: Literal[1] = 1
-    name: str
+    name: str = Field(max_length=200)
     description: str = ""
     cell: CellConfig
     scenario: dict[str, Any] = Field(default_factory=dict)
     components: dict[str, ComponentSpec] = Field(default_factory=dict)
-    bins: dict[str, BinConfig] = Field(min_length=1)
+    bins: dict[str, BinConfig] = Field(min_length=1, max_length=MAX_OBJECTS)
     retries: RetryBudgets = RetryBudgets()
     grasp: GraspPolicy = GraspPolicy()
     monitors: MonitorConfig = MonitorConfig()
@@ -195,34 +264,35 @@ class LoadedMission:
     scenario: BaseModel | None
     components: dict[str, ResolvedComponent]
     cell_dir: Path
+    cell_path: Path | None = None  # the cell file, when the mission names one
 
 
 # ----------------------------------------------------------------------- loading
 
 
 def parse_yaml_value(text: str, where: str) -> Any:
-    """One value given on the command line (`--set KEY=VALUE`), read as YAML."""
+    """One value given on the command line (`--set KEY=VALUE`), read as a file's YAML is."""
     try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError([f"{where}: value is not valid YAML: {exc}"]) from None
+        return load_yaml(text)
+    except YamlProblem as exc:
+        raise ConfigError([f"{where}: {exc}"]) from None
 
 
 def read_yaml(path: Path) -> Any:
+    """The YAML document of a regular file of bounded size (pickfsm.yamlfile, pickfsm.safeio)."""
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError([f"{path}: no such file"], located=True) from None
-    except (OSError, ValueError) as exc:  # ValueError: undecodable bytes, NUL in the name
-        raise ConfigError([f"{path}: cannot read: {exc}"], located=True) from None
+        raw = read_input(path)
+    except FileProblem as exc:
+        raise ConfigError([str(exc)], located=True) from None
     try:
-        return yaml.safe_load(text)
-    except yaml.MarkedYAMLError as exc:
-        mark = exc.problem_mark
-        where = f"{path}:{mark.line + 1}:{mark.column + 1}" if mark else str(path)
-        raise ConfigError([f"{where}: YAML syntax error: {exc.problem}"], located=True) from None
-    except yaml.YAMLError as exc:
-        raise ConfigError([f"{path}: YAML error: {exc}"], located=True) from None
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError([f"{path}: not UTF-8 text (byte {exc.start})"], located=True) from None
+    try:
+        return load_yaml(text)
+    except YamlProblem as exc:
+        where = f"{path}:" if str(exc)[:1].isdigit() else f"{path}: "
+        raise ConfigError([f"{where}{exc}"], located=True) from None
 
 
 def load_mission(path: str | Path, registry: Registry) -> LoadedMission:
@@ -240,17 +310,9 @@ def mission_from_data(
     base = path.parent if path else Path.cwd()
     cell_dir = base
     cell = data.get("cell")
+    cell_path = None
     if isinstance(cell, str):
-        try:
-            cell_path = (base / cell).resolve()
-            cell_data = read_yaml(cell_path)
-        except (OSError, ValueError) as exc:
-            raise ConfigError([f"cell: cannot use {cell!r}: {exc}"]) from None
-        except ConfigError as exc:
-            raise ConfigError([f"cell: {line}" for line in exc.problems]) from None
-        if not isinstance(cell_data, dict):
-            raise ConfigError([f"cell: {cell_path}: the top level must be a mapping, not {_kind(cell_data)}"])
-        data["cell"] = cell_data
+        data["cell"], cell_path = _read_cell_file(base, cell)
         cell_dir = cell_path.parent
     if overrides:
         for dotted, value in overrides.items():
@@ -290,17 +352,48 @@ def mission_from_data(
                 problems.append(f"components.{slot}: required (choose one of: {known})")
                 continue
         r = _resolve(registry, kind, f"components.{slot}", spec, problems)
-        if r is not None:
+        if r is not None and backend is not None and r.info.backends and backend.info.name not in r.info.backends:
+            problems.append(f"components.{slot}: {r.info.name!r} runs on backend {' or '.join(r.info.backends)} "
+                            f"only, not {backend.info.name!r}")  # fmt: skip
+        elif r is not None:
             components[slot] = r
     if scenario is not None and hasattr(scenario, "problems"):
         problems.extend(scenario.problems(config))
     urdf = config.cell.robot.urdf
-    if urdf is not None and not (Path(urdf) if Path(urdf).is_absolute() else cell_dir / urdf).is_file():
-        problems.append(f"cell.robot.urdf: no such file: {urdf} (relative to {cell_dir})")
+    problem = None if urdf is None else _urdf_problem(urdf, cell_dir)
+    if problem:
+        problems.append(problem)
     if problems:
         raise ConfigError(problems)
     assert backend is not None
-    return LoadedMission(path, config, backend, scenario, components, cell_dir)
+    return LoadedMission(path, config, backend, scenario, components, cell_dir, cell_path)
+
+
+def _read_cell_file(base: Path, cell: str) -> tuple[dict[str, Any], Path]:
+    """The mapping of the cell file `cell` names, and its path. Anything that is not a
+    cell config is refused without echoing what it holds."""
+    cell_path = Path(os.path.abspath(base / cell))
+    try:
+        cell_data = read_yaml(cell_path)
+    except ConfigError as exc:
+        raise ConfigError([f"cell: {line}" for line in exc.problems]) from None
+    if not isinstance(cell_data, dict):
+        raise ConfigError([f"cell: {cell_path}: the top level must be a mapping, not {_kind(cell_data)}"])
+    if "backend" not in cell_data:
+        raise ConfigError([f"cell: {cell_path}: not a cell config (it has no `backend:` key)"])
+    return cell_data, cell_path
+
+
+def _urdf_problem(urdf: str, cell_dir: Path) -> str | None:
+    """Only a regular .urdf file: the check cannot be used to probe the file system."""
+    if Path(urdf).suffix.lower() != ".urdf":
+        return "cell.robot.urdf: must name a .urdf file"
+    path = Path(urdf) if Path(urdf).is_absolute() else cell_dir / urdf
+    try:
+        read_input(path, max_bytes=64 * 2**20)
+    except FileProblem as exc:
+        return f"cell.robot.urdf: {exc} (relative to {cell_dir})"
+    return None
 
 
 def _resolve(
@@ -378,7 +471,7 @@ def _loc(prefix: str, loc: tuple[Any, ...]) -> str:
         if isinstance(item, int):
             parts[-1:] = [f"{parts[-1]}[{item}]"] if parts else [f"[{item}]"]
         else:
-            parts.append(str(item))
+            parts.append(shorten(str(item)))
     return ".".join(parts) or "(top level)"
 
 
@@ -440,6 +533,8 @@ def format_errors(exc: ValidationError, model: type[BaseModel], prefix: str = ""
             msg = f"must be < {_num(ctx.get('lt'))}"
         elif kind == "less_than_equal":
             msg = f"must be <= {_num(ctx.get('le'))}"
+        elif kind == "finite_number":
+            msg = f"must be a finite number, got {_show(value)}"
         elif kind in ("float_parsing", "float_type"):
             msg = f"expected a number, got {_show(value)}"
         elif kind in ("int_parsing", "int_type", "int_from_float"):

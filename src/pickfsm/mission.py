@@ -21,6 +21,8 @@ from typing import IO, Any
 from pickfsm.build import BuildContext, bins_from_config
 from pickfsm.config import ConfigError, LoadedMission, MissionConfig
 from pickfsm.engine import Chart, Machine, TransitionRecord
+from pickfsm.safeio import write_atomic
+from pickfsm.signals import Interrupted
 from pickfsm.states import FAILURE_PHASE, CellServices, build_pick_place_chart
 
 
@@ -46,6 +48,41 @@ def chart_for_inspection(config: MissionConfig) -> Chart:
     return build_pick_place_chart(services)
 
 
+def _build_context(loaded: LoadedMission, seed: int) -> BuildContext:
+    return BuildContext(
+        mission=loaded.config,
+        cell_dir=loaded.cell_dir,
+        scenario=loaded.scenario,
+        bins=bins_from_config(loaded.config),
+        seed=seed,
+    )
+
+
+def build_planner(loaded: LoadedMission, seed: int = 0) -> tuple[Any, list[str]]:
+    """The mission's motion planner (it needs no backend: a robot model and the bins) and
+    the problems it finds with the cell: unreachable bins, a survey pose off the limits."""
+    rc = loaded.components["planner"]
+    build = _build_context(loaded, seed)
+    try:
+        planner = rc.info.factory(rc.params, build)
+    except ValueError as exc:
+        return None, [f"components.planner: {exc}"]
+    return planner, list(planner.check_bins(build.bins))
+
+
+def preflight(loaded: LoadedMission) -> list[str]:
+    """Every check of a mission that needs no backend, as `run` makes them before it
+    starts one (`validate` makes exactly these): the planner against the cell, the chart."""
+    from pickfsm.engine import ChartError
+
+    _, problems = build_planner(loaded)
+    try:
+        chart_for_inspection(loaded.config)
+    except ChartError as exc:
+        problems += [f"chart: {p}" for p in exc.problems]
+    return problems
+
+
 class MissionRun:
     def __init__(
         self,
@@ -57,23 +94,25 @@ class MissionRun:
         fallback_component: Callable[[str, Exception], Any] | None = None,
     ) -> None:
         """`backend`: use this one instead of the mission's (replay). `fallback_component`:
-        called with (slot, error) when a component cannot be built on this backend."""
+        called with (slot, error) when a component cannot be built on this backend.
+        Raises ConfigError, before any backend starts, for what `preflight` finds."""
         self.loaded = loaded
         self.config = loaded.config
         self.seed = seed
-        build = BuildContext(
-            mission=loaded.config,
-            cell_dir=loaded.cell_dir,
-            scenario=loaded.scenario,
-            bins=bins_from_config(loaded.config),
-            seed=seed,
-        )
+        planner, problems = build_planner(loaded, seed)
+        if problems:
+            raise ConfigError(problems)
+        build = _build_context(loaded, seed)
         self.backend = backend if backend is not None else loaded.backend.info.factory(loaded.backend.params, build)
         self.closing: list[Callable[[dict[str, Any] | None], None]] = []
+        self.closing_errors: list[str] = []
+        self._stop: tuple[str, str] | None = None
         try:
             build = replace(build, backend=self.backend)
-            comp = {}
+            comp = {"planner": planner}
             for slot, rc in loaded.components.items():
+                if slot == "planner":
+                    continue
                 try:
                     comp[slot] = rc.info.factory(rc.params, build)
                 except ValueError as exc:
@@ -89,9 +128,6 @@ class MissionRun:
                 settings=loaded.config,
                 **comp,
             )
-            problems = self.services.planner.check_bins(build.bins)
-            if problems:
-                raise ConfigError(problems)
             self.chart = build_pick_place_chart(self.services)
             self.machine = Machine(
                 self.chart,
@@ -99,10 +135,16 @@ class MissionRun:
                 initial={"grasp_force_n": loaded.config.grasp.initial_force_n},
                 listeners=[*listeners],
             )
-        except Exception:
+        except BaseException:  # Ctrl-C or SIGTERM while starting up too: the backend is closed
             self.backend.close()
             raise
         self.ticks = 0
+
+    def request_stop(self, reason: str, event: str = "interrupt") -> None:
+        """Ask the run to stop safely before its next tick (from a signal handler, a
+        recorder that failed, a watchdog): the machine aborts through the chart."""
+        if self._stop is None:
+            self._stop = (reason, event)
 
     def run(self, on_tick: Callable[[MissionRun], None] | None = None) -> dict[str, Any]:
         """Run to a final state. Whatever happens, the `closing` hooks get the summary
@@ -115,6 +157,9 @@ class MissionRun:
         try:
             m.start()
             while not m.finished and self.ticks < max_ticks:
+                if self._stop is not None:
+                    m.abort(*self._stop)
+                    break
                 try:
                     self.backend.step(dt)
                 except Exception as exc:  # noqa: BLE001 - a failing backend is a safe stop
@@ -123,20 +168,29 @@ class MissionRun:
                 m.tick()
                 self.ticks += 1
                 if on_tick is not None:
-                    on_tick(self)
+                    try:
+                        on_tick(self)
+                    except Exception as exc:  # noqa: BLE001 - a broken observer is a safe stop
+                        m.abort(f"a tick hook failed: {type(exc).__name__}: {exc}", event="fault")
+                        break
             if not m.finished:
                 m.abort(f"sim clock did not reach the watchdog within {max_ticks} ticks")
             summary = self.summary()
-        except KeyboardInterrupt:
-            m.abort("interrupted (Ctrl-C)", event="interrupt")
+        except (KeyboardInterrupt, Interrupted) as exc:
+            reason = self._stop[0] if self._stop else "interrupted (Ctrl-C)"
+            m.abort(str(exc) if isinstance(exc, Interrupted) else reason, event="interrupt")
             raise
         finally:
-            try:
-                for hook in self.closing:
-                    hook(summary)
-            finally:
-                self.backend.close()
+            self._close(summary)
         return summary
+
+    def _close(self, summary: dict[str, Any] | None) -> None:
+        """Every closing hook, then the backend, each even if an earlier one fails."""
+        for hook in [*self.closing, lambda _: self.backend.close()]:
+            try:
+                hook(summary)
+            except Exception as exc:  # noqa: BLE001 - one broken output must not lose the others
+                self.closing_errors.append(f"{type(exc).__name__}: {exc}")
 
     def summary(self) -> dict[str, Any]:
         m = self.machine
@@ -155,13 +209,16 @@ class MissionRun:
                 recoveries += pending
                 pending = 0
         placed = m.context["placed"]
+        objects = _call(self.backend, "object_count")
         out: dict[str, Any] = {
             "mission": self.config.name,
             "seed": self.seed,
             "backend": self.loaded.backend.info.name,
             "final_state": m.final_state,
-            "objects": _call(self.backend, "object_count"),
+            "objects": objects,
             "placed": len(placed),
+            # Done with objects left means the controller stopped seeing them, not success.
+            "objects_left": None if objects is None else max(0, objects - len(placed)),
             "failures_detected": phases,
             "failures": failures,
             "recoveries": recoveries,
@@ -188,11 +245,15 @@ def _call(obj: Any, name: str) -> Any:
     return fn() if callable(fn) else None
 
 
+def trace_text(trace: Iterable[TransitionRecord]) -> str:
+    """The trace as JSON lines, one per transition."""
+    return "".join(json.dumps(rec.to_json(), ensure_ascii=False) + "\n" for rec in trace)
+
+
 def write_trace(trace: Iterable[TransitionRecord], stream: IO[str]) -> None:
-    for rec in trace:
-        stream.write(json.dumps(rec.to_json(), ensure_ascii=False) + "\n")
+    stream.write(trace_text(trace))
 
 
 def save_trace(trace: Iterable[TransitionRecord], path: str | Path) -> None:
-    with open(path, "w", encoding="utf-8") as f:
-        write_trace(trace, f)
+    """Write the trace to `path` whole (atomically), or not at all."""
+    write_atomic(path, trace_text(trace))

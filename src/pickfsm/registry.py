@@ -20,7 +20,9 @@ from dataclasses import dataclass
 from importlib.metadata import entry_points
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel
+
+from pickfsm.params import Params
 
 ENTRY_POINT_GROUP = "pickfsm"
 
@@ -37,10 +39,8 @@ KINDS: dict[str, str] = {
 }
 
 
-class NoParams(BaseModel):
+class NoParams(Params):
     """Parameters of a component that takes none."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
 
 @dataclass(frozen=True)
@@ -53,6 +53,8 @@ class ComponentInfo:
     # Backends only: the model of the mission's `scenario` section.
     scenario: type[BaseModel] | None = None
     source: str = "pickfsm"
+    # The backends it can run on (empty: any), checked when a mission is loaded.
+    backends: tuple[str, ...] = ()
 
 
 class UnknownComponent(LookupError):
@@ -81,14 +83,13 @@ class Registry:
         *,
         scenario: type[BaseModel] | None = None,
         source: str = "pickfsm",
+        backends: tuple[str, ...] = (),
     ) -> None:
         if kind not in KINDS:
             raise ValueError(f"unknown component kind {kind!r}; kinds: {', '.join(KINDS)}")
         if (kind, name) in self._items:
             raise ValueError(f"{kind} {name!r} is registered twice")
-        self._items[(kind, name)] = ComponentInfo(
-            kind, name, factory, params, summary, scenario, source
-        )
+        self._items[(kind, name)] = ComponentInfo(kind, name, factory, params, summary, scenario, source, backends)
 
     def get(self, kind: str, name: str) -> ComponentInfo:
         try:

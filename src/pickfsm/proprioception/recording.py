@@ -41,6 +41,7 @@ The .npz layout (format "pickfsm.proprio/1"; n samples, m reads, T ticks, E tran
 
 from __future__ import annotations
 
+import io
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,6 +49,7 @@ from typing import Any
 
 import numpy as np
 
+from pickfsm.safeio import write_atomic
 from pickfsm.types import ContactReading, ProprioBatch
 
 FORMAT = "pickfsm.proprio/1"
@@ -114,8 +116,9 @@ class ProprioLog:
         for name in ("t", "source", "target", "event", "reason", "via"):
             default = np.zeros(0) if name == "t" else np.zeros(0, dtype=str)
             arrays[f"tr_{name}"] = self.transitions.get(name, default)
-        with open(path, "wb") as fh:  # to this very name (np.savez would append ".npz")
-            np.savez_compressed(fh, **arrays)
+        buffer = io.BytesIO()  # to this very name (np.savez would append ".npz"), all or nothing
+        np.savez_compressed(buffer, **arrays)
+        write_atomic(path, buffer.getvalue())
         return path
 
 
