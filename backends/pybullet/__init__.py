@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from pickfsm.registry import Registry
 
 from .scenario import PybulletBackendParams, PybulletScenario
@@ -21,7 +23,23 @@ def make_backend(params: PybulletBackendParams, build: Any) -> Any:
     return PybulletBackend(world, cell.camera.rate_hz, build.rng("pybullet-camera"))
 
 
+def preflight(params: PybulletBackendParams, build: Any, planner: Any) -> list[str]:
+    """What the world would refuse when built, checked on the planner's robot model."""
+    from .world import DEFAULT_FLANGE, camera_view_problem
+
+    arm = getattr(planner, "arm", None)
+    if arm is None or not hasattr(planner, "camera_configuration"):
+        return []  # another planner: the world checks when it is built
+    try:
+        T_base_flange = arm.forward(planner.camera_configuration(), DEFAULT_FLANGE)
+    except Exception:  # noqa: BLE001 - a robot model without that link: the world says so
+        return []
+    T_base_cam = T_base_flange @ np.array(build.mission.cell.camera.T_flange_cam, dtype=float)
+    problem = camera_view_problem(T_base_cam, params.depth_noise.max_range_m)
+    return [problem] if problem else []
+
+
 def register(registry: Registry) -> None:
     registry.add("backend", "pybullet", make_backend, PybulletBackendParams,
                  "simulated Panda cell with soft gripper, RGB-D camera, bolts (headless)",
-                 scenario=PybulletScenario)  # fmt: skip
+                 scenario=PybulletScenario, preflight=preflight)  # fmt: skip

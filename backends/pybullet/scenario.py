@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any, Literal
 
 from pydantic import Field, StrictFloat, StrictInt, field_validator, model_validator
@@ -12,6 +13,14 @@ from pickfsm.params import MAX_ANGLE_RAD, MAX_GAIN, MAX_PRESSURE_KPA, Coordinate
 from .bolts import CATEGORIES
 
 MAX_OBJECTS = 100  # bodies on the table: each costs collision checks every physics step
+# The table top (world.py builds it): objects placed elsewhere would fall to the floor.
+TABLE_X_M = (-0.25, 0.95)
+TABLE_Y_M = (-0.75, 0.75)
+RANDOM_COVER = 0.35
+
+
+def _on_table(xy: tuple[float, float]) -> bool:
+    return TABLE_X_M[0] <= xy[0] <= TABLE_X_M[1] and TABLE_Y_M[0] <= xy[1] <= TABLE_Y_M[1]
 
 _Strict = Params
 
@@ -65,6 +74,19 @@ class RandomBolts(_Strict):
             raise ValueError("region_m: each (min, max) must have min < max")
         return self
 
+    def problems(self) -> list[str]:
+        (x0, x1), (y0, y1) = self.region_m
+        out = []
+        if not (_on_table((x0, y0)) and _on_table((x1, y1))):
+            out.append(f"scenario.random_bolts.region_m: must lie on the table (x {TABLE_X_M}, y {TABLE_Y_M})")
+        # Random placement (2000 tries a bolt, world.py) fails more and more past a third of
+        # the region covered by the spacing discs: 6 in the default region always fit, 7 not always.
+        d = self.min_spacing_m
+        if self.count * math.pi * d * d / 4 > RANDOM_COVER * (x1 - x0 + d) * (y1 - y0 + d):
+            out.append(f"scenario.random_bolts: {self.count} bolts {d} m apart do not fit in region_m "
+                       f"{[list(r) for r in self.region_m]}; lower count or min_spacing_m, or widen the region")  # fmt: skip
+        return out
+
     @field_validator("categories")
     @classmethod
     def _known(cls, v: tuple[str, ...]) -> tuple[str, ...]:
@@ -95,6 +117,12 @@ class PybulletScenario(_Strict):
         ]
         if not self.bolts and not self.parts and self.random_bolts is None:
             out.append("scenario: nothing to pick (give bolts, random_bolts or parts)")
+        placed = [(f"scenario.bolts[{i}]", b.position_m) for i, b in enumerate(self.bolts)]
+        placed += [(f"scenario.parts[{i}]", p.position_m) for i, p in enumerate(self.parts)]
+        out += [f"{where}.position_m: {list(xy)} is off the table (x {TABLE_X_M}, y {TABLE_Y_M})"
+                for where, xy in placed if not _on_table(xy)]  # fmt: skip
+        if self.random_bolts is not None:
+            out += self.random_bolts.problems()
         return out
 
 

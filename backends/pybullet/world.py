@@ -64,6 +64,20 @@ class SimObject:
     size_m: tuple[float, float, float]
 
 
+def camera_view_problem(T_base_cam: np.ndarray, max_range_m: float) -> str | None:
+    """Why the camera at the survey pose cannot see the work area on the table (None: it can)."""
+    axis, origin = T_base_cam[:3, 2], T_base_cam[:3, 3]
+    if axis[2] > -0.2:  # less than ~12° below the horizon: it never sees the work area
+        return (f"camera: at the survey pose (robot.camera_q) the camera looks along {np.round(axis, 2).tolist()} "
+                "and does not see the table; check camera.T_flange_cam and robot.camera_q")  # fmt: skip
+    reach = -origin[2] / axis[2]
+    hit = origin + reach * axis
+    if reach > max_range_m or np.hypot(hit[0], hit[1]) > 1.2:
+        return (f"camera: at the survey pose it looks at the table at {np.round(hit[:2], 2).tolist()}, "
+                f"{reach:.2f} m away, outside the work area; check camera.T_flange_cam and robot.camera_q")  # fmt: skip
+    return None
+
+
 class PybulletWorld:
     def __init__(
         self,
@@ -192,21 +206,9 @@ class PybulletWorld:
         self.last_view_pose: np.ndarray | None = None
 
     def _check_camera_view(self) -> None:
-        """From the survey pose the camera must look at the table, within depth range."""
-        T = self.camera_pose()
-        axis, origin = T[:3, 2], T[:3, 3]
-        if axis[2] > -0.2:  # less than ~12° below the horizon: it never sees the work area
-            raise ValueError(
-                f"camera: at the survey pose (robot.camera_q) the camera looks along {np.round(axis, 2).tolist()} "
-                "and does not see the table; check camera.T_flange_cam and robot.camera_q"
-            )
-        reach = -origin[2] / axis[2]
-        hit = origin + reach * axis
-        if reach > self.params.depth_noise.max_range_m or np.hypot(hit[0], hit[1]) > 1.2:
-            raise ValueError(
-                f"camera: at the survey pose it looks at the table at {np.round(hit[:2], 2).tolist()}, "
-                f"{reach:.2f} m away, outside the work area; check camera.T_flange_cam and robot.camera_q"
-            )
+        problem = camera_view_problem(self.camera_pose(), self.params.depth_noise.max_range_m)
+        if problem:
+            raise ValueError(problem)
 
     def _index_joints(self, cell: CellConfig) -> None:
         c = self.cid
@@ -294,7 +296,7 @@ class PybulletWorld:
         (x0, x1), (y0, y1) = spec.region_m
         placed: list[np.ndarray] = []
         for _ in range(spec.count):
-            for _attempt in range(200):
+            for _attempt in range(2000):
                 xy = np.array([self.rng.uniform(x0, x1), self.rng.uniform(y0, y1)])
                 if all(np.linalg.norm(xy - o) >= spec.min_spacing_m for o in placed):
                     break

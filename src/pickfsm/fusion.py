@@ -18,16 +18,18 @@ from __future__ import annotations
 
 import math
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field, StrictFloat
+
+from pickfsm.params import MAX_GAIN, Params
 
 
-class FusionParams(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    alpha: float = Field(-1.0, lt=0, description="α of eq. 13 (1/N²), negative")
-    beta: float = Field(-0.002, lt=0, description="β of eq. 14 (1/px²), negative")
-    blend: float = Field(0.5, ge=0, le=1, description="λ of eq. 15: weight of the visual cue")
-    mu0: float = Field(0.5, gt=0, lt=1, description="μ0 of eq. 16: failure threshold")
+class FusionParams(Params):
+    # |α|, |β| only set how sharp the switch is (the logistic form cannot overflow); at
+    # MAX_GAIN it is already a step at F_max/2 (at d = D/2), so larger values mean nothing more.
+    alpha: StrictFloat = Field(-1.0, ge=-MAX_GAIN, lt=0, description="α of eq. 13 (1/N²), negative")
+    beta: StrictFloat = Field(-0.002, ge=-MAX_GAIN, lt=0, description="β of eq. 14 (1/px²), negative")
+    blend: StrictFloat = Field(0.5, ge=0, le=1, description="λ of eq. 15: weight of the visual cue")
+    mu0: StrictFloat = Field(0.5, gt=0, lt=1, description="μ0 of eq. 16: failure threshold")
 
 
 def _logistic(z: float) -> float:

@@ -60,14 +60,19 @@ def _build_context(loaded: LoadedMission, seed: int) -> BuildContext:
 
 def build_planner(loaded: LoadedMission, seed: int = 0) -> tuple[Any, list[str]]:
     """The mission's motion planner (it needs no backend: a robot model and the bins) and
-    the problems it finds with the cell: unreachable bins, a survey pose off the limits."""
+    the problems it and the backend's preflight find with the cell: unreachable bins, a
+    survey pose off the joint limits, a camera that does not see the table."""
     rc = loaded.components["planner"]
     build = _build_context(loaded, seed)
     try:
         planner = rc.info.factory(rc.params, build)
     except ValueError as exc:
         return None, [f"components.planner: {exc}"]
-    return planner, list(planner.check_bins(build.bins))
+    problems = list(planner.check_bins(build.bins))
+    check = loaded.backend.info.preflight
+    if check is not None:
+        problems += check(loaded.backend.params, build, planner)
+    return planner, problems
 
 
 def preflight(loaded: LoadedMission) -> list[str]:

@@ -55,6 +55,9 @@ class ComponentInfo:
     source: str = "pickfsm"
     # The backends it can run on (empty: any), checked when a mission is loaded.
     backends: tuple[str, ...] = ()
+    # Backends only: preflight(params, build, planner) -> problems, the checks the backend
+    # would make when started that its parameters and the planner's robot model allow now.
+    preflight: Callable[..., list[str]] | None = None
 
 
 class UnknownComponent(LookupError):
@@ -84,12 +87,15 @@ class Registry:
         scenario: type[BaseModel] | None = None,
         source: str = "pickfsm",
         backends: tuple[str, ...] = (),
+        preflight: Callable[..., list[str]] | None = None,
     ) -> None:
         if kind not in KINDS:
             raise ValueError(f"unknown component kind {kind!r}; kinds: {', '.join(KINDS)}")
         if (kind, name) in self._items:
             raise ValueError(f"{kind} {name!r} is registered twice")
-        self._items[(kind, name)] = ComponentInfo(kind, name, factory, params, summary, scenario, source, backends)
+        self._items[(kind, name)] = ComponentInfo(
+            kind, name, factory, params, summary, scenario, source, backends, preflight
+        )
 
     def get(self, kind: str, name: str) -> ComponentInfo:
         try:

@@ -17,28 +17,39 @@ detected objects (σ_r = 25 mm). Default weights are the paper's (0.20, 0.15,
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field, StrictFloat
 
+from pickfsm.params import CELL_M, MAX_GAIN, Params
 from pickfsm.types import Candidate, PickPlacePlan
 
 
-class SelectorParams(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class SelectorParams(Params):
+    s_min: StrictFloat = Field(0.5, ge=0, le=1, description="minimum detection confidence (feasibility)")
 
-    s_min: float = Field(0.5, ge=0, le=1, description="minimum detection confidence (feasibility)")
+
+def _weight(default: float, description: str) -> Any:
+    # The terms are min-max normalised, so only the weights' ratios matter; MAX_GAIN keeps J finite.
+    return Field(default, ge=0, le=MAX_GAIN, description=description)
 
 
 class OptimizationParams(SelectorParams):
-    lambda_d: float = Field(0.20, ge=0)
-    lambda_t: float = Field(0.15, ge=0)
-    lambda_u: float = Field(0.30, ge=0)
-    lambda_r: float = Field(0.25, ge=0)
-    lambda_s: float = Field(0.10, ge=0)
-    kappa_px2: float = Field(1000.0, ge=0)
-    epsilon: float = Field(1e-6, gt=0)
-    sigma_r_m: float = Field(0.025, gt=0)
+    lambda_d: StrictFloat = _weight(0.20, "λd: weight of the path length D")
+    lambda_t: StrictFloat = _weight(0.15, "λt: weight of the duration T")
+    lambda_u: StrictFloat = _weight(0.30, "λu: weight of the localisation uncertainty U")
+    lambda_r: StrictFloat = _weight(0.25, "λr: weight of the interference risk R")
+    lambda_s: StrictFloat = _weight(0.10, "λs: weight of the confidence s (subtracted)")
+    kappa_px2: StrictFloat = Field(
+        1000.0, ge=0, le=1e8, description="κ of U (px²): compared with box areas, at most 4096² ≈ 1.7e7 px²"
+    )
+    epsilon: StrictFloat = Field(
+        1e-6, ge=1e-12, le=1.0, description="ε of U (px²): keeps κ / (w·h + ε) finite for an empty box"
+    )
+    sigma_r_m: StrictFloat = Field(
+        0.025, ge=1e-4, le=CELL_M, description="σ_r of R (m); below 0.1 mm no position is that accurate"
+    )
 
 
 def minmax(values: np.ndarray) -> np.ndarray:

@@ -12,8 +12,6 @@ file, which keeps every value but drops the comments; the caller is told which.
 from __future__ import annotations
 
 import copy
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +21,9 @@ from pydantic import ValidationError
 
 from pickfsm.config import CameraConfig, ConfigError, format_errors, read_yaml
 from pickfsm.types import CameraIntrinsics
+from pickfsm.safeio import FileProblem, describe_os_error, read_input, write_atomic
 from pickfsm.yamledit import top_level_block
+from pickfsm.yamlfile import YamlProblem, load_yaml
 
 
 class CellFileError(ValueError):
@@ -85,17 +85,25 @@ def write_T_flange_cam(path: str | Path, T: np.ndarray) -> bool:
     if wanted["camera"] is None:
         wanted["camera"] = {}
     wanted["camera"]["T_flange_cam"] = rows
-    text = path.read_text(encoding="utf-8")
+    try:
+        text = read_input(path).decode("utf-8")
+    except FileProblem as exc:
+        raise CellFileError([str(exc)]) from None
     edited = _edit_text(text, rows)
     kept = False
     if edited is not None:
         try:
-            kept = yaml.safe_load(edited) == wanted
-        except yaml.YAMLError:
+            kept = load_yaml(edited) == wanted
+        except YamlProblem:
             kept = False
     if not kept:
         edited = yaml.safe_dump(wanted, sort_keys=False, default_flow_style=None)
-    _atomic_write(path, edited)
+    try:
+        write_atomic(path, edited)
+    except FileProblem as exc:
+        raise CellFileError([f"--write: {exc}"]) from None
+    except OSError as exc:
+        raise CellFileError([f"--write {path}: not written: {describe_os_error(exc)}"]) from None
     return kept
 
 
@@ -124,14 +132,3 @@ def _edit_text(text: str, rows: list[list[float]]) -> str | None:
         else:
             break
     return "".join(lines[:key]) + "".join(block) + "".join(lines[end + 1 :])
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

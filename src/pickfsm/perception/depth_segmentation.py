@@ -34,8 +34,9 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field, StrictFloat, StrictInt, model_validator
 
+from pickfsm.params import CELL_M, Params
 from pickfsm.perception.table_plane import grasp_pose, wrap_axis_angle
 from pickfsm.types import Candidate, Detection, Frame
 
@@ -49,15 +50,20 @@ BOLTS = (
 )
 
 
-class SizeTemplate(BaseModel):
+class SizeTemplate(Params):
     """What a category looks like from above in one resting pose."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
     category: str
-    long_m: float = Field(gt=0)
-    short_m: float = Field(gt=0)
-    height_m: float = Field(gt=0)
+    long_m: StrictFloat = Field(gt=0, le=CELL_M, description="longer side seen from above")
+    short_m: StrictFloat = Field(gt=0, le=CELL_M, description="shorter side seen from above")
+    height_m: StrictFloat = Field(gt=0, le=CELL_M, description="above the table")
     upright: bool = False
+
+    @model_validator(mode="after")
+    def _long_side_first(self) -> SizeTemplate:
+        if self.short_m > self.long_m:
+            raise ValueError("short_m must not exceed long_m")
+        return self
 
 
 def bolt_templates() -> list[SizeTemplate]:
@@ -69,20 +75,37 @@ def bolt_templates() -> list[SizeTemplate]:
     return out
 
 
-class DepthSegmentationParams(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+MAX_TEMPLATES = 1000  # every region is scored against every template
+MAX_RGB_DISTANCE = 442.0  # √3 · 255: the largest distance between two RGB colours
 
-    table_z_m: float = 0.0
-    min_height_m: float = Field(0.003, gt=0, description="above the table: foreground (≈4σ of the depth noise)")
-    max_height_m: float = Field(0.12, gt=0)
-    colour_threshold: float = Field(28.0, gt=0, description="RGB distance from the table colour")
-    min_area_px: int = Field(30, ge=1)
-    templates: list[SizeTemplate] = Field(default_factory=bolt_templates)
-    extra_templates: list[SizeTemplate] = Field(default_factory=list, description="parts added to the bolts")
-    size_tolerance: float = Field(0.15, gt=0, description="relative size error scored 1/e")
-    min_score: float = Field(0.05, ge=0, le=1, description="drop regions that match nothing")
-    min_tool_height_m: float = Field(0.0105, ge=0, description="lowest tool point: the fingertips reach 9 mm below it")
+
+class DepthSegmentationParams(Params):
+    table_z_m: StrictFloat = Field(0.0, ge=-CELL_M, le=CELL_M, description="table surface in the base frame")
+    min_height_m: StrictFloat = Field(
+        0.003, gt=0, le=CELL_M, description="above the table: foreground (≈4σ of the depth noise)"
+    )
+    max_height_m: StrictFloat = Field(0.12, gt=0, le=CELL_M, description="above the table: higher points are not parts")
+    colour_threshold: StrictFloat = Field(
+        28.0, gt=0, le=MAX_RGB_DISTANCE, description="RGB distance from the table colour"
+    )
+    min_area_px: StrictInt = Field(30, ge=1, le=4096 * 4096, description="smaller regions are noise (at most an image)")
+    templates: list[SizeTemplate] = Field(default_factory=bolt_templates, max_length=MAX_TEMPLATES)
+    extra_templates: list[SizeTemplate] = Field(
+        default_factory=list, max_length=MAX_TEMPLATES, description="parts added to the bolts"
+    )
+    # Below 1e-3 the score exp(−err / 2·tol²) is 0 for any error and 0/0 for a perfect match.
+    size_tolerance: StrictFloat = Field(0.15, ge=1e-3, le=10.0, description="relative size error scored 1/e")
+    min_score: StrictFloat = Field(0.05, ge=0, le=1, description="drop regions that match nothing")
+    min_tool_height_m: StrictFloat = Field(
+        0.0105, ge=0, le=CELL_M, description="lowest tool point: the fingertips reach 9 mm below it"
+    )
     self_filter: bool = True
+
+    @model_validator(mode="after")
+    def _heights_ordered(self) -> DepthSegmentationParams:
+        if self.min_height_m >= self.max_height_m:
+            raise ValueError("min_height_m must be below max_height_m")
+        return self
 
 
 @dataclass

@@ -13,16 +13,15 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field, StrictFloat
 
+from pickfsm.params import CELL_M, Params
 from pickfsm.types import Candidate, Detection, Frame
 
 
-class TablePlaneParams(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    table_z_m: float = 0.0
-    grasp_height_m: float = Field(0.006, ge=0, description="grasp point above the table")
+class TablePlaneParams(Params):
+    table_z_m: StrictFloat = Field(0.0, ge=-CELL_M, le=CELL_M, description="table surface in the base frame")
+    grasp_height_m: StrictFloat = Field(0.006, ge=0, le=CELL_M, description="grasp point above the table")
 
 
 def pixel_ray(frame: Frame, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

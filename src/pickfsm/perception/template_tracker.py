@@ -13,24 +13,31 @@ as an eye-in-hand camera approaches it.
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import cv2
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field, Strict, StrictFloat, StrictInt
 
+from pickfsm.params import Params
 from pickfsm.types import Box, TrackResult
 
 
-class TemplateTrackerParams(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+# A resize of the template per frame: its pixels, and the matching cost, grow with the square.
+TemplateScale = Annotated[float, Strict(), Field(ge=0.1, le=10.0)]
 
-    search_factor: float = Field(2.5, gt=1, description="search window / target size")
-    scales: tuple[float, ...] = (0.94, 1.0, 1.06, 1.12)
-    padding: float = Field(0.25, ge=0, description="context kept around the box in the template")
-    learning_rate: float = Field(0.15, ge=0, le=1)
-    update_above: float = Field(0.7, ge=-1, le=1, description="refresh the template only above this NCC")
-    occluded_below: float = Field(0.45, ge=-1, le=1)
-    lost_after: int = Field(8, ge=1)
-    min_size_px: int = Field(8, ge=2)
+
+class TemplateTrackerParams(Params):
+    search_factor: StrictFloat = Field(2.5, gt=1, le=10.0, description="search window / target size")
+    scales: tuple[TemplateScale, ...] = Field(
+        (0.94, 1.0, 1.06, 1.12), min_length=1, max_length=16, description="template scales matched every frame"
+    )
+    padding: StrictFloat = Field(0.25, ge=0, le=2.0, description="context kept around the box in the template")
+    learning_rate: StrictFloat = Field(0.15, ge=0, le=1)
+    update_above: StrictFloat = Field(0.7, ge=-1, le=1, description="refresh the template only above this NCC")
+    occluded_below: StrictFloat = Field(0.45, ge=-1, le=1)
+    lost_after: StrictInt = Field(8, ge=1, le=10_000, description="poor frames in a row before the target is lost")
+    min_size_px: StrictInt = Field(8, ge=2, le=512, description="smaller targets get a template this large")
 
 
 def _grey(rgb: np.ndarray) -> np.ndarray:

@@ -28,9 +28,7 @@ from __future__ import annotations
 
 import copy
 import math
-import os
 import re
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,6 +37,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from pickfsm.config import ConfigError, read_yaml
 from pickfsm.proprioception.contact import (
     ContactThresholds,
     QuasiStaticContactEstimator,
@@ -49,7 +48,9 @@ from pickfsm.proprioception.observer import (
     MomentumObserverParams,
 )
 from pickfsm.proprioception.recording import ProprioLog, ProprioRecorder
+from pickfsm.safeio import FileProblem, describe_os_error, read_input, write_atomic
 from pickfsm.yamledit import top_level_block
+from pickfsm.yamlfile import YamlProblem, load_yaml
 
 ESTIMATORS = ("quasistatic", "momentum_observer")
 PARAMS = {"quasistatic": ContactThresholds, "momentum_observer": MomentumObserverParams}
@@ -270,12 +271,10 @@ def write_contact_params(path: str | Path, values: dict[str, Any], default_name:
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
-        data = yaml.safe_load(text)
-    except FileNotFoundError:
-        raise CalibrationError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
-        raise CalibrationError(f"{path}: cannot read it as YAML: {exc}") from None
+        data = read_yaml(path)
+        text = read_input(path).decode("utf-8")
+    except (ConfigError, FileProblem) as exc:
+        raise CalibrationError(getattr(exc, "problems", None) or [str(exc)]) from None
     if not isinstance(data, dict):
         raise CalibrationError(f"{path}: a cell config must be a mapping of keys")
     wanted = copy.deepcopy(data)
@@ -295,12 +294,17 @@ def write_contact_params(path: str | Path, values: dict[str, Any], default_name:
     kept = False
     if edited is not None:
         try:
-            kept = yaml.safe_load(edited) == wanted
-        except yaml.YAMLError:
+            kept = load_yaml(edited) == wanted
+        except YamlProblem:
             kept = False
     if not kept:
         edited = yaml.safe_dump(wanted, sort_keys=False, default_flow_style=None, allow_unicode=True)
-    _atomic_write(path, edited)
+    try:
+        write_atomic(path, edited)
+    except FileProblem as exc:
+        raise CalibrationError(f"--write: {exc}") from None
+    except OSError as exc:
+        raise CalibrationError(f"--write {path}: not written: {describe_os_error(exc)}") from None
     return kept
 
 
@@ -380,14 +384,3 @@ def _edit_contact(text: str, values: dict[str, Any], new_spec: dict[str, Any] | 
             prefix += nl
         return prefix + add + "".join(lines[at:])
     return "".join(lines)
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

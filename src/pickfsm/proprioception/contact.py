@@ -15,18 +15,21 @@ dropout still shows up as a loss on the first sample after it.
 from __future__ import annotations
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field, StrictFloat, StrictInt
 
+from pickfsm.params import MAX_FORCE_N, Params
 from pickfsm.proprioception.gripper_model import GripperModel
 from pickfsm.types import ContactReading, ProprioBatch
 
 
-class ContactThresholds(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    sigma_n: float = Field(0.8, gt=0, description="contact threshold σ = μ_max + ε_safe (eq. 11)")
-    delta_n: float = Field(0.75, gt=0, description="contact-loss threshold Δ (eq. 12)")
-    k: int = Field(3, ge=1, description="contact-loss difference interval in samples (eq. 12)")
+class ContactThresholds(Params):
+    sigma_n: StrictFloat = Field(
+        0.8, gt=0, le=MAX_FORCE_N, description="contact threshold σ = μ_max + ε_safe (eq. 11)"
+    )
+    delta_n: StrictFloat = Field(0.75, gt=0, le=MAX_FORCE_N, description="contact-loss threshold Δ (eq. 12)")
+    k: StrictInt = Field(
+        3, ge=1, le=1000, description="contact-loss difference interval in samples (eq. 12; 1000: a second at 1 kHz)"
+    )
 
 
 class ContactEstimatorBase:

@@ -23,26 +23,44 @@ estimator uses; the momentum observer of eq. 8 also accounts for M θ̈.
 from __future__ import annotations
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field, StrictFloat, model_validator
+
+from pickfsm.params import MAX_GAIN, MAX_PRESSURE_KPA, Params
 
 KPA = 1e3  # Pa per kPa
 
 
-class GripperModel(BaseModel):
-    """Nominal model parameters (from calibration). Defaults: a bench-top prototype."""
+# Floors of the divisors: far below any real gripper; a tiny positive value would turn the
+# forces, pressures and closing speeds computed from the model into inf.
+SMALLEST = {"area_m2": 1e-6, "r_y_m_per_rad": 1e-4, "r_x_m_per_rad": 1e-4, "inertia_kg_m2": 1e-9}
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
-    area_m2: float = Field(3.0e-4, gt=0, description="effective bellows area A")
-    k_a_n_per_m: float = Field(800.0, gt=0, description="axial stiffness of the actuator")
-    r_y_m_per_rad: float = Field(0.01, gt=0, description="∂y/∂θ")
-    r_x_m_per_rad: float = Field(0.04, gt=0, description="|∂x_f/∂θ|")
-    x_open_m: float = Field(0.04, gt=0, description="fingertip position when fully open")
-    inertia_kg_m2: float = Field(1.0e-4, gt=0, description="link inertia M")
-    p2_kpa: float = Field(20.0, ge=0, description="passive bellows pressure at rest")
-    closed_x_f_m: float = Field(
-        0.0008, ge=0, description="x_f below which the gripper counts as fully closed"
+class GripperModel(Params):
+    """Nominal model parameters (from calibration). Defaults: a bench-top prototype.
+
+    Upper bounds: what a gripper's finger can be, with room for the ±50 % mismatch a scenario
+    may apply (`scaled`).
+    """
+
+    area_m2: StrictFloat = Field(3.0e-4, gt=0, le=0.1, description="effective bellows area A")
+    k_a_n_per_m: StrictFloat = Field(800.0, gt=0, le=MAX_GAIN, description="axial stiffness of the actuator")
+    r_y_m_per_rad: StrictFloat = Field(0.01, gt=0, le=1.0, description="∂y/∂θ")
+    r_x_m_per_rad: StrictFloat = Field(0.04, gt=0, le=1.0, description="|∂x_f/∂θ|")
+    x_open_m: StrictFloat = Field(0.04, gt=0, le=1.0, description="fingertip position when fully open")
+    inertia_kg_m2: StrictFloat = Field(1.0e-4, gt=0, le=1.0, description="link inertia M")
+    p2_kpa: StrictFloat = Field(20.0, ge=0, le=MAX_PRESSURE_KPA, description="passive bellows pressure at rest")
+    closed_x_f_m: StrictFloat = Field(
+        0.0008, ge=0, le=1.0, description="x_f below which the gripper counts as fully closed"
     )
+
+    @model_validator(mode="after")
+    def _physical(self) -> GripperModel:
+        for name, low in SMALLEST.items():
+            if getattr(self, name) < low:
+                raise ValueError(f"{name} must be >= {low:g} (a gripper's is far larger)")
+        if self.closed_x_f_m >= self.x_open_m:
+            raise ValueError("closed_x_f_m must be below x_open_m (the fully open fingertip position)")
+        return self
 
     def theta(self, x_f_m: np.ndarray | float) -> np.ndarray:
         return (self.x_open_m - np.asarray(x_f_m, dtype=float)) / self.r_x_m_per_rad

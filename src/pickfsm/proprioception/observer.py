@@ -66,7 +66,7 @@ from collections import deque
 from typing import Any
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, StrictFloat, StrictInt
 
 from pickfsm.proprioception.contact import ContactEstimatorBase, ContactThresholds
 from pickfsm.proprioception.gripper_model import KPA, GripperModel
@@ -80,13 +80,16 @@ _BLOCK_DECAY = 40.0
 class MomentumObserverParams(ContactThresholds):
     """Contact thresholds (eq. 11–12) and the observer of eq. 8."""
 
-    k_o_per_s: float = Field(200.0, gt=0, le=1e4, description="observer gain K_o (eq. 8), its bandwidth in 1/s")
-    velocity_window: int = Field(9, ge=1, le=100, description="samples the momentum M·θ̇ is differenced over")
-    max_gap_samples: float = Field(
-        3.0, gt=1, description="a stamp step longer than this many sample periods is a gap: hold, restart"
+    k_o_per_s: StrictFloat = Field(
+        200.0, gt=0, le=1e4, description="observer gain K_o (eq. 8), its bandwidth in 1/s"
     )
-    damping_n_s_per_m: float = Field(
-        0.0, ge=0, description="viscous damping of the fingers, at the fingertip (0: the paper's model; "
+    velocity_window: StrictInt = Field(9, ge=1, le=100, description="samples the momentum M·θ̇ is differenced over")
+    max_gap_samples: StrictFloat = Field(
+        3.0, gt=1, le=1000, description="a stamp step longer than this many sample periods is a gap: hold, restart"
+    )
+    # 1e4 N·s/m: a finger closing at 0.1 m/s would meet MAX_FORCE_N of drag.
+    damping_n_s_per_m: StrictFloat = Field(
+        0.0, ge=0, le=1e4, description="viscous damping of the fingers, at the fingertip (0: the paper's model; "
         "`pickfsm calibrate contact` fits it from free motions)"
     )
 

@@ -31,8 +31,9 @@ from typing import Literal
 
 import cv2
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field, StrictFloat, StrictInt
 
+from pickfsm.params import Params
 from pickfsm.types import Box, TrackResult
 
 PSR_EXCLUSION = 11  # the sidelobe excludes an 11×11 window around the peak (Bolme et al. 2010)
@@ -303,21 +304,44 @@ def template_shape(w: float, h: float, padding: float, template_px: int) -> tupl
 # ----------------------------------------------------------------------- the plain tracker
 
 
-class DCFParams(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+# Shared by the DCF trackers. PSR values: 20-60 on a good track, below ~7 when occluded; a
+# threshold above 100 is never reached. λ regularises the float32 denominator B + λ (B ≈ 1 per
+# bin on average, the patches having unit norm): below ~1e-38 it is 0 there and empty bins
+# divide by 0, below 1e-8 it is lost in B's rounding; above 100 it swamps B everywhere (the
+# filter is then a plain template correlation).
+MAX_PSR = 100.0
+MIN_LAMBDA, MAX_LAMBDA = 1e-8, 100.0
+MAX_PADDING = 10.0  # context around a target, in target sizes (the grid is template_px whatever it is)
+MAX_SIGMA_FACTOR = 10.0  # σ of the label in target sizes: wider is a flat label
+MAX_PERTURBATIONS = 64  # warped training copies, an FFT each at init (per filter)
+MAX_SEED = 2**32 - 1
 
-    padding: float = Field(1.5, ge=0, description="context around the target: window = (1 + padding) × box")
-    template_px: int = Field(64, ge=16, le=256, description="longest side of the filter's grid")
-    sigma_factor: float = Field(0.1, gt=0, description="σ of the desired peak, × sqrt(target area) in grid px")
-    lam: float = Field(1e-2, gt=0, description="regulariser λ")
-    learning_rate: float = Field(0.1, ge=0, le=1, description="η of the online update")
+
+class DCFParams(Params):
+    padding: StrictFloat = Field(
+        1.5, ge=0, le=MAX_PADDING, description="context around the target: window = (1 + padding) × box"
+    )
+    template_px: StrictInt = Field(64, ge=16, le=256, description="longest side of the filter's grid")
+    sigma_factor: StrictFloat = Field(
+        0.1, gt=0, le=MAX_SIGMA_FACTOR, description="σ of the desired peak, × sqrt(target area) in grid px"
+    )
+    lam: StrictFloat = Field(1e-2, ge=MIN_LAMBDA, le=MAX_LAMBDA, description="regulariser λ")
+    learning_rate: StrictFloat = Field(0.1, ge=0, le=1, description="η of the online update (0: never updated)")
     features: Literal["grey", "grey_grad"] = "grey"
-    scale_step: float = Field(1.04, ge=1.0, description="multi-scale search: scales step^-1, 1, step (1: none)")
-    psr_update: float = Field(7.0, ge=0, description="update the model only at or above this PSR")
-    psr_occluded: float = Field(5.0, ge=0, description="below this PSR the target is occluded (box held)")
-    lost_after: int = Field(10, ge=1, description="occluded frames in a row before the target is lost")
-    init_perturbations: int = Field(8, ge=0, description="warped copies of the first patch for training")
-    seed: int = 0
+    scale_step: StrictFloat = Field(
+        1.04, ge=1.0, le=2.0, description="multi-scale search: scales step^-1, 1, step (1: none)"
+    )
+    psr_update: StrictFloat = Field(7.0, ge=0, le=MAX_PSR, description="update the model only at or above this PSR")
+    psr_occluded: StrictFloat = Field(
+        5.0, ge=0, le=MAX_PSR, description="below this PSR the target is occluded (box held)"
+    )
+    lost_after: StrictInt = Field(
+        10, ge=1, le=10_000, description="occluded frames in a row before the target is lost"
+    )
+    init_perturbations: StrictInt = Field(
+        8, ge=0, le=MAX_PERTURBATIONS, description="warped copies of the first patch for training"
+    )
+    seed: StrictInt = Field(0, ge=0, le=MAX_SEED, description="of the training perturbations")
 
 
 class DCFTracker:

@@ -71,66 +71,142 @@ filters (the best one's when none agrees); `occluded` is set when fewer than
 from __future__ import annotations
 
 import copy
-from typing import Literal
+from typing import Annotated, Literal
 
 import cv2
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field, Strict, StrictFloat, StrictInt, model_validator
 
+from pickfsm.params import Params
 from pickfsm.types import Box, TrackResult
 
-from .dcf import CorrelationFilter, FilterBank, perturbed_spectra, template_shape, to_grey
+from .dcf import (
+    MAX_LAMBDA,
+    MAX_PADDING,
+    MAX_PERTURBATIONS,
+    MAX_PSR,
+    MAX_SEED,
+    MAX_SIGMA_FACTOR,
+    MIN_LAMBDA,
+    CorrelationFilter,
+    FilterBank,
+    perturbed_spectra,
+    template_shape,
+    to_grey,
+)
 
 
-class PartCFParams(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+# Every filter runs at every scale each frame: rows × columns (+1) filters, at most 8 × 8.
+GridSide = Annotated[int, Strict(), Field(ge=1, le=8)]
+# Scale factors of the re-detection and whole-image searches (relative to the tracked scale).
+SearchScale = Annotated[float, Strict(), Field(ge=0.05, le=20.0)]
+Turn = Annotated[float, Strict(), Field(ge=-180.0, le=180.0)]  # degrees
+MAX_SEARCH = 16  # scales or turns per search: each scale is up to 12 × 9 windows
+MAX_RATIO = 4.0  # a change of scale or outline between two frames
 
-    grid: tuple[int, int] = Field((3, 3), description="parts: rows × columns over the target box")
-    part_overlap: float = Field(0.5, ge=0, le=2, description="each part is (1 + overlap) × its grid cell")
-    part_padding: float = Field(1.5, ge=0, description="context around each part in its filter's window")
-    part_template_px: int = Field(32, ge=16, le=128)
-    whole_padding: float = Field(1.5, ge=0, description="context around the whole target in its filter")
-    whole_template_px: int = Field(48, ge=16, le=128)
+
+class PartCFParams(Params):
+    grid: tuple[GridSide, GridSide] = Field((3, 3), description="parts: rows × columns over the target box")
+    part_overlap: StrictFloat = Field(0.5, ge=0, le=2, description="each part is (1 + overlap) × its grid cell")
+    part_padding: StrictFloat = Field(
+        1.5, ge=0, le=MAX_PADDING, description="context around each part in its filter's window"
+    )
+    part_template_px: StrictInt = Field(32, ge=16, le=128)
+    whole_padding: StrictFloat = Field(
+        1.5, ge=0, le=MAX_PADDING, description="context around the whole target in its filter"
+    )
+    whole_template_px: StrictInt = Field(48, ge=16, le=128)
     use_whole: bool = Field(True, description="run a whole-target filter beside the parts")
-    sigma_factor: float = Field(0.1, gt=0)
-    lam: float = Field(1e-2, gt=0)
-    learning_rate: float = Field(0.1, ge=0, le=1)
+    sigma_factor: StrictFloat = Field(0.1, gt=0, le=MAX_SIGMA_FACTOR)
+    lam: StrictFloat = Field(1e-2, ge=MIN_LAMBDA, le=MAX_LAMBDA)
+    learning_rate: StrictFloat = Field(0.1, ge=0, le=1)
     features: Literal["grey", "grey_grad"] = "grey"
-    scale_step: float = Field(1.05, ge=1.0, description="ratio between the scales tried around the prediction")
-    scale_count: int = Field(3, ge=1, le=9, description="scales tried (odd): step^-n..step^n around the prediction")
-    max_scale_change: float = Field(1.25, ge=1.0, description="largest change of scale in one frame")
-    max_scale_rate: float = Field(1.15, ge=1.0, description="largest predicted change of scale per frame")
-    shape_weight: float = Field(0.8, ge=0, le=1, description="weight of the parts' spread in the per-axis scale")
-    shape_min_share: float = Field(0.7, ge=0, le=1, description="agreeing parts the rotation and shape fits need")
+    scale_step: StrictFloat = Field(
+        1.05, ge=1.0, le=2.0, description="ratio between the scales tried around the prediction"
+    )
+    scale_count: StrictInt = Field(
+        3, ge=1, le=9, description="scales tried (odd): step^-n..step^n around the prediction"
+    )
+    max_scale_change: StrictFloat = Field(
+        1.25, ge=1.0, le=MAX_RATIO, description="largest change of scale in one frame"
+    )
+    max_scale_rate: StrictFloat = Field(
+        1.15, ge=1.0, le=MAX_RATIO, description="largest predicted change of scale per frame"
+    )
+    shape_weight: StrictFloat = Field(
+        0.8, ge=0, le=1, description="weight of the parts' spread in the per-axis scale"
+    )
+    shape_min_share: StrictFloat = Field(
+        0.7, ge=0, le=1, description="agreeing parts the rotation and shape fits need"
+    )
     rotation: bool = Field(True, description="follow the target's in-plane rotation")
-    rotation_weight: float = Field(0.7, ge=0, le=1, description="weight of the parts' fit in the rotation")
-    rotation_step_deg: float = Field(3.0, ge=0, description="rotation search of the whole-target filter (0: none)")
-    max_rotation_deg: float = Field(10.0, ge=0, description="largest change of rotation in one frame")
-    velocity_damping: float = Field(0.7, ge=0, le=1, description="share of the last motion carried on")
-    scale_damping: float = Field(0.9, ge=0, le=1, description="share of the last scale and rotation change carried on")
-    coast_damping: float = Field(0.95, ge=0, le=1, description="per-frame decay of the motion while coasting")
-    redetect_spacing: float = Field(0.6, gt=0, description="re-detection lattice step, in whole-filter windows")
-    redetect_scales: tuple[float, ...] = Field((0.8, 1.0, 1.25, 1.6, 2.0), description="scales re-detection tries")
+    rotation_weight: StrictFloat = Field(0.7, ge=0, le=1, description="weight of the parts' fit in the rotation")
+    rotation_step_deg: StrictFloat = Field(
+        3.0, ge=0, le=45.0, description="rotation search of the whole-target filter (0: none)"
+    )
+    max_rotation_deg: StrictFloat = Field(
+        10.0, ge=0, le=180.0, description="largest change of rotation in one frame"
+    )
+    velocity_damping: StrictFloat = Field(0.7, ge=0, le=1, description="share of the last motion carried on")
+    scale_damping: StrictFloat = Field(
+        0.9, ge=0, le=1, description="share of the last scale and rotation change carried on"
+    )
+    coast_damping: StrictFloat = Field(0.95, ge=0, le=1, description="per-frame decay of the motion while coasting")
+    redetect_spacing: StrictFloat = Field(
+        0.6, gt=0, le=10.0, description="re-detection lattice step, in whole-filter windows"
+    )
+    redetect_scales: tuple[SearchScale, ...] = Field(
+        (0.8, 1.0, 1.25, 1.6, 2.0), max_length=MAX_SEARCH, description="scales re-detection tries"
+    )
     image_search: bool = Field(True, description="search the whole image once the target is lost (see lost_after)")
-    search_scales: tuple[float, ...] = Field((0.3, 0.45, 0.65, 1.0, 1.5, 2.2),
-                                             description="scales of the whole-image search")  # fmt: skip
-    search_turns_deg: tuple[float, ...] = Field((-30.0, 30.0), description="turns from the tracked rotation the "
-                                                "whole-image search also tries, one per search in turn")  # fmt: skip
-    psr_reliable: float = Field(5.0, ge=0, description="PSR floor of a reliable filter")
-    psr_relative: float = Field(0.35, ge=0, le=1, description="a reliable filter keeps this share of its mean PSR")
-    psr_confident: float = Field(10.0, ge=0, description="a PSR this high is reliable whatever the filter's mean")
-    psr_update: float = Field(7.0, ge=0, description="update a filter only at or above this PSR")
-    psr_reacquire: float = Field(7.0, ge=0, description="PSR a part needs to re-acquire after full occlusion")
-    vote_tolerance: float = Field(0.2, gt=0, description="votes within this share of the target size agree")
-    min_reliable: int = Field(2, ge=1, description="fewer agreeing filters than this: full occlusion")
-    occluded_below: float = Field(0.5, ge=0, le=1, description="flag occluded below this share of reliable parts")
-    lost_after: int = Field(10, ge=1, description="hidden frames in a row before the target is lost, and searched")
-    min_target_px: float = Field(12.0, ge=2, description="smaller boxes are tracked as this size around the centre")
+    search_scales: tuple[SearchScale, ...] = Field((0.3, 0.45, 0.65, 1.0, 1.5, 2.2), max_length=MAX_SEARCH,
+                                                   description="scales of the whole-image search")  # fmt: skip
+    search_turns_deg: tuple[Turn, ...] = Field((-30.0, 30.0), max_length=MAX_SEARCH,
+                                               description="turns from the tracked rotation the whole-image "
+                                               "search also tries, one per search in turn")  # fmt: skip
+    psr_reliable: StrictFloat = Field(5.0, ge=0, le=MAX_PSR, description="PSR floor of a reliable filter")
+    psr_relative: StrictFloat = Field(
+        0.35, ge=0, le=1, description="a reliable filter keeps this share of its mean PSR"
+    )
+    psr_confident: StrictFloat = Field(
+        10.0, ge=0, le=MAX_PSR, description="a PSR this high is reliable whatever the filter's mean"
+    )
+    psr_update: StrictFloat = Field(7.0, ge=0, le=MAX_PSR, description="update a filter only at or above this PSR")
+    psr_reacquire: StrictFloat = Field(
+        7.0, ge=0, le=MAX_PSR, description="PSR a part needs to re-acquire after full occlusion"
+    )
+    vote_tolerance: StrictFloat = Field(
+        0.2, gt=0, le=10.0, description="votes within this share of the target size agree"
+    )
+    min_reliable: StrictInt = Field(
+        2, ge=1, le=65, description="fewer agreeing filters than this: full occlusion"
+    )
+    occluded_below: StrictFloat = Field(
+        0.5, ge=0, le=1, description="flag occluded below this share of reliable parts"
+    )
+    lost_after: StrictInt = Field(
+        10, ge=1, le=10_000, description="hidden frames in a row before the target is lost, and searched"
+    )
+    min_target_px: StrictFloat = Field(
+        12.0, ge=2, le=4096, description="smaller boxes are tracked as this size around the centre"
+    )
     outline: bool = Field(True, description="report the extent of the target's outline (else the turned box)")
     outline_refresh: bool = Field(True, description="re-measure the outline while the target is seen")
-    outline_change: float = Field(1.2, ge=1.0, description="largest change of the outline's extent in a frame")
-    init_perturbations: int = Field(4, ge=0)
-    seed: int = 0
+    outline_change: StrictFloat = Field(
+        1.2, ge=1.0, le=MAX_RATIO, description="largest change of the outline's extent in a frame"
+    )
+    init_perturbations: StrictInt = Field(4, ge=0, le=MAX_PERTURBATIONS)
+    seed: StrictInt = Field(0, ge=0, le=MAX_SEED)
+
+    @model_validator(mode="after")
+    def _enough_filters(self) -> PartCFParams:
+        filters = self.grid[0] * self.grid[1] + int(self.use_whole)
+        if self.min_reliable > filters:
+            raise ValueError(
+                f"min_reliable must be at most the number of filters ({filters}: grid rows × columns"
+                f"{' + the whole-target filter' if self.use_whole else ''}); the target would always be occluded"
+            )
+        return self
 
 
 def _rot(a: float) -> np.ndarray:
