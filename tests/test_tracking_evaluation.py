@@ -184,7 +184,9 @@ def test_cli_writes_summary_table_and_plots(tmp_path: Path) -> None:
     assert set(summary) == {"trackers"}
     for name in ("dcf", "partcf"):
         entry = summary["trackers"][name]
-        assert set(entry) == {"op50", "cle", "precision20", "auc", "fps", "sequences"}
+        assert set(entry) == {"op50", "cle", "precision20", "auc", "fps", "sequences",
+                              "failed_updates", "failed_inits", "notes"}  # fmt: skip
+        assert entry["failed_updates"] == 0 and entry["failed_inits"] == 0 and entry["notes"] == []
         assert set(entry["sequences"]) == {"square", "square2"}
         assert set(entry["sequences"]["square"]) == {"op50", "cle", "precision20", "auc", "fps"}
         assert entry["op50"] == 1.0 and entry["cle"] < 2.0 and 0 <= entry["auc"] <= 1

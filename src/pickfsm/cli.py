@@ -167,6 +167,7 @@ def run(file: str, seed: int, trace_path: str | None, summary_path: str | None, 
     that cannot be written, 128 + N when stopped by signal N (130 Ctrl-C, 143
     SIGTERM, 129 SIGHUP: the arm is stopped and every output written first).
     """
+    ours = not StopSignals.is_installed()  # `pickfsm` installs them first; a caller of main() may not
     signals = StopSignals.install().reset()
     try:
         code = _run(file, seed, sets, log_format, quiet, signals,
@@ -175,6 +176,9 @@ def run(file: str, seed: int, trace_path: str | None, summary_path: str | None, 
     except Interrupted as exc:
         click.echo(f"interrupted: {exc} while starting up; nothing was moved", err=True)
         code = exc.exit_code
+    finally:
+        if ours:
+            StopSignals.uninstall()
     sys.exit(code)
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 import copy
 import difflib
 import os
+import types
 import typing
 from dataclasses import dataclass
 from pathlib import Path
@@ -475,31 +476,52 @@ def _loc(prefix: str, loc: tuple[Any, ...]) -> str:
     return ".".join(parts) or "(top level)"
 
 
-def _fields_at(model: type[BaseModel], loc: tuple[Any, ...]) -> list[str] | None:
-    """The field names a model allows at `loc` (for did-you-mean on unknown keys)."""
+def _member_by_tag(options: tuple[Any, ...], tag: str) -> type[BaseModel] | None:
+    """The model of a discriminated union whose `kind` literal is `tag`."""
+    for option in options:
+        if isinstance(option, type) and issubclass(option, BaseModel):
+            kind = option.model_fields.get("kind")
+            if kind is not None and tag in typing.get_args(kind.annotation):
+                return option
+    return None
+
+
+def _walk_loc(model: type[BaseModel], loc: tuple[Any, ...]) -> tuple[tuple[Any, ...], Any]:
+    """pydantic's error location as the file writes it (a discriminated union's tag, which
+    pydantic inserts, dropped), and the annotation found there (None when lost)."""
     current: Any = model
+    out: list[Any] = []
     for item in loc:
+        while typing.get_origin(current) is typing.Annotated:
+            current = typing.get_args(current)[0]
+        origin, args = typing.get_origin(current), typing.get_args(current)
+        if origin in (typing.Union, types.UnionType) and isinstance(item, str):
+            member = _member_by_tag(args, item)
+            if member is not None:
+                current = member
+                continue  # the tag: not a key of the file
+            models = [a for a in args if isinstance(a, type) and issubclass(a, BaseModel)]
+            current = models[0] if models else None
+        out.append(item)
         if isinstance(current, type) and issubclass(current, BaseModel):
             field = current.model_fields.get(str(item))
-            if field is None:
-                return None
-            current = field.annotation
-            continue
-        origin = typing.get_origin(current)
-        args = typing.get_args(current)
-        if origin is dict and len(args) == 2:
+            current = field.annotation if field is not None else None
+        elif origin is dict and len(args) == 2:
             current = args[1]
-        elif origin in (list, tuple) and args:
+        elif origin is list or (origin is tuple and args[-1:] == (Ellipsis,)):
             current = args[0]
-        elif args:
-            models = [a for a in args if isinstance(a, type) and issubclass(a, BaseModel)]
-            if not models:
-                return None
-            current = models[0]
-            if str(item) in current.model_fields:
-                current = current.model_fields[str(item)].annotation
+        elif origin is tuple and isinstance(item, int) and item < len(args):
+            current = args[item]
         else:
-            return None
+            current = None
+    return tuple(out), current
+
+
+def _fields_at(model: type[BaseModel], loc: tuple[Any, ...]) -> list[str] | None:
+    """The field names a model allows at `loc` (for did-you-mean on unknown keys)."""
+    _, current = _walk_loc(model, loc)
+    while typing.get_origin(current) is typing.Annotated:
+        current = typing.get_args(current)[0]
     if isinstance(current, type) and issubclass(current, BaseModel):
         return list(current.model_fields)
     return None
@@ -514,13 +536,14 @@ def _unknown_key(where: str, key: str, allowed: list[str]) -> str:
 def format_errors(exc: ValidationError, model: type[BaseModel], prefix: str = "") -> list[str]:
     lines = []
     for err in exc.errors():
-        loc = tuple(err["loc"])
+        raw = tuple(err["loc"])
+        loc, _ = _walk_loc(model, raw)
         where = _loc(prefix, loc)
         kind = err["type"]
         ctx = err.get("ctx", {})
         value = err.get("input")
         if kind == "extra_forbidden":
-            allowed = _fields_at(model, loc[:-1]) or []
+            allowed = _fields_at(model, raw[:-1]) or []
             lines.append(_unknown_key(where, str(loc[-1]), allowed) if allowed else f"{where}: unknown key")
             continue
         if kind == "missing":

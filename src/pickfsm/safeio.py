@@ -118,9 +118,17 @@ def check_output(path: str | Path, label: str, *, inputs: Iterable[str | Path] =
     folder = Path(os.path.realpath(path)).parent
     if not folder.is_dir():
         raise FileProblem(f"{where}: the folder {path.parent} does not exist")
-    if not os.access(folder, os.W_OK | os.X_OK):
+    if not _writable_folder(folder):
         raise FileProblem(f"{where}: the folder {path.parent} is not writable")
     return path
+
+
+def _writable_folder(folder: Path) -> bool:
+    # The mode bits too: root may write anywhere, but a folder made read-only means "leave it".
+    try:
+        return bool(os.stat(folder).st_mode & 0o222) and os.access(folder, os.W_OK | os.X_OK)
+    except OSError:
+        return False
 
 
 def _new_file_mode() -> int:
@@ -149,6 +157,8 @@ def write_atomic(path: str | Path, data: bytes | str, *, refuse_read_only: bool 
         return
     if st is not None and refuse_read_only and not st.st_mode & 0o222:
         raise FileProblem(f"{path}: the file is read-only; not changed")
+    if not _writable_folder(target.parent):
+        raise FileProblem(f"{path}: the folder {target.parent} is not writable; not changed")
     mode = stat.S_IMODE(st.st_mode) if st is not None else _new_file_mode()
     fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
     try:

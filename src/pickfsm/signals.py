@@ -65,6 +65,10 @@ class StopSignals:
         return cls._installed
 
     @classmethod
+    def is_installed(cls) -> bool:
+        return cls._installed is not None
+
+    @classmethod
     def uninstall(cls) -> None:
         """Back to Python's defaults (tests, embedding applications)."""
         if cls._installed is not None and threading.current_thread() is threading.main_thread():

@@ -32,6 +32,16 @@ def _fail(problems: list[str] | str) -> NoReturn:
     sys.exit(EXIT_BAD_INPUT)
 
 
+def _check_writable(path: str | Path | None) -> None:
+    """Refuse a --write target that cannot be updated, before any work is done."""
+    from pickfsm.safeio import FileProblem, check_output
+
+    try:
+        check_output(str(path), "--write")
+    except FileProblem as exc:
+        _fail(str(exc))
+
+
 def _problems(exc: Exception) -> list[str]:
     lines = getattr(exc, "problems", None)
     return list(lines) if lines else [str(exc) or type(exc).__name__]
@@ -116,6 +126,8 @@ def handeye(poses_path: str | None, pose_unit: str | None, images_dir: str | Non
 
     if write and not cell_path:
         _fail("--write needs --cell FILE (the cell config to update)")
+    if write:
+        _check_writable(cell_path)
     try:
         board = Checkerboard.parse(board_text, square_m)
     except ValueError as exc:

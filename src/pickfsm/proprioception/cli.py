@@ -14,6 +14,8 @@ from typing import Any, NoReturn
 
 import click
 
+from pickfsm.safeio import FileProblem, check_output
+
 EXIT_BAD_INPUT = 2
 # An object the scenario needs, far from the gripper, for a cell file given alone.
 PLACEHOLDER_SCENARIOS: dict[str, dict[str, Any]] = {
@@ -141,6 +143,10 @@ def calibrate_contact(mission_or_cell: Path, cycles: int, forces: tuple[float, .
         if name != configured_name:
             _fail(f"--write: the cell uses the {configured_name!r} contact estimator; calibrate that one, or set "
                   f"components.contact.name: {name} in {cell_path} first")  # fmt: skip
+        try:
+            check_output(cell_path, "--write")
+        except FileProblem as exc:
+            _fail(str(exc))
     try:
         params = estimator_params(name, values)
         if from_log is not None:

@@ -3,17 +3,24 @@
     pickfsm eval-tracking DIR --trackers partcf,csrt,kcf,mil --out OUT [--runs N]
     pickfsm dataset tracking --out DIR --sequences N --seed S
 
-Bad input gives one `error:` line and exit code 2, never a traceback.
+Bad input gives one `error:` line and exit code 2, never a traceback: the
+dataset and `--out` are checked before any tracker runs, and a report that
+cannot be written (a full disk, a permission) says which file failed and
+what was written already (the scores table is printed before writing).
 """
 
 from __future__ import annotations
 
+import os
 import sys
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterator
 
 import click
+
+from pickfsm.cliutil import fail, printable
+from pickfsm.safeio import describe_os_error
 
 
 class _Progress:
@@ -50,9 +57,29 @@ class _Progress:
             click.echo(line, err=True)
 
 
-def _fail(message: str) -> None:
-    click.echo(f"error: {message}", err=True)
-    sys.exit(2)
+def out_dir_problem(out_dir: Path) -> str | None:
+    """Why `--out` cannot take the report, or None: it must be a writable folder, or not exist
+    yet in a writable folder (it is made once the dataset has been checked)."""
+    if out_dir.exists() or out_dir.is_symlink():
+        if not out_dir.is_dir():
+            return f"--out {out_dir}: exists and is not a folder; give a folder for the report"
+        if not os.access(out_dir, os.W_OK | os.X_OK):
+            return f"--out {out_dir}: the folder is not writable"
+        return None
+    parent = out_dir.parent
+    if not parent.is_dir():
+        return f"--out {out_dir}: the folder {parent} does not exist"
+    if not os.access(parent, os.W_OK | os.X_OK):
+        return f"--out {out_dir}: cannot be made: the folder {parent} is not writable"
+    return None
+
+
+def _written(paths: list[Path], out_dir: Path) -> str:
+    """What a failed report had written already, in a few words."""
+    top = [p.name for p in paths if p.parent == out_dir]
+    boxes = len(paths) - len(top)
+    parts = top + ([f"{boxes} box file(s) under {out_dir / 'results'}"] if boxes else [])
+    return ", ".join(parts) if parts else "nothing"
 
 
 @click.command("eval-tracking")
@@ -69,34 +96,65 @@ def eval_tracking(directory: Path, trackers: str, out_dir: Path, runs: int, only
     Writes OUT/summary.json, OUT/results.md, OUT/precision.png, OUT/success.png
     and each tracker's boxes (OTB format) under OUT/results/TRACKER/SEQ.txt.
     OpenCV runs on one thread, so every tracker's FPS is on one core.
+
+    Checked before any tracker runs (one error line, exit 2): OUT is a folder
+    or can be made; every sequence's ground truth is a regular text file of
+    4 numbers a row, one row per frame; all frames of a sequence have one
+    size; the first box is finite, at least 5x5 px inside the first frame
+    and at least half inside it. Other ground-truth rows that are NaN, <= 0,
+    infinite or beyond 100x the image are invalid frames, as in OTB.
+
+    A tracker that raises or gives no usable box on a frame has no box there
+    (OTB takes its previous one); one whose init raises has none after frame
+    1. Both are counted (failed updates, failed inits) in the report.
+    OpenCV's trackers start from the part of the box inside the image.
     """
     import cv2
 
-    from .evaluation import EvaluationError, evaluate, read_dataset, write_report
+    from .evaluation import EvaluationError, ReportError, evaluate, read_dataset, write_report
 
     cv2.setNumThreads(1)
 
     names = [t.strip() for t in trackers.split(",") if t.strip()]
     if not names:
-        _fail("--trackers: give at least one tracker name")
+        fail("--trackers: give at least one tracker name")
+    problem = out_dir_problem(out_dir)
+    if problem:
+        fail(problem)
     try:
         seqs = read_dataset(directory, [s.strip() for s in only.split(",") if s.strip()] or None)
         from . import make_tracker_factory
 
         factories = {n: make_tracker_factory(n) for n in names}
     except (EvaluationError, LookupError, ValueError) as exc:
-        _fail(str(exc))
-        return
+        fail(str(exc))
+    for seq in seqs:
+        rows = seq.rows_invalid_beyond_otb()
+        if rows:
+            shown = ", ".join(map(str, rows[:10])) + (f" and {len(rows) - 10} more" if len(rows) > 10 else "")
+            click.echo(printable(f"note: {seq.name}/groundtruth_rect.txt: row(s) {shown} infinite or beyond "
+                                 "100x the image: scored as invalid frames (overlap -1, error -1)"), err=True)  # fmt: skip
+    try:
+        out_dir.mkdir(exist_ok=True)
+    except OSError as exc:
+        fail(f"--out {out_dir}: cannot be made: {describe_os_error(exc)}")
     total = len(names) * len(seqs) * runs
     prog = _Progress(total, "tracking")
     try:
         with prog.run():
             result = evaluate(seqs, factories, runs=runs, on_run=lambda t, s: prog.advance(f"{t} {s}"))
     except EvaluationError as exc:
-        _fail(str(exc))
-        return
-    paths = write_report(result, out_dir)
+        fail(str(exc))
+    # The scores first: a report that then cannot be written does not lose them.
     click.echo(result.markdown_table())
+    for tr in result.trackers.values():
+        line = tr.failure_line()
+        if line:
+            click.echo(printable(line))
+    try:
+        paths = write_report(result, out_dir)
+    except ReportError as exc:
+        fail(f"--out: {exc}; written already: {_written(exc.written, out_dir)}")
     click.echo(f"wrote {', '.join(str(p) for p in paths)}")
 
 
@@ -119,9 +177,9 @@ def dataset_tracking(out_dir: Path, sequences: int, seed: int, cell_path: Path |
 
     cell = cell_path or DEFAULT_CELL
     if not cell.is_file():
-        _fail(f"--cell: no such file: {cell}")
+        fail(f"--cell: no such file: {cell}")
     if out_dir.exists() and not out_dir.is_dir():
-        _fail(f"--out: {out_dir} exists and is not a folder")
+        fail(f"--out: {out_dir} exists and is not a folder")
     prog = _Progress(sequences, "sequences")
     try:
         with prog.run():
@@ -135,9 +193,8 @@ def dataset_tracking(out_dir: Path, sequences: int, seed: int, cell_path: Path |
         from pickfsm.config import ConfigError
 
         if isinstance(exc, ConfigError):
-            _fail("; ".join(exc.problems))
-        _fail(f"{type(exc).__name__}: {exc}")
-        return
+            fail("; ".join(exc.problems))
+        fail(f"{type(exc).__name__}: {exc}")
     frames = sum(i.frames for i in infos)
     covered = sum(1 for i in infos if i.band_frames > 0)
     click.echo(f"wrote {len(infos)} sequences ({frames} frames) to {out_dir}; "

@@ -1,0 +1,86 @@
+"""SIGTERM, SIGHUP and SIGINT stop `pickfsm run` safely, at start-up and mid-run.
+
+Each test runs the real command in a subprocess (`python -m pickfsm`), the way
+`timeout`, systemd and docker stop it: exit 128 + N, no traceback; mid-run the
+machine aborts through the chart (the arm is stopped) and the trace, the
+summary and the recording are all written.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from conftest import CUBOID, M6, M8, ROOT, fake_mission
+
+from pickfsm.recording.log import read_log
+
+SIGNALS = [signal.SIGTERM, signal.SIGHUP, signal.SIGINT]
+
+
+def _start(args: list[str]) -> subprocess.Popen[str]:
+    return subprocess.Popen([sys.executable, "-m", "pickfsm", *args], cwd=ROOT, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
+
+
+def _long_mission(tmp_path: Path) -> Path:
+    path = tmp_path / "long.yaml"
+    objects = [M6, M8, CUBOID, {**M6, "position_m": [0.40, -0.12]}, {**M8, "position_m": [0.55, 0.12]}]
+    path.write_text(yaml.safe_dump(fake_mission(objects)), encoding="utf-8")
+    return path
+
+
+@pytest.mark.parametrize("signum", SIGNALS, ids=lambda s: signal.Signals(s).name)
+@pytest.mark.parametrize("delay_s", [0.3, 0.9])
+def test_a_signal_during_start_up_exits_quietly(tmp_path, signum, delay_s):
+    p = _start(["run", str(_long_mission(tmp_path)), "-q", "--summary", str(tmp_path / "s.json")])
+    time.sleep(delay_s)  # importing the libraries, reading and checking the mission
+    p.send_signal(signum)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 128 + signum, err
+    assert "Traceback" not in err and "interrupted: stopped by" in err
+
+
+@pytest.mark.parametrize("signum", SIGNALS, ids=lambda s: signal.Signals(s).name)
+def test_a_signal_mid_run_stops_the_arm_and_writes_every_output(tmp_path, signum):
+    record, trace, summary = tmp_path / "run.mcap", tmp_path / "t.jsonl", tmp_path / "s.json"
+    p = _start(["run", str(_long_mission(tmp_path)), "--log-format", "json", "--record", str(record),
+                "--trace", str(trace), "--summary", str(summary)])  # fmt: skip
+    assert p.stderr is not None
+    while "Survey" not in p.stderr.readline():  # the run is under way
+        assert p.poll() is None, "the mission ended before it could be stopped"
+    p.send_signal(signum)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 128 + signum, err
+    assert "Traceback" not in err and "the arm was stopped safely" in err
+    s = json.loads(summary.read_text())
+    assert s["final_state"] == "Aborted" and s["abort_reason"] == f"stopped by {signal.Signals(signum).name}" + (
+        " (Ctrl-C)" if signum == signal.SIGINT else ""
+    )
+    lines = [json.loads(line) for line in trace.read_text().splitlines()]
+    assert (lines[-1]["event"], lines[-1]["to"]) == ("interrupt", "Aborted") and len(lines) == s["transitions"]
+    log = read_log(record)
+    assert not log.truncated
+    t_abort = log.messages("/pickfsm/transition")[-1][0]
+    after = [m["kind"] for t, m in log.messages("/arm/command") if t >= t_abort - 1e-9]
+    assert after and after[0] == "stop" and "execute" not in after
+    assert log.messages("/pickfsm/summary")[-1][1]["final_state"] == "Aborted"
+
+
+def test_a_second_signal_while_stopping_still_writes_the_outputs(tmp_path):
+    summary = tmp_path / "s.json"
+    p = _start(["run", str(_long_mission(tmp_path)), "--log-format", "json", "--summary", str(summary)])
+    assert p.stderr is not None
+    while "Survey" not in p.stderr.readline():
+        assert p.poll() is None
+    p.send_signal(signal.SIGTERM)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 143 and "Traceback" not in err
+    assert json.loads(summary.read_text())["final_state"] == "Aborted"
