@@ -8,7 +8,9 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 from click.testing import CliRunner
+from conftest import M6, fake_mission
 
 from pickfsm.cli import main
 
@@ -193,6 +195,30 @@ def test_run_broken_file_exits_2():
     assert result.stderr.startswith(f"error: {DATA / 'out_of_range.yaml'}: components.contact.sigma_n: must be > 0")
 
 
+def test_done_with_objects_left_is_not_a_success(tmp_path):
+    # The second M6 scores under the detector's threshold: the controller never sees it.
+    hidden = {"category": "M6", "position_m": [0.42, 0.05], "score": 0.05}
+    path = tmp_path / "left.yaml"
+    path.write_text(yaml.safe_dump(fake_mission([M6, hidden])), encoding="utf-8")
+    summary = tmp_path / "s.json"
+    result = invoke("run", str(path), "--log-format", "off", "--summary", str(summary))
+    assert result.exit_code == 3, result.output
+    s = json.loads(summary.read_text())
+    assert (s["final_state"], s["placed"], s["objects_left"]) == ("Done", 1, 1)
+    assert "incomplete: 1 object(s) left in the cell" in result.stdout
+
+
+def test_the_printed_summary_escapes_what_came_from_files(capsys):
+    from pickfsm.cli import _print_summary
+
+    evil = "\x1b[2J[red]x[/red]\n"
+    _print_summary({"mission": evil, "final_state": "Aborted", "sim_time_s": 1.0, "transitions": 1, "placed": 0,
+                    "objects": 1, "failures_detected": {"phase1": 0, "phase2": 0, "phase3": 0}, "recoveries": 0,
+                    "failures": [], "per_object": [], "abort_reason": evil})  # fmt: skip
+    out = capsys.readouterr().out
+    assert "\x1b" not in out and "[red]x[/red]" in out and "\\x1b[2J" in out
+
+
 # ----------------------------------------------------------------------- graph
 
 
@@ -261,3 +287,15 @@ def test_help_on_every_subcommand(command):
 
 def test_the_subcommands():
     assert {"validate", "run", "graph", "components"} <= set(main.commands)
+
+
+def test_schema_publishes_every_bound():
+    result = invoke("schema", "tracker", "partcf")
+    assert result.exit_code == 0
+    lam = json.loads(result.stdout)["properties"]["lam"]
+    assert lam["minimum"] > 0 and lam["maximum"] < 1e9
+    assert "limits" in json.loads(invoke("schema", "mission").stdout)["properties"]
+    assert json.loads(invoke("schema", "scenario", "pybullet").stdout)["title"] == "PybulletScenario"
+    missing = invoke("schema", "tracker")
+    assert missing.exit_code == 2 and "give the component's name" in missing.stderr
+    assert invoke("schema", "tracker", "nope").exit_code == 2

@@ -202,7 +202,6 @@ def test_out_in_a_missing_folder_is_refused(tmp_path: Path) -> None:
     assert_one_error(code, out, f"the folder {tmp_path / 'no'} does not exist")
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
 def test_out_in_a_read_only_folder_is_refused(tmp_path: Path) -> None:
     make_sequence(tmp_path / "data" / "seq")
     (tmp_path / "ro").mkdir()

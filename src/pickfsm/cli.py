@@ -427,6 +427,36 @@ def components(kind: str | None) -> None:
         click.echo(f"{KINDS[info.kind]:<22} {info.name:<14} {info.summary}")
 
 
+@main.command()
+@click.argument("what", metavar="mission|cell|scenario|KIND")
+@click.argument("name", required=False)
+def schema(what: str, name: str | None) -> None:
+    """The JSON schema of a file or a component's parameters: every key, its default and bounds.
+
+    `pickfsm schema mission`, `pickfsm schema cell`, `pickfsm schema scenario pybullet`
+    (a backend's scenario), `pickfsm schema tracker partcf` (a component's parameters;
+    kinds: see `pickfsm components`). A value outside the bounds is refused.
+    """
+    from pickfsm.config import MissionConfig
+
+    registry = load_registry_with_warnings()
+    if what in ("mission", "cell"):
+        model: Any = MissionConfig if what == "mission" else CellConfig
+    elif what == "scenario" or what in KINDS:
+        if name is None:
+            _fail([f"schema {what}: give the component's name (see `pickfsm components`)"])
+        try:
+            info = registry.get("backend" if what == "scenario" else what, name)
+        except UnknownComponent as exc:
+            _fail([str(exc)])
+        model = info.scenario if what == "scenario" else info.params
+        if model is None:
+            _fail([f"backend {name!r} takes no scenario"])
+    else:
+        _fail([f"schema {what!r}: give mission, cell, scenario BACKEND or one of: {', '.join(KINDS)}"])
+    click.echo(json.dumps(model.model_json_schema(), indent=2, ensure_ascii=False))
+
+
 @click.group()
 def plot() -> None:
     """Plots of recorded runs."""

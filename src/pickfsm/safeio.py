@@ -118,12 +118,13 @@ def check_output(path: str | Path, label: str, *, inputs: Iterable[str | Path] =
     folder = Path(os.path.realpath(path)).parent
     if not folder.is_dir():
         raise FileProblem(f"{where}: the folder {path.parent} does not exist")
-    if not _writable_folder(folder):
+    if not writable_folder(folder):
         raise FileProblem(f"{where}: the folder {path.parent} is not writable")
     return path
 
 
-def _writable_folder(folder: Path) -> bool:
+def writable_folder(folder: Path) -> bool:
+    """Whether files may be made in `folder`."""
     # The mode bits too: root may write anywhere, but a folder made read-only means "leave it".
     try:
         return bool(os.stat(folder).st_mode & 0o222) and os.access(folder, os.W_OK | os.X_OK)
@@ -157,7 +158,7 @@ def write_atomic(path: str | Path, data: bytes | str, *, refuse_read_only: bool 
         return
     if st is not None and refuse_read_only and not st.st_mode & 0o222:
         raise FileProblem(f"{path}: the file is read-only; not changed")
-    if not _writable_folder(target.parent):
+    if not writable_folder(target.parent):
         raise FileProblem(f"{path}: the folder {target.parent} is not writable; not changed")
     mode = stat.S_IMODE(st.st_mode) if st is not None else _new_file_mode()
     fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")

@@ -94,24 +94,32 @@ _Loader.add_constructor("tag:yaml.org,2002:float", _construct_float)
 _Loader.add_constructor("tag:yaml.org,2002:map", _construct_mapping)
 
 
-def _check_size(data: Any) -> None:
-    """Refuse deep or huge documents, walking without recursion; aliases count each time."""
-    stack = [(data, 1)]
-    nodes = 0
-    while stack:
-        value, depth = stack.pop()
-        nodes += 1
+def _check_size(text: str) -> None:
+    """Refuse deep or huge documents from the parser's events, before anything is built:
+    one pass in libyaml, stopped as soon as a limit is passed. An alias counts as many
+    values as its anchor's node holds (no alias bombs)."""
+    nodes = depth = 0
+    open_nodes: list[tuple[str | None, int]] = []  # (anchor, values counted before it)
+    sizes: dict[str, int] = {}
+    for event in yaml.parse(text, Loader=_Loader):
+        if isinstance(event, yaml.AliasEvent):
+            nodes += sizes.get(event.anchor, 1)
+        elif isinstance(event, (yaml.ScalarEvent, yaml.CollectionStartEvent)):
+            nodes += 1
+            if isinstance(event, yaml.ScalarEvent) and event.anchor:
+                sizes[event.anchor] = 1
         if nodes > MAX_NODES:
             raise YamlProblem(f"more than {MAX_NODES} values (aliases count each time they are used)")
-        if isinstance(value, dict):
-            children: Any = [*value.keys(), *value.values()]
-        elif isinstance(value, list):
-            children = value
-        else:
-            continue
-        if depth > MAX_DEPTH:
-            raise YamlProblem(f"nested more than {MAX_DEPTH} levels deep")
-        stack.extend((child, depth + 1) for child in children)
+        if isinstance(event, yaml.CollectionStartEvent):
+            depth += 1
+            if depth > MAX_DEPTH:
+                raise YamlProblem(f"nested more than {MAX_DEPTH} levels deep")
+            open_nodes.append((event.anchor, nodes - 1))
+        elif isinstance(event, yaml.CollectionEndEvent):
+            depth -= 1
+            anchor, before = open_nodes.pop()
+            if anchor:
+                sizes[anchor] = nodes - before
 
 
 def _where(exc: yaml.MarkedYAMLError) -> str:
@@ -122,6 +130,7 @@ def _where(exc: yaml.MarkedYAMLError) -> str:
 def load_yaml(text: str) -> Any:
     """The document in `text` (None when empty); YamlProblem when it is not acceptable."""
     try:
+        _check_size(text)
         data = yaml.load(text, Loader=_Loader)  # noqa: S506 - _Loader is a safe loader
     except yaml.MarkedYAMLError as exc:
         what = exc.problem or exc.context or "not valid YAML"
@@ -134,5 +143,4 @@ def load_yaml(text: str) -> Any:
         raise YamlProblem(f"YAML: {exc}") from None
     except RecursionError:
         raise YamlProblem(f"nested more than {MAX_DEPTH} levels deep") from None
-    _check_size(data)
     return data

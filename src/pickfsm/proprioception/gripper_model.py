@@ -89,8 +89,7 @@ class GripperModel(Params):
         return np.asarray(p2_kpa) + f_a / (self.area_m2 * KPA)
 
     def scaled(self, factors: dict[str, float]) -> GripperModel:
-        """A copy with some parameters multiplied (a calibration mismatch)."""
+        """A copy with some parameters multiplied (a calibration mismatch). Not validated again:
+        the simulated true gripper may lie past the bounds a nominal model is held to."""
         data = self.model_dump()
-        for key, f in factors.items():
-            data[key] = data[key] * f
-        return GripperModel(**data)
+        return self.model_copy(update={key: float(data[key] * f) for key, f in factors.items()})

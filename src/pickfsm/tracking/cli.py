@@ -11,7 +11,6 @@ what was written already (the scores table is printed before writing).
 
 from __future__ import annotations
 
-import os
 import sys
 from contextlib import contextmanager
 from pathlib import Path
@@ -20,7 +19,7 @@ from typing import Any, Iterator
 import click
 
 from pickfsm.cliutil import fail, printable
-from pickfsm.safeio import describe_os_error
+from pickfsm.safeio import describe_os_error, writable_folder
 
 
 class _Progress:
@@ -63,13 +62,13 @@ def out_dir_problem(out_dir: Path) -> str | None:
     if out_dir.exists() or out_dir.is_symlink():
         if not out_dir.is_dir():
             return f"--out {out_dir}: exists and is not a folder; give a folder for the report"
-        if not os.access(out_dir, os.W_OK | os.X_OK):
+        if not writable_folder(out_dir):
             return f"--out {out_dir}: the folder is not writable"
         return None
     parent = out_dir.parent
     if not parent.is_dir():
         return f"--out {out_dir}: the folder {parent} does not exist"
-    if not os.access(parent, os.W_OK | os.X_OK):
+    if not writable_folder(parent):
         return f"--out {out_dir}: cannot be made: the folder {parent} is not writable"
     return None
 
