@@ -126,7 +126,8 @@ def test_the_walk_reaches_every_kind_of_field():
     assert len(CASES) > 400
     for where in ("cell.camera.fx", "cell.gripper.area_m2", "cell.backend.physics_hz", "limits.tick_s",
                   "scenario.failures[4].duration_s", "scenario.random_bolts.count", "components.tracker.lam",
-                  "components.planner.v_max_rad_s[6]", "bins.m10.size_m[2]", "components.contact.k_o_per_s"):  # fmt: skip
+                  "components.planner.v_max_rad_s[6]", "bins.m10.size_m[2]",
+                  "components.contact.k_o_per_s"):  # fmt: skip
         assert any(f == where for _, f in fields), where
 
 
@@ -135,7 +136,7 @@ def test_the_walk_reaches_every_kind_of_field():
 def test_non_finite_huge_boolean_and_text_values_are_refused_naming_the_key(bad):
     docs = {name: full_document(_loaded(name)) for name in DOCUMENTS}
     accepted, unnamed = [], []
-    for name, path, tp in CASES:
+    for name, path, _ in CASES:
         problems = _problems(with_value(DOCUMENTS[name], docs[name], path, bad))
         if problems is None:
             accepted.append(f"{name}: {dotted(path)}")
@@ -274,7 +275,7 @@ def test_several_bad_values_at_once_are_all_reported(indices, values):
     name = CASES[indices[0]][0]
     doc = DOCUMENTS[name]
     full = full_document(_loaded(name))
-    for i, v in zip(indices, values):
+    for i, v in zip(indices, values, strict=False):
         n, path, _ = CASES[i]
         if n == name:
             doc = with_value(doc, full, path, v)

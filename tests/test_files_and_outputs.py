@@ -14,10 +14,10 @@ import yaml
 from click.testing import CliRunner
 from conftest import FAKE_CELL, M6, ROOT, fake_mission
 
+from pickfsm.calibration.cellfile import CellFileError, write_T_flange_cam
 from pickfsm.cli import main
 from pickfsm.config import ConfigError, mission_from_data, read_yaml
 from pickfsm.proprioception.calibrate import CalibrationError, write_contact_params
-from pickfsm.calibration.cellfile import CellFileError, write_T_flange_cam
 from pickfsm.registry import load_registry
 from pickfsm.safeio import FileProblem, write_atomic
 from pickfsm.yamlfile import MAX_DEPTH
@@ -39,7 +39,8 @@ def mission_file(tmp_path: Path, **sections) -> Path:  # type: ignore[no-untyped
 
 
 @pytest.mark.parametrize("text, line", [
-    ("bins:\n  a: {position_m: [0.1, 0.4, 0], categories: [M6]}\nbins:\n  b: {}\n", "6:1: duplicate key 'bins' (first given on line 4)"),
+    ("bins:\n  a: {position_m: [0.1, 0.4, 0], categories: [M6]}\nbins:\n  b: {}\n",
+     "6:1: duplicate key 'bins' (first given on line 4)"),
     ("retries:\n  grasp: 3\n  grasp: 0\n", "6:3: duplicate key 'grasp' (first given on line 5)"),
     ("scenario:\n  objects:\n    - {category: M6, category: M8}\n", "duplicate key 'category'"),
 ])  # fmt: skip

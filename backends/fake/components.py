@@ -11,7 +11,6 @@ import numpy as np
 from pydantic import Field, StrictFloat
 
 from pickfsm.params import Params
-
 from pickfsm.types import Box, Detection, Frame, TrackResult
 
 from .world import FakeWorld, WorldObject

@@ -5,9 +5,9 @@ The failure vocabulary is shared with the other simulated backends (`backends/fa
 
 from __future__ import annotations
 
+from pickfsm.backends.failures import MAX_FAILURES, Failure, ObjectSize
 from pydantic import Field, StrictFloat
 
-from pickfsm.backends.failures import MAX_FAILURES, Failure, ObjectSize
 from pickfsm.params import MAX_ANGLE_RAD, MAX_FORCE_N, MAX_GAIN, Coordinate, Params
 from pickfsm.registry import NoParams
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import math
 from typing import Any, Literal
 
+from pickfsm.backends.failures import MAX_FAILURES, Failure, ObjectSize
 from pydantic import Field, StrictFloat, StrictInt, field_validator, model_validator
 
-from pickfsm.backends.failures import MAX_FAILURES, Failure, ObjectSize
 from pickfsm.params import MAX_ANGLE_RAD, MAX_GAIN, MAX_PRESSURE_KPA, Coordinate, Params
 
 from .bolts import CATEGORIES
@@ -83,8 +83,9 @@ class RandomBolts(_Strict):
         # the region covered by the spacing discs: 6 in the default region always fit, 7 not always.
         d = self.min_spacing_m
         if self.count * math.pi * d * d / 4 > RANDOM_COVER * (x1 - x0 + d) * (y1 - y0 + d):
-            out.append(f"scenario.random_bolts: {self.count} bolts {d} m apart do not fit in region_m "
-                       f"{[list(r) for r in self.region_m]}; lower count or min_spacing_m, or widen the region")  # fmt: skip
+            region = [list(r) for r in self.region_m]
+            out.append(f"scenario.random_bolts: {self.count} bolts {d} m apart do not fit in region_m {region}; "
+                       "lower count or min_spacing_m, or widen the region")  # fmt: skip
         return out
 
     @field_validator("categories")

@@ -2,12 +2,18 @@
 
 Nothing moves. The clock steps through the recorded tick times; the camera
 serves the frame the recorded camera served at that time (decoded from the
-bytes it produced), proprioception the samples stamped since the last read,
+bytes it produced), proprioception the batches the recorded reads returned,
 the arm its recorded joint states and motion status. Commands sent to the arm
-and the gripper are compared with the recorded ones, in order: the first one
-that differs (or comes at another time) is the divergence. Components that
-cannot run on recorded data (the fake backend's, which read its world) are
-replaced by `ReplayedComponent`, which serves their recorded outputs.
+and the gripper are compared with the recorded ones, in order, within the
+tolerances of `codec.TOLERANCES` (bit for bit with `exact=True`): the first one
+that differs (or comes at another time) is the divergence, and the largest
+difference found is kept either way. Components that cannot run on recorded
+data (the fake backend's, which read its world) are replaced by
+`ReplayedComponent`, which serves their recorded outputs.
+
+A truncated log's last recorded tick may have lost some of its messages (the
+cut falls anywhere in write order), so the replay stops before it: `end_t` is
+the last complete tick, and commands recorded after it are not expected.
 """
 
 from __future__ import annotations
@@ -35,9 +41,11 @@ class Divergence:
     what: str
     expected: str
     got: str
+    command: str = ""  # which one: "/arm/command 3"
 
     def __str__(self) -> str:
-        return f"t={self.t:.3f} s in {self.state}: {self.what}: expected {self.expected}, got {self.got}"
+        which = f"{self.command}: " if self.command else ""
+        return f"t={self.t:.3f} s in {self.state}: {which}{self.what}: expected {self.expected}, got {self.got}"
 
 
 class _Timeline:
@@ -71,6 +79,7 @@ class ReplayCamera:
         frames = log.messages("/camera/frame")
         # Messages of one frame share its stamp; pair them by order.
         self._image = {info["seq"]: img for (_, info), (_, img) in zip(frames, images)}
+        self._number = {info["seq"]: k + 1 for k, (_, info) in enumerate(frames)}  # for problem reports
         by_stamp = {t: d for t, d in depths}
         self._depth = {info["seq"]: by_stamp.get(t) for t, info in frames}
         self._decode = lru_cache(maxsize=8)(self._frame)
@@ -83,27 +92,46 @@ class ReplayCamera:
         call = self._calls.latest(self._b.t)
         if call is None or call["seq"] is None:
             return None
-        return self._decode(call["seq"])
+        seq = call["seq"]
+        try:
+            return self._decode(seq)
+        except (ValueError, KeyError) as exc:  # bytes that passed every check and still do not decode
+            self._b.problems.append(self._problem(seq, exc))
+            raise
+
+    def _problem(self, seq: int, exc: Exception) -> str:
+        if seq not in self._number:
+            return f"{self._b.log.path}: /camera/calls: frame {seq} is not in the log"
+        return f"{self._b.log.path}: /camera/image, message {self._number[seq]}: {exc}"
 
 
 class ReplayProprioception:
+    """Serves what the recorded reads returned: a read at time t gets every recorded batch read by t and not
+    served yet. Reads are matched, not sample stamps: stamps sit within float noise of the tick times, and a
+    stamp window (`t <= now + eps`) serves a sample on a tick boundary twice at some sample rates."""
+
     def __init__(self, backend: ReplayBackend, log: Log) -> None:
         self._b = backend
-        msgs = [m for _, m in log.messages("/proprio") if m["t"]]
+        reads = log.messages("/proprio")
+        self._read_times = [t for t, _ in reads]
 
         def column(key: str) -> np.ndarray:
-            values = [v for m in msgs for v in m[key]]
-            return np.array([np.nan if v is None else v for v in values], dtype=float)
+            return np.array([np.nan if v is None else v for _, m in reads for v in m[key]], dtype=float)
 
         self._t = column("t")  # the exact stamps the estimator saw
         self._v = np.column_stack([column("p1_kpa"), column("p2_kpa"), column("x_f_m")]).reshape(-1, 3)
-        self._last = -np.inf
+        self._starts = np.concatenate([[0], np.cumsum([len(m["t"]) for _, m in reads])]).astype(int)
+        self._next = 0  # the first recorded read not served yet
 
     def read(self) -> ProprioBatch:
+        # Log times are whole nanoseconds; ticks are milliseconds apart. Reads of earlier ticks not served
+        # yet come in this one; of this tick's reads, one per call, so two reads a tick replay as recorded.
         now = self._b.t
-        lo = int(np.searchsorted(self._t, self._last, side="right"))
-        hi = int(np.searchsorted(self._t, now + 1e-12, side="right"))
-        self._last = now
+        upto = max(self._next, bisect.bisect_left(self._read_times, now - 1e-6))
+        if upto < bisect.bisect_right(self._read_times, now + 1e-6):
+            upto += 1
+        lo, hi = self._starts[self._next], self._starts[upto]
+        self._next = upto
         v = self._v[lo:hi]
         return ProprioBatch(self._t[lo:hi].copy(), v[:, 0].copy(), v[:, 1].copy(), v[:, 2].copy())
 
@@ -147,11 +175,16 @@ class ReplayGripper:
 class ReplayBackend:
     name = "replay"
 
-    def __init__(self, log: Log) -> None:
+    def __init__(self, log: Log, *, exact: bool = False) -> None:
         self.log = log
+        self.exact = exact
         self._ticks = [m["t"] for _, m in log.messages("/clock")]
+        if log.truncated:
+            self._ticks = self._ticks[:-1]  # its messages may be cut short
         if not self._ticks:
-            raise ValueError(f"{log.path}: the log has no clock: nothing to replay")
+            raise ValueError(f"{log.path}: the log has no complete tick: nothing to replay")
+        self.end_t = self._ticks[-1]
+        self.ended = False  # the machine asked for a tick past the log's last one
         self._tick = 0
         self.t = self._ticks[0]
         self.clock = ReplayClock(self)
@@ -159,37 +192,47 @@ class ReplayBackend:
         self.proprio = ReplayProprioception(self, log)
         self.arm = ReplayArm(self, log)
         self.gripper = ReplayGripper(self)
-        self._expected = {topic: list(log.messages(topic)) for topic in ("/arm/command", "/gripper/command")}
+        self._expected = {topic: [(t, m) for t, m in log.messages(topic) if t <= self.end_t + 1e-6]
+                          for topic in ("/arm/command", "/gripper/command")}  # fmt: skip
         self._next = {topic: 0 for topic in self._expected}
         self.commands_checked = 0
         self.divergence: Divergence | None = None
+        self.largest: tuple[str, codec.Deviation] | None = None  # (which command, its largest difference)
+        self.problems: list[str] = []  # recorded data found unusable while serving it
         self.state_of: Any = lambda: "?"
 
     def step(self, dt: float) -> None:
         self._tick += 1
         if self._tick >= len(self._ticks):
-            raise LogEnded(f"the log ends at t={self._ticks[-1]:.3f} s")
+            self.ended = True
+            raise LogEnded(f"the log ends at t={self.end_t:.3f} s")
         self.t = self._ticks[self._tick]
 
     def command(self, topic: str, got: dict[str, Any]) -> None:
         """Compare a command with the next recorded one on its topic."""
+        if self.ended and self.log.truncated:
+            return  # the safe stop at the end of a cut log: nothing was recorded to compare it with
         self.commands_checked += 1
         i = self._next[topic]
         expected = self._expected[topic]
         self._next[topic] = i + 1
+        which = f"{topic} {i + 1}"
         if i >= len(expected):
-            self._diverged("extra command", None, got)
+            self._diverged(which, "extra command", None, got)
             return
         t_rec, rec = expected[i]
+        problem, deviation = codec.compare_command(rec, got, exact=self.exact)
+        if deviation is not None and (self.largest is None or deviation.ratio > self.largest[1].ratio):
+            self.largest = (f"{which} ({codec.describe_command(rec)} at t={t_rec:.3f} s)", deviation)
         if abs(t_rec - self.t) > 1e-6:
-            self._diverged(f"command at another time (recorded at t={t_rec:.3f} s)", rec, got)
-        elif not codec.same_command(rec, got):
-            self._diverged("different command", rec, got)
+            self._diverged(which, f"command at another time (recorded at t={t_rec:.3f} s)", rec, got)
+        elif problem is not None:
+            self._diverged(which, f"different command: {problem}", rec, got)
 
-    def _diverged(self, what: str, expected: Any, got: Any) -> None:
+    def _diverged(self, which: str, what: str, expected: Any, got: Any) -> None:
         if self.divergence is None:
             self.divergence = Divergence(self.t, self.state_of(), what, codec.describe_command(expected),
-                                         codec.describe_command(got))  # fmt: skip
+                                         codec.describe_command(got), which)  # fmt: skip
 
     def missing_commands(self) -> list[str]:
         """Recorded commands the replay never sent."""

@@ -13,18 +13,8 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 import click
-import yaml
 
 from pickfsm import __version__
-from pickfsm.config import (
-    SLOTS,
-    CellConfig,
-    ConfigError,
-    LoadedMission,
-    format_errors,
-    mission_from_data,
-    read_yaml,
-)
 from pickfsm.cliutil import (
     EXIT_ABORTED,
     EXIT_BAD_INPUT,
@@ -34,9 +24,18 @@ from pickfsm.cliutil import (
     parse_sets,
     printable,
 )
+from pickfsm.config import (
+    SLOTS,
+    CellConfig,
+    ConfigError,
+    LoadedMission,
+    format_errors,
+    mission_from_data,
+    read_yaml,
+)
+from pickfsm.registry import KINDS, Registry, UnknownComponent
 from pickfsm.safeio import FileProblem, check_output, describe_os_error, write_atomic
 from pickfsm.signals import NAMES, Interrupted, StopSignals
-from pickfsm.registry import KINDS, Registry, UnknownComponent
 
 
 def _fail(problems: list[str], where: str | None = None) -> NoReturn:
@@ -105,7 +104,8 @@ def validate(files: tuple[str, ...]) -> None:
     """Check mission and cell files: everything `run` checks before it starts a backend.
 
     The schema, component names and parameters, the planner against the cell
-    (every bin reachable, the survey pose within the joint limits), the chart. A mission has a `cell:` key; a cell file has a `backend:` key. Prints one
+    (every bin reachable, the survey pose within the joint limits), the chart.
+    A mission has a `cell:` key; a cell file has a `backend:` key. Prints one
     line per problem with its dotted path and exits 2 if there is any.
     """
     from pickfsm.mission import chart_for_inspection, preflight
@@ -248,7 +248,7 @@ def _same_path(a: str, b: str) -> bool:
 
 def _attach_outputs(mission: Any, outputs: dict[str, str | None], quiet: bool) -> tuple[Any, Any]:
     """The recorders and the progress bar on the run; (progress, on_tick)."""
-    ticks = []
+    ticks: list[Any] = []
     record_path, proprio_path = outputs["--record"], outputs["--proprio-log"]
     if record_path:
         from pickfsm.recording.recorder import McapRecorder
@@ -409,7 +409,13 @@ def graph(file: str, fmt: str, active: tuple[str, ...], out: str | None) -> None
         _fail([f"--active {a!r}: no such state (states: {', '.join(chart.state_names())})" for a in unknown])
     text = chart.to_mermaid(active=active) if fmt == "mermaid" else chart.to_dot(active=active)
     if out:
-        Path(out).write_text(text, encoding="utf-8")
+        try:
+            check_output(out, "--out", inputs=[file])
+            write_atomic(out, text)
+        except FileProblem as exc:
+            _fail([str(exc)])
+        except OSError as exc:
+            _fail([f"--out {out}: not written: {describe_os_error(exc)}"])
     else:
         click.echo(text, nl=False)
 
@@ -464,8 +470,8 @@ def plot() -> None:
 
 def _mount_subcommands() -> None:
     from pickfsm.calibration.cli import calibrate
-    from pickfsm.recording.cli import inspect, replay
     from pickfsm.proprioception.cli import calibrate_contact, plot_proprio
+    from pickfsm.recording.cli import inspect, replay
     from pickfsm.tracking.cli import dataset, eval_tracking
 
     calibrate.add_command(calibrate_contact)

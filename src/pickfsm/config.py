@@ -224,7 +224,9 @@ MAX_TICKS = 10_000_000  # control periods in one mission: about an hour of wall 
 
 
 class MissionLimits(Strict):
-    max_sim_time_s: StrictFloat = Field(900.0, gt=0, le=MAX_DURATION_S, description="watchdog: abort after this much sim time")
+    max_sim_time_s: StrictFloat = Field(
+        900.0, gt=0, le=MAX_DURATION_S, description="watchdog: abort after this much sim time"
+    )
     tick_s: StrictFloat = Field(0.01, ge=1e-4, le=1.0, description="control period")
 
     @model_validator(mode="after")

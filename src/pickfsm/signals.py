@@ -23,7 +23,7 @@ import threading
 from collections.abc import Callable
 from types import FrameType
 
-NAMES = {
+NAMES: dict[int, str] = {
     signal.SIGINT: "SIGINT (Ctrl-C)",
     signal.SIGTERM: "SIGTERM",
     **({signal.SIGHUP: "SIGHUP"} if hasattr(signal, "SIGHUP") else {}),

@@ -20,8 +20,8 @@ import yaml
 from pydantic import ValidationError
 
 from pickfsm.config import CameraConfig, ConfigError, format_errors, read_yaml
-from pickfsm.types import CameraIntrinsics
 from pickfsm.safeio import FileProblem, describe_os_error, read_input, write_atomic
+from pickfsm.types import CameraIntrinsics
 from pickfsm.yamledit import top_level_block
 from pickfsm.yamlfile import YamlProblem, load_yaml
 
