@@ -10,7 +10,7 @@ import yaml
 from conftest import ROOT
 
 from pickfsm.config import ConfigError, load_mission, mission_from_data
-from pickfsm.mission import MissionRun
+from pickfsm.mission import MissionRun, preflight
 
 CELL = ROOT / "configs" / "pybullet_cell.yaml"
 SORTING = yaml.safe_load((ROOT / "examples" / "bolt_sorting.yaml").read_text())
@@ -93,7 +93,9 @@ def test_bad_cells_are_refused_before_the_mission_starts(registry, tmp_path):
     blind = copy.deepcopy(cell)
     blind["camera"]["T_flange_cam"] = [[1, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0.02], [0, 0, 0, 1]]
     loaded = mission_from_data(sorting(cell=blind), registry, path=ROOT / "configs" / "m.yaml")
-    with pytest.raises(ValueError, match="does not see the table"):
+    # Found on the planner's robot model, before the simulator starts (and by `validate`).
+    assert any("does not see the table" in p for p in preflight(loaded))
+    with pytest.raises(ConfigError, match="does not see the table"):
         MissionRun(loaded)
 
 

@@ -33,7 +33,6 @@ def test_the_observer_follows_the_true_grip_force_through_a_grasp_lift_and_move(
     part = {"category": "block", "shape": "cuboid", "size_m": [0.05, 0.03, 0.03], "position_m": list(HOME[:2]),
             "mass_kg": 0.2, "friction": 0.6}  # fmt: skip
     data = {"version": 1, "name": "grip-force", "cell": str(CELL), "scenario": {"parts": [part]},
-            "components": {"detector": {"name": "fake"}, "tracker": {"name": "fake"}, "pose": {"name": "table_plane"}},
             "bins": {"all": {"position_m": [0.35, 0.42, 0.0], "categories": ["block"]}}}  # fmt: skip
     loaded = mission_from_data(data, registry, path=ROOT / "tests" / "grip_force.yaml")
     build = BuildContext(loaded.config, loaded.cell_dir, loaded.scenario, bins_from_config(loaded.config), 0)

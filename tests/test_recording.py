@@ -80,9 +80,14 @@ def test_a_truncated_log_reads_up_to_its_last_complete_chunk(registry, tmp_path)
     n_full = len(full.messages("/pickfsm/transition"))
     n_cut = len(log.messages("/pickfsm/transition"))
     assert 0 < n_cut < n_full
-    # Replaying it runs until the log ends, and says so instead of crashing.
+    # Replaying it runs until the log ends and compares up to there: identical, and it says where it stops.
     report = replay_log(cut, registry)
-    assert report.truncated and not report.identical
+    assert report.truncated and report.identical, report.first_divergence
+    assert 0 < report.truncated_at_s < full.duration_s
+    assert 0 < report.transitions_identical == report.recorded_transitions <= n_cut
+    # As a regression test a truncated log fails: it no longer holds the whole mission.
+    with pytest.raises(AssertionError, match="truncated at t="):
+        assert_log_replays(cut, registry)
 
 
 def test_wrong_files_give_clear_errors(tmp_path):
@@ -90,7 +95,7 @@ def test_wrong_files_give_clear_errors(tmp_path):
     shutil.copy(ROOT / "examples" / "fake_recovery.yaml", yaml_file)
     with pytest.raises(LogError, match="not an MCAP file"):
         read_log(yaml_file)
-    with pytest.raises(LogError, match="cannot read"):
+    with pytest.raises(LogError, match="no such file"):
         read_log(tmp_path / "absent.mcap")
     other = tmp_path / "other.mcap"
     with open(other, "wb") as f:

@@ -257,9 +257,10 @@ def _attach_outputs(mission: Any, outputs: dict[str, str | None], quiet: bool) -
             recorder = McapRecorder(
                 record_path, on_error=lambda why: mission.request_stop(f"recording failed: {why}", "recording_failed")
             )
-        except OSError as exc:
+        except (OSError, ValueError) as exc:
             mission.backend.close()
-            _fail([f"--record {record_path}: {describe_os_error(exc)}"])
+            why = describe_os_error(exc) if isinstance(exc, OSError) else str(exc)
+            _fail([f"--record {record_path}: {why}"])
         recorder.attach(mission)
         mission.closing.append(recorder.close)
         mission.recorder = recorder

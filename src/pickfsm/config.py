@@ -395,7 +395,8 @@ def _urdf_problem(urdf: str, cell_dir: Path) -> str | None:
     try:
         read_input(path, max_bytes=64 * 2**20)
     except FileProblem as exc:
-        return f"cell.robot.urdf: {exc} (relative to {cell_dir})"
+        why = str(exc).removeprefix(f"{path}: ")
+        return f"cell.robot.urdf: {why}: {urdf} (relative to {cell_dir})"
     return None
 
 

@@ -1,10 +1,12 @@
-"""Turning what the machine saw and did into JSON messages, and back, exactly.
+"""Turning what the machine saw and did into JSON messages, and back, exactly; comparing commands.
 
 Floats go through `repr` (JSON round-trips them bit for bit); NaN proprio
 samples are `null`. Images travel as the bytes the camera produced when it
 says which (`camera.last_encoded`: JPEG colour, z16 PNG depth), otherwise as
 lossless PNG; depth without a stream encoding is stored as raw float32. So a
-replayed frame is the frame the controller got.
+replayed frame is the frame the controller got. A replayed command is compared
+with the recorded one within a tolerance per quantity (`TOLERANCES`: the last
+bits of a planner's output differ between CPUs), or bit for bit on request.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from __future__ import annotations
 import base64
 import json
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import cv2
@@ -125,6 +128,8 @@ def decode_frame(
         if depth is None:
             raise ValueError(f"frame {info['seq']}: its depth image is missing from the log")
         z16 = cv2.imdecode(np.frombuffer(unb64(depth["data"]), np.uint8), cv2.IMREAD_UNCHANGED)
+        if z16 is None:
+            raise ValueError(f"frame {info['seq']}: its depth image does not decode")
         d = z16.astype(np.float32) * np.float32(info["depth_unit_m"])
         d[z16 == 0] = np.nan
     elif info["depth"] == "f32":
@@ -180,9 +185,98 @@ def trajectory(traj: Trajectory) -> dict[str, Any]:
     }  # fmt: skip
 
 
-def same_command(expected: dict[str, Any], got: dict[str, Any]) -> bool:
-    """Commands are equal when every recorded value is equal (trajectories sample by sample)."""
-    return expected == got
+# Absolute tolerances of a command's numbers, per quantity: (tolerance, unit). The replay re-runs the
+# planners, and their last bits depend on the CPU and the numeric libraries (two x86 CPUs put a joint
+# ~1e-16 rad apart; an iterative solver can grow that towards 1e-9). Each tolerance is ~1000x above that
+# noise and ~1000x below the smallest change that alters what the cell does (1 mrad, 1 ms, 1 mN).
+TOLERANCES: dict[str, tuple[float, str]] = {
+    "t": (1e-6, "s"),  # trajectory sample times
+    "q": (1e-6, "rad"),  # joint positions (m for a prismatic joint)
+    "qd": (1e-5, "rad/s"),  # joint velocities: derivatives, a little noisier than positions
+    "force_n": (1e-6, "N"),  # commanded gripper force
+}
+
+
+@dataclass(frozen=True)
+class Deviation:
+    """The largest difference in one numeric field of a command, and where it is."""
+
+    field: str
+    where: str  # "sample 57, joint z"; "" for a scalar
+    expected: float
+    got: float
+
+    @property
+    def size(self) -> float:
+        if math.isnan(self.got) or math.isnan(self.expected):  # both NaN never gets here: they agree
+            return math.inf
+        return abs(self.got - self.expected)
+
+    @property
+    def tolerance(self) -> float:
+        return TOLERANCES[self.field][0]
+
+    @property
+    def ratio(self) -> float:
+        """The size in tolerances: what compares deviations of different quantities."""
+        return self.size / self.tolerance
+
+    def __str__(self) -> str:
+        tol, unit = TOLERANCES[self.field]
+        at = f" ({self.where})" if self.where else ""
+        return (f"{self.field}{at} differs by {self.size:.1e} {unit} (expected {self.expected!r}, got {self.got!r}; "
+                f"tolerance {tol:g} {unit})")  # fmt: skip
+
+
+def compare_command(expected: dict[str, Any], got: dict[str, Any], *, exact: bool = False
+                    ) -> tuple[str | None, Deviation | None]:  # fmt: skip
+    """(what differs, or None when they agree; the largest numeric deviation, within tolerance or not).
+
+    Numbers in `TOLERANCES` agree within their tolerance (`exact`: bit for bit, NaN equal to NaN); every
+    other value (kind, label, joint names, shapes) must be equal."""
+    problem: str | None = None
+    largest: Deviation | None = None
+    names = expected.get("joint_names") or []
+    for key in sorted(set(expected) | set(got)):
+        a, b = expected.get(key), got.get(key)
+        if key not in TOLERANCES or a is None or b is None:
+            if a != b and problem is None:
+                problem = f"{key}: expected {a!r}, got {b!r}"
+            continue
+        A, B = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        if A.shape != B.shape:
+            problem = problem or f"{key}: shape {B.shape}, expected {A.shape}"
+            continue
+        dev = _largest_difference(key, A, B, names)
+        if dev is None:
+            continue
+        if largest is None or dev.ratio > largest.ratio:
+            largest = dev
+        if problem is None and (dev.size != 0.0 if exact else not dev.ratio <= 1.0):
+            problem = str(dev)
+    return problem, largest
+
+
+def _largest_difference(key: str, A: np.ndarray, B: np.ndarray, names: list[str]) -> Deviation | None:
+    a, b = A.reshape(-1), B.reshape(-1)
+    if a.size == 0:
+        return None
+    diff = np.abs(a - b)
+    diff[np.isnan(a) & np.isnan(b)] = 0.0  # a NaN recorded and replayed is the same NaN
+    diff[np.isnan(diff)] = np.inf
+    k = int(np.argmax(diff))
+    if diff[k] == 0.0:
+        return None
+    i = np.unravel_index(k, A.shape)  # () for a scalar, (sample,) or (sample, joint)
+    where = [f"sample {i[0]}"] if A.ndim >= 1 else []
+    if A.ndim == 2:
+        where.append(f"joint {names[i[1]]}" if i[1] < len(names) else f"joint {i[1]}")
+    return Deviation(key, ", ".join(where), float(a[k]), float(b[k]))
+
+
+def same_command(expected: dict[str, Any], got: dict[str, Any], *, exact: bool = False) -> bool:
+    """Commands agree when every recorded value does: numbers within `TOLERANCES` (bit for bit with `exact`)."""
+    return compare_command(expected, got, exact=exact)[0] is None
 
 
 def describe_command(cmd: dict[str, Any] | None) -> str:

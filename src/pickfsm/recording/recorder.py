@@ -4,15 +4,27 @@
 a MissionRun (instance attributes only: states and backends are unchanged),
 so every sensor reading, every command and every estimator output is written
 as it happens, stamped with sim time; transitions come from a machine
-listener. The file is chunked and compressed (zstd); `close()` finalises it,
-and MissionRun/CLI call it on every exit path (exceptions and Ctrl-C
-included). A file cut off mid-write is still readable up to its last complete
-chunk (`pickfsm.recording.log.LogReader`).
+listener. The file is chunked and compressed (zstd), with CRCs on every chunk
+and on the whole data section; `close()` finalises it, and MissionRun/CLI call
+it on every exit path (exceptions and Ctrl-C included). A file cut off
+mid-write is still readable up to its last complete chunk
+(`pickfsm.recording.log.read_log`). The metadata says what produced the log,
+including the CPU, platform, Python and numeric libraries (`environment()`),
+since the last bits of a replay's numbers depend on them.
+
+Recording never stops the mission by raising: the constructor raises OSError
+when the file cannot be created, but from then on a failed write (a full disk,
+EIO, a message that does not encode) stops the recording, keeps the reason in
+`error` and calls `on_error(reason)` once, so the caller can stop the mission
+safely. What was written up to there reads as a truncated log.
 """
 
 from __future__ import annotations
 
+import importlib.metadata
 import json
+import os
+import platform
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -25,13 +37,44 @@ from pickfsm import __version__
 from pickfsm.engine import TransitionRecord
 from pickfsm.recording import codec
 from pickfsm.recording.schemas import FORMAT, TOPICS, VERSION, schema_bytes
+from pickfsm.safeio import describe_os_error
+
+# Distributions whose version can change a replay's last bits (looked up, never imported).
+NUMERIC_LIBRARIES = ("numpy", "opencv-python", "opencv-python-headless", "opencv-contrib-python",
+                     "opencv-contrib-python-headless", "pin", "placo", "pybullet", "torch", "ruckig")  # fmt: skip
+
+
+def environment() -> dict[str, str]:
+    """The CPU, platform, Python and numeric libraries' versions of this machine, as log metadata."""
+    env = {"cpu": cpu_model(), "platform": platform.platform(), "python": platform.python_version()}
+    for dist in NUMERIC_LIBRARIES:
+        try:
+            env[f"lib.{dist}"] = importlib.metadata.version(dist)
+        except importlib.metadata.PackageNotFoundError:
+            continue
+    return env
+
+
+def cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.partition(":")[2].strip()
+    except OSError:
+        pass  # not Linux: ask the platform module
+    return platform.processor() or platform.machine() or "unknown"
 
 
 class McapRecorder:
-    def __init__(self, path: str | Path, *, chunk_size: int = 512 * 1024) -> None:
+    def __init__(self, path: str | Path, *, chunk_size: int = 512 * 1024,
+                 on_error: Callable[[str], None] | None = None) -> None:  # fmt: skip
         self.path = Path(path)
         self._file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD,
+                              enable_data_crcs=True)  # fmt: skip
+        self._on_error = on_error
+        self.error: str | None = None  # why the recording stopped early, if it did
         self._writer.start(profile="", library=f"pickfsm {__version__}")
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
@@ -59,29 +102,51 @@ class McapRecorder:
         return cid
 
     def write(self, topic: str, t: float, message: Any) -> None:
-        if self._closed:
+        def add() -> None:
+            data = codec.dumps(message)
+            n = codec.ns(t)
+            self._writer.add_message(self._channel(topic), log_time=n, data=data, publish_time=n)
+            self.messages += 1
+            self.bytes_in += len(data)
+
+        self._safely(f"a {topic} message", add)
+
+    def _safely(self, what: str, write: Callable[[], None]) -> None:
+        """Run one write; on any failure stop recording (never raise into the mission) and say why."""
+        if self._closed or self.error is not None:
             return
-        data = codec.dumps(message)
-        n = codec.ns(t)
-        self._writer.add_message(self._channel(topic), log_time=n, data=data, publish_time=n)
-        self.messages += 1
-        self.bytes_in += len(data)
+        try:
+            write()
+        except OSError as exc:
+            self._fail(f"{describe_os_error(exc)} after {self._size_mb():.1f} MB")
+        except Exception as exc:  # noqa: BLE001 - a recorder bug must not crash the cell: it is reported
+            self._fail(f"cannot record {what}: {type(exc).__name__}: {exc}")
+
+    def _fail(self, reason: str) -> None:
+        if self.error is None:
+            self.error = reason
+            if self._on_error is not None:
+                self._on_error(reason)
+
+    def _size_mb(self) -> float:
+        try:
+            return os.fstat(self._file.fileno()).st_size / 1e6
+        except (OSError, ValueError, AttributeError):  # closed, or not a real file
+            return 0.0
 
     def header(self, run: Any) -> None:
         """The mission config (attachment), what produced the log (metadata), the start time."""
         cfg = run.config.model_dump(mode="json")
-        self._writer.add_metadata(
-            "pickfsm",
-            {
-                "format": FORMAT, "version": VERSION, "pickfsm": __version__,
-                "mission": run.config.name, "backend": run.loaded.backend.info.name,
-                "seed": str(run.seed), "path": str(run.loaded.path or ""),
-            },
-        )  # fmt: skip
-        self._writer.add_attachment(
+        metadata = {
+            "format": FORMAT, "version": VERSION, "pickfsm": __version__,
+            "mission": run.config.name, "backend": run.loaded.backend.info.name,
+            "seed": str(run.seed), "path": str(run.loaded.path or ""), **environment(),
+        }  # fmt: skip
+        self._safely("the metadata", lambda: self._writer.add_metadata("pickfsm", metadata))
+        self._safely("the mission config", lambda: self._writer.add_attachment(
             create_time=time.time_ns(), log_time=0, name="mission.json",
             media_type="application/json", data=json.dumps(cfg).encode(),
-        )  # fmt: skip
+        ))  # fmt: skip
 
     # ------------------------------------------------------------------ wiring
 
@@ -126,10 +191,8 @@ class McapRecorder:
         def recorded(*args: Any) -> Any:
             result = inner(*args)
             t0 = time.perf_counter()
-            try:
-                after(result, *args)
-            finally:
-                recorder.seconds += time.perf_counter() - t0
+            recorder._safely(f"{name}()", lambda: after(result, *args))
+            recorder.seconds += time.perf_counter() - t0
             return result
 
         setattr(obj, name, recorded)
@@ -162,15 +225,18 @@ class McapRecorder:
     # ------------------------------------------------------------------ the end
 
     def close(self, summary: dict[str, Any] | None = None) -> None:
+        """Write the summary and finalise the file; never raises (a failure is kept in `error`)."""
         if self._closed:
             return
         if summary is not None:
-            self.write("/pickfsm/summary", self._clock(), summary)
+            self._safely("the summary", lambda: self.write("/pickfsm/summary", self._clock(), summary))
+        if self.error is None:  # after a failed write the writer's state is unknown: leave the file cut
+            self._safely("the end of the log", self._writer.finish)
         self._closed = True
         try:
-            self._writer.finish()
-        finally:
             self._file.close()
+        except OSError as exc:  # the last buffered bytes did not reach the disk either
+            self._fail(f"{describe_os_error(exc)} after {self._size_mb():.1f} MB")
 
 
 def math_finite(value: float) -> bool:
