@@ -100,7 +100,7 @@ CELL_LAYOUT: dict[str, dict[str, Any]] = {
         },
         "sim_s_per_object": 18.0,  # a pick and place with a recovery or two: 20-30 s sim, about as much wall
         "signal_delay_s": (0.0, 20.0),  # wall seconds after the first transition line, per object
-        "second_signal_s": (0.05, 2.0),
+        "second_signal_s": (0.02, 0.4),  # while it stops, writes its outputs or exits
     },
     "fake": {
         "region": ((0.34, 0.56), (-0.12, 0.12)),

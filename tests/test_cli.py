@@ -205,6 +205,7 @@ def test_done_with_objects_left_is_not_a_success(tmp_path):
     assert result.exit_code == 3, result.output
     s = json.loads(summary.read_text())
     assert (s["final_state"], s["placed"], s["objects_left"]) == ("Done", 1, 1)
+    assert "confidence 0.05 < s_min" in s["incomplete_reason"]
     assert "incomplete: 1 object(s) left in the cell" in result.stdout
 
 

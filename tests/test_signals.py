@@ -86,3 +86,13 @@ def test_a_second_signal_while_stopping_still_writes_the_outputs(tmp_path):
     _, err = p.communicate(timeout=120)
     assert p.returncode == 143 and "Traceback" not in err
     assert json.loads(summary.read_text())["final_state"] == "Aborted"
+
+
+def test_once_the_command_is_done_a_late_signal_cannot_kill_the_interpreter():
+    # Python puts the default handlers back while it tears down, and a library's thread
+    # may take a signal: a late one would turn a safe stop into a death by signal.
+    code = ("import signal, sys\nfrom pickfsm.entry import main\nsys.argv = ['pickfsm', '--version']\n"
+            "try:\n    main()\nexcept SystemExit:\n    pass\n"
+            "print([signal.getsignal(s) == signal.SIG_IGN for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert out.stdout.strip().splitlines()[-1] == "[True, True, True]", out.stderr

@@ -374,7 +374,8 @@ def _print_summary(s: dict[str, Any]) -> None:
     console.print(f"placed {s['placed']} of {objects if objects is not None else '?'} objects"
                   + (f", {s['correct_bin']} in the correct bin" if "correct_bin" in s else ""))
     if s["final_state"] == "Done" and s.get("objects_left"):
-        console.print(f"[yellow]incomplete:[/yellow] {s['objects_left']} object(s) left in the cell")
+        why = f": {_shown(s['incomplete_reason'])}" if s.get("incomplete_reason") else ""
+        console.print(f"[yellow]incomplete:[/yellow] {s['objects_left']} object(s) left in the cell{why}")
     console.print(f"failures detected: phase 1 (approach) {f['phase1']}, phase 2 (grasp) {f['phase2']}, "
                   f"phase 3 (pick-up) {f['phase3']}; recovered from {s['recoveries']}")  # fmt: skip
     names = {1: "approach", 2: "grasp", 3: "pick-up"}

@@ -1,9 +1,11 @@
-"""Mission and cell files: YAML read with `yaml.safe_load`, validated by pydantic.
+"""Mission and cell files: read safely and boundedly (`pickfsm.yamlfile`, `pickfsm.safeio`),
+validated by pydantic models whose every number is strict, finite and bounded (`pickfsm.params`).
 
 Nothing in a file is evaluated or imported: components are named, and the
 names are looked up in the registry. Every problem becomes one line with its
 dotted path (`components.contact.sigma_n: must be > 0`), collected in a
-ConfigError; the CLI prints them and exits 2.
+ConfigError; the CLI prints them and exits 2. Keys and values from a file are
+shortened and their control characters escaped in those lines.
 
 A mission names its cell (a path relative to the mission file, or the cell
 inline). The cell's `components` are defaults that the mission's own

@@ -20,6 +20,8 @@ def main() -> None:
     except Interrupted as exc:
         print(f"interrupted: {exc}; nothing was left running", file=sys.stderr)
         sys.exit(exc.exit_code)
+    finally:
+        StopSignals.hold()  # done: the exit status is ours, whatever arrives during teardown
 
 
 if __name__ == "__main__":  # pragma: no cover

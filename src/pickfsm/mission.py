@@ -237,6 +237,8 @@ class MissionRun:
         }
         if m.final_state == (self.chart.abort_node.name if self.chart.abort_node else None) and trace:
             out["abort_reason"] = trace[-1].reason
+        elif out["objects_left"] and trace:
+            out["incomplete_reason"] = trace[-1].reason  # what the last survey left, and why
         if m.faults:
             out["faults"] = list(m.faults)
         extra = _call(self.backend, "evaluation")

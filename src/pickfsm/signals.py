@@ -10,7 +10,8 @@ sends SIGHUP; Ctrl-C is SIGINT. All three are handled alike:
   raised at once; the command catches it and exits 128 + the signal number
   (130 for Ctrl-C, 143 for SIGTERM, 129 for SIGHUP), without a traceback;
 - while outputs are being written (`finalising`), signals are noted and
-  otherwise ignored, so no file is left half written.
+  otherwise ignored, so no file is left half written; once the command is
+  done they are ignored (`hold`) while the process exits.
 
 `Interrupted` derives from BaseException, like KeyboardInterrupt, so that no
 `except Exception` on the way swallows it (nor click's handling of Ctrl-C).
@@ -75,6 +76,16 @@ class StopSignals:
             for signum in NAMES:
                 signal.signal(signum, signal.default_int_handler if signum == signal.SIGINT else signal.SIG_DFL)
         cls._installed = None
+
+    @staticmethod
+    def hold() -> None:
+        """Ignore every stop signal from now on: called once the command is done, so that a
+        late signal cannot kill the interpreter while it tears down (Python puts the default
+        handlers back then, and any of the libraries' threads may take the signal) and turn a
+        safe stop into a death by signal. Python leaves ignored signals ignored."""
+        if threading.current_thread() is threading.main_thread():
+            for signum in NAMES:
+                signal.signal(signum, signal.SIG_IGN)
 
     def reset(self) -> StopSignals:
         """Forget earlier signals (a new command in the same process)."""
