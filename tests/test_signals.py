@@ -36,11 +36,29 @@ def _long_mission(tmp_path: Path) -> Path:
     return path
 
 
+def _wait_until_caught(pid: int, signum: int, timeout_s: float = 60.0) -> None:
+    """Until the process has a handler for `signum` (Linux: SigCgt in /proc/PID/status)."""
+    status = Path(f"/proc/{pid}/status")
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            caught = next(line for line in status.read_text().splitlines() if line.startswith("SigCgt:"))
+        except (OSError, StopIteration):
+            return  # no /proc (or the process is gone): nothing to wait for
+        if int(caught.split()[1], 16) >> (signum - 1) & 1:
+            return
+        time.sleep(0.005)
+
+
 @pytest.mark.parametrize("signum", SIGNALS, ids=lambda s: signal.Signals(s).name)
 @pytest.mark.parametrize("delay_s", [0.3, 0.9])
 def test_a_signal_during_start_up_exits_quietly(tmp_path, signum, delay_s):
     p = _start(["run", str(_long_mission(tmp_path)), "-q", "--summary", str(tmp_path / "s.json")])
-    time.sleep(delay_s)  # importing the libraries, reading and checking the mission
+    t0 = time.monotonic()
+    # Before the interpreter has run pickfsm's first lines the signal has its default
+    # action (a loaded machine can take longer than delay_s to get there): wait for it.
+    _wait_until_caught(p.pid, signum)
+    time.sleep(max(0.0, delay_s - (time.monotonic() - t0)))  # importing, reading and checking
     p.send_signal(signum)
     _, err = p.communicate(timeout=120)
     assert p.returncode == 128 + signum, err
@@ -96,3 +114,29 @@ def test_once_the_command_is_done_a_late_signal_cannot_kill_the_interpreter():
             "print([signal.getsignal(s) == signal.SIG_IGN for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)])")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert out.stdout.strip().splitlines()[-1] == "[True, True, True]", out.stderr
+
+
+def test_a_signal_a_library_turned_into_its_own_error_still_exits_as_stopped(monkeypatch, tmp_path):
+    """pydantic building a schema turns the Interrupted raised inside it into a SchemaError
+    (seen with SIGHUP 0.9 s into start-up): the signal, not the error, ends the command."""
+    from click.testing import CliRunner
+
+    from pickfsm import cli
+    from pickfsm.signals import StopSignals
+
+    def starting_up(*args, **kwargs):
+        StopSignals.install().received = signal.SIGHUP  # as the handler does, before it raises
+        raise RuntimeError("Error building 'literal' validator: Interrupted: stopped by SIGHUP")
+
+    monkeypatch.setattr(cli, "_run", starting_up)
+    result = CliRunner().invoke(cli.main, ["run", str(_long_mission(tmp_path))])
+    assert result.exit_code == 128 + signal.SIGHUP
+    assert "interrupted: stopped by SIGHUP while starting up (RuntimeError); nothing was moved" in result.output
+    assert result.exc_info is None or result.exc_info[0] is SystemExit
+
+    def broken(*args, **kwargs):  # with no signal, an error stays an error
+        raise RuntimeError("a real bug")
+
+    monkeypatch.setattr(cli, "_run", broken)
+    result = CliRunner().invoke(cli.main, ["run", str(_long_mission(tmp_path))])
+    assert isinstance(result.exception, RuntimeError) and result.exit_code == 1

@@ -176,6 +176,14 @@ def run(file: str, seed: int, trace_path: str | None, summary_path: str | None, 
     except Interrupted as exc:
         click.echo(f"interrupted: {exc} while starting up; nothing was moved", err=True)
         code = exc.exit_code
+    except (Exception, SystemExit) as exc:
+        # A library may turn the Interrupted raised inside it into its own error (pydantic
+        # building a schema reports a SchemaError): once a signal came, it is what stopped us.
+        if signals.received is None:
+            raise
+        stopped = Interrupted(signals.received)
+        click.echo(f"interrupted: {stopped} while starting up ({type(exc).__name__}); nothing was moved", err=True)
+        code = stopped.exit_code
     finally:
         if ours:
             StopSignals.uninstall()
