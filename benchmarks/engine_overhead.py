@@ -16,14 +16,30 @@ timed with time.perf_counter, round-robin with the other peer; the best chunk is
 reported. pickfsm (nested and flat) and a plain dict loop are cheap, so they run
 4 R chunks of the same size, interleaved, for a steadier best. The counters kept by
 the guards and actions, and the end states, are checked afterwards, so every library
-did the work that is timed. The last line is the ratio against `transitions`.
+did the work that is timed. Then the ratio against `transitions`, each against its goal.
 
-    python benchmarks/engine_overhead.py [--transitions N] [--repeats R]
+A second section times `ChartBuilder(...)...build()` for two 10,000-state charts
+(declaring the states and compiling them; best of min(R, 3) builds each):
+
+    (e) flat: s0 .. s9999 at the root, `back` from s<i> to s<i-1> (targets declared
+        before their source) and from s0 round to the last
+    (f) nested: 100 composites of 100 leaves, `next` walking every leaf in order
+        and from each composite's last leaf into the next composite
+
+and, for each, microseconds per transition over 1 000 transitions of one machine
+(best of the same number of chunks), which shows any cost growing with chart size.
+
+Goals (printed with each figure, "met" or "MISSED"): pickfsm nested <= 3 us per
+transition, >= 15x faster than `transitions`, each 10,000-state build < 1 s.
+A missed goal does not change the exit status: the figures depend on the machine.
+
+    python benchmarks/engine_overhead.py [--transitions N] [--repeats R] [--no-build]
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import sys
 import time
 from collections.abc import Callable
@@ -33,6 +49,14 @@ from typing import Any
 from pickfsm.engine import ChartBuilder, Guard, Machine, ManualClock, State, Transition, keys
 
 FAST_FACTOR = 4  # pickfsm is cheap: give it more chunks to find a quiet one
+
+# Goals: what the engine is meant to reach on an ordinary machine.
+GOAL_NESTED_US = 3.0  # pickfsm nested, us per transition, at most
+GOAL_VS_TRANSITIONS = 15.0  # transitions' time / pickfsm nested, at least
+GOAL_BUILD_S = 1.0  # building a 10,000-state chart, seconds, under
+BIG_STATES = 10_000
+TRACE_LIMIT = 10_000  # the machine's default: a full ring buffer, as in a long run
+BIG_TRANSITIONS = 1_000
 
 COMPOSITES = {"A": ("a1", "a2", "a3", "a4"), "B": ("b1", "b2", "b3", "b4")}
 LEAVES = [leaf for leaves in COMPOSITES.values() for leaf in leaves]
@@ -148,7 +172,7 @@ def pickfsm_machine(counters: Counters, nested: bool) -> Machine:
     else:
         for leaf in LEAVES:
             leaf_state(b, leaf)
-    return Machine(b.build(), clock=ManualClock(), trace=True).start()
+    return Machine(b.build(), clock=ManualClock(), trace=True, trace_limit=TRACE_LIMIT).start()
 
 
 def bench_pickfsm(nested: bool) -> Bench:
@@ -157,7 +181,9 @@ def bench_pickfsm(nested: bool) -> Bench:
     send = m.send
 
     def leaf() -> str:
-        check(len(m.trace) == bench.done, "pickfsm: one trace record per transition")
+        check(m.transitions_taken == bench.done, "pickfsm: transitions counted")
+        # The trace is a ring buffer: it keeps the last `trace_limit` records.
+        check(len(m.trace) == min(bench.done, TRACE_LIMIT), "pickfsm: one trace record per transition")
         return m.active_leaves[0]
 
     bench = Bench(f"pickfsm ({'nested' if nested else 'flat'}, trace on)",
@@ -307,6 +333,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--transitions", type=int, default=100_000,
                    help="transitions per peer library (default 100000)")  # fmt: skip
     p.add_argument("--repeats", type=int, default=5, help="timed chunks; the best is kept")
+    p.add_argument("--no-build", action="store_true", help="skip the 10,000-state chart section")
     args = p.parse_args(argv)
     n, repeats = args.transitions, args.repeats
     if repeats < 1 or n < repeats:
@@ -336,8 +363,94 @@ def main(argv: list[str] | None = None) -> int:
     print(f"ratio pickfsm nested/plain dict loop: {nested.best_s / floor.best_s:.1f}")
     if isinstance(psm, Bench):
         print(f"ratio python-statemachine/pickfsm: {psm.best_s / nested.best_s:.1f}")
-    print(f"ratio transitions/pickfsm: {peer.best_s / nested.best_s:.1f}")
+    vs = peer.best_s / nested.best_s
+    print(f"ratio transitions/pickfsm: {vs:.1f}")
+    print(f"goal: pickfsm nested <= {GOAL_NESTED_US:g} us/transition: "
+          f"{nested.us_per_transition:.2f} us, {verdict(nested.us_per_transition <= GOAL_NESTED_US)}")  # fmt: skip
+    print(f"goal: pickfsm nested >= {GOAL_VS_TRANSITIONS:g}x faster than transitions: "
+          f"{vs:.1f}x, {verdict(vs >= GOAL_VS_TRANSITIONS)}")  # fmt: skip
+    if not args.no_build:
+        big_charts(min(repeats, 3))
     return 0
+
+
+def verdict(ok: bool) -> str:
+    return "met" if ok else "MISSED"
+
+
+# --------------------------------------------------------------------------- big charts
+
+
+def flat_chart_builder() -> ChartBuilder:
+    """(e): BIG_STATES leaves at the root, `back` from each to the one declared before it."""
+    b = ChartBuilder("Flat", events=("back",))
+    last = f"s{BIG_STATES - 1}"
+    b.state("s0", on={"back": last})
+    for i in range(1, BIG_STATES):
+        b.state(f"s{i}", on={"back": f"s{i - 1}"})
+    return b
+
+
+def composites_chart_builder(composites: int = 100, leaves: int = 100) -> ChartBuilder:
+    """(f): `composites` composites of `leaves` leaves, `next` walking every leaf."""
+    b = ChartBuilder("Nested", events=("next",))
+    for c in range(composites):
+        with b.composite(f"C{c}") as comp:
+            for j in range(leaves):
+                nxt = f"L{c}_{j + 1}" if j + 1 < leaves else f"L{(c + 1) % composites}_0"
+                comp.state(f"L{c}_{j}", on={"next": nxt})
+    return b
+
+
+def time_build(make: Callable[[], ChartBuilder], rounds: int) -> tuple[float, Any]:
+    """Best wall time of declaring and compiling the chart, and the last chart built."""
+    best, chart = float("inf"), None
+    for _ in range(rounds):
+        gc.collect()
+        t0 = time.perf_counter()
+        chart = make().build()
+        best = min(best, time.perf_counter() - t0)
+    return best, chart
+
+
+def time_big_run(chart: Any, event: str, rounds: int, leaf_after: Callable[[int], str]) -> float:
+    """Best us per transition over `rounds` chunks of BIG_TRANSITIONS transitions."""
+    m = Machine(chart, clock=ManualClock()).start()
+    send, best, done = m.send, float("inf"), 0
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for _ in range(BIG_TRANSITIONS):
+            send(event)
+        best = min(best, (time.perf_counter() - t0) / BIG_TRANSITIONS)
+        done += BIG_TRANSITIONS
+    check(m.transitions_taken == done, f"{chart.name}: {m.transitions_taken} transitions, not {done}")
+    check(m.active_leaves == (leaf_after(done),), f"{chart.name}: ended in {m.active_leaves}")
+    return best * 1e6
+
+
+def big_charts(rounds: int) -> None:
+    print(f"chart build, {BIG_STATES} states (declare + compile), best of {rounds}; "
+          f"then {BIG_TRANSITIONS} transitions per chunk, best of {rounds}")  # fmt: skip
+
+    def flat_leaf(n: int) -> str:
+        return f"s{(-n) % BIG_STATES}"
+
+    def nested_leaf(n: int) -> str:
+        k = n % BIG_STATES
+        return f"L{k // 100}_{k % 100}"
+
+    width = 48
+    for label, make, event, leaf_after in (
+        ("flat, backward transitions", flat_chart_builder, "back", flat_leaf),
+        ("100 composites x 100 leaves", composites_chart_builder, "next", nested_leaf),
+    ):
+        build_s, chart = time_build(make, rounds)
+        states = len(chart.state_names()) - 1  # without the root
+        check(states >= BIG_STATES, f"{label}: {states} states")
+        us = time_big_run(chart, event, rounds, leaf_after)
+        print(f"  {label + ' build':<{width}} {build_s:9.3f} s   (goal < {GOAL_BUILD_S:g} s: "
+              f"{verdict(build_s < GOAL_BUILD_S)})")  # fmt: skip
+        print(f"  {label + ' run':<{width}} {us:9.2f} us/transition")
 
 
 if __name__ == "__main__":

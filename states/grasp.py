@@ -75,11 +75,6 @@ class Verify(State):
 
     def __init__(self, services: CellServices) -> None:
         self.s = services
-        self._t0 = 0.0
-
-    def on_entry(self, ctx: ContextView) -> EventLike:
-        self._t0 = ctx.now
-        return None
 
     def on_tick(self, ctx: ContextView) -> EventLike:
         r = grasp_reading(ctx)
@@ -92,7 +87,7 @@ class Verify(State):
         if r.x_f_m <= self.s.settings.cell.gripper.closed_x_f_m:
             return Event("grasp_failed", f"fingers closed (x_f {1000 * r.x_f_m:.1f} mm): the part slipped out")
         mon = self.s.settings.monitors
-        elapsed = ctx.now - self._t0
+        elapsed = ctx.elapsed
         if elapsed < mon.verify_s:
             return None
         box0 = ctx.track_box0

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from pickfsm.engine import ContextView, Event, EventLike, State, keys
@@ -28,21 +30,26 @@ def fresh_frame(s: CellServices, ctx: ContextView, since: float) -> Frame | None
     return frame
 
 
+@dataclass
+class LookData:
+    since: float = 0.0  # when the state was entered: older frames were taken elsewhere
+
+
 class _FreshLook(State):
     """Detect once, in the first frame taken after entry (so the camera is where it should be)."""
 
     writes = keys("frame", "candidates")
+    scratch = LookData
 
     def __init__(self, services: CellServices) -> None:
         self.s = services
-        self._since = 0.0
 
     def on_entry(self, ctx: ContextView) -> EventLike:
-        self._since = ctx.now
+        ctx.local.since = ctx.now
         return None
 
     def on_tick(self, ctx: ContextView) -> EventLike:
-        frame = fresh_frame(self.s, ctx, self._since)
+        frame = fresh_frame(self.s, ctx, ctx.local.since)
         if frame is None:
             return None
         detections = self.s.detector.detect(frame)
@@ -116,6 +123,19 @@ class Select(State):
                                  f"of {len(feasible)} feasible")  # fmt: skip
 
 
+@dataclass
+class WatchData:
+    seq: int = -1  # the last frame looked at
+    lost: int = 0  # frames in a row the tracker lost the target
+    no_frame_since: float = 0.0
+    anchor: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the target's 3D point, base frame
+
+
+@dataclass
+class FrameSeen:
+    seq: int = -1
+
+
 class TargetWatch(State):
     """Phase 1: while approaching, has the target moved, or is it lost?
 
@@ -132,45 +152,42 @@ class TargetWatch(State):
     outcomes = ("moved", "lost")
     reads = keys("target")
     writes = keys("frame", "track")
+    scratch = WatchData
 
     def __init__(self, services: CellServices) -> None:
         self.s = services
-        self._seq = -1
-        self._lost = 0
-        self._no_frame_since = 0.0
-        self._anchor = np.zeros(3)
 
     def on_entry(self, ctx: ContextView) -> EventLike:
-        frame, target = ctx.frame, ctx.target
-        self._lost = 0
-        self._no_frame_since = ctx.now
+        frame, target, data = ctx.frame, ctx.target, ctx.local
+        data.no_frame_since = ctx.now
         if frame is None or target is None:
             return Event("lost", "no frame to start tracking from")
         self.s.tracker.init(frame.rgb, target.detection.box)
-        self._anchor = anchor_point(frame, target.detection.box, np.asarray(target.position_base, float))
-        self._seq = frame.seq
+        anchor = anchor_point(frame, target.detection.box, np.asarray(target.position_base, float))
+        data.anchor = tuple(float(v) for v in anchor)
+        data.seq = frame.seq
         return None
 
     def on_tick(self, ctx: ContextView) -> EventLike:
-        mon = self.s.settings.monitors
+        mon, data = self.s.settings.monitors, ctx.local
         frame = look(self.s, ctx)
-        if frame is None or frame.seq == self._seq:
-            if ctx.now - self._no_frame_since > mon.survey_timeout_s:
+        if frame is None or frame.seq == data.seq:
+            if ctx.now - data.no_frame_since > mon.survey_timeout_s:
                 return Event("lost", f"no camera frame for {mon.survey_timeout_s} s")
             return None
-        self._seq = frame.seq
-        self._no_frame_since = ctx.now
+        data.seq = frame.seq
+        data.no_frame_since = ctx.now
         res = self.s.tracker.update(frame.rgb)
         ctx.track = res
         if res.lost or res.box is None:
-            self._lost += 1
-            if self._lost >= mon.lost_frames:
-                return Event("lost", f"tracker lost the target for {self._lost} frames (PSR {res.psr:.1f})")
+            data.lost += 1
+            if data.lost >= mon.lost_frames:
+                return Event("lost", f"tracker lost the target for {data.lost} frames (PSR {res.psr:.1f})")
             return None
-        self._lost = 0
+        data.lost = 0
         if res.occluded:
             return None
-        moved = displacement_m(frame, self._anchor, res.box)
+        moved = displacement_m(frame, np.asarray(data.anchor), res.box)
         if moved is not None and moved > mon.moved_m:
             return Event("moved", f"target {1000 * moved:.0f} mm from where it was detected "
                                   f"(> {1000 * mon.moved_m:.0f} mm, PSR {res.psr:.1f})")  # fmt: skip
@@ -198,15 +215,15 @@ class GraspWatch(State):
     """Keeps the tracker on the target while the fingers close (the visual cue of phase 2)."""
 
     writes = keys("frame", "track")
+    scratch = FrameSeen
 
     def __init__(self, services: CellServices) -> None:
         self.s = services
-        self._seq = -1
 
     def on_tick(self, ctx: ContextView) -> EventLike:
         frame = look(self.s, ctx)
-        if frame is not None and frame.seq != self._seq:
-            self._seq = frame.seq
+        if frame is not None and frame.seq != ctx.local.seq:
+            ctx.local.seq = frame.seq
             ctx.track = self.s.tracker.update(frame.rgb)
         return None
 

@@ -17,16 +17,16 @@ NOMINAL_EDGES = [
     ("Select", "selected", "Approach"),
     ("ToPreGrasp", "arrived", "Descend"),
     ("Descend", "arrived", "AtGrasp"),
-    ("Approach", "done", "Grasp"),
+    ("Approach", "done.Approach", "Grasp"),
     ("Close", "contact", "Verify"),
     ("Verify", "verified", "Grasped"),
-    ("Grasp", "done", "Transport"),
+    ("Grasp", "done.Grasp", "Transport"),
     ("Lift", "arrived", "ToBin"),
     ("ToBin", "arrived", "AtBin"),
-    ("Transport", "done", "Place"),
+    ("Transport", "done.Transport", "Place"),
     ("Lower", "arrived", "Release"),
     ("Release", "released", "Released"),
-    ("Place", "done", "Reset"),
+    ("Place", "done.Place", "Reset"),
 ]
 
 

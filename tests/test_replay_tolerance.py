@@ -16,7 +16,7 @@ from conftest import FAKE_CELL, M6, fake_mission
 
 from pickfsm.backends.replay import ReplayBackend
 from pickfsm.recording import codec
-from pickfsm.recording.log import read_log
+from pickfsm.recording.log import ENVIRONMENT_KEYS, read_log
 from pickfsm.recording.recorder import cpu_model
 from pickfsm.recording.replay import assert_log_replays, replay_log, same_reason, same_transition
 
@@ -141,16 +141,21 @@ def test_transition_times_agree_within_a_rounding_step():
 # ----------------------------------------------------------------------- where the log was recorded
 
 
-def test_inspect_shows_the_recording_machine(registry, fresh):
+def test_inspect_shows_the_recording_machine(registry, fresh, tmp_path):
     info = json.loads(integrity.invoke("inspect", fresh, "--json").stdout)
     assert info["environment"]["cpu"] == cpu_model()
     assert {"platform", "python", "lib.numpy", "lib.pin"} <= set(info["environment"])
     text = integrity.invoke("inspect", fresh).stdout
     assert f"recorded on: {cpu_model()}, " in text and "numpy " in text
-    old = integrity.invoke("inspect", LOGS / "fake_nominal.mcap")
+    # A log from before the machine was recorded (as the first shipped logs were).
+    def unsaid(meta: dict[str, str]) -> dict[str, str]:
+        return {k: v for k, v in meta.items() if k not in ENVIRONMENT_KEYS and not k.startswith("lib.")}
+
+    old_log = perturbed(fresh, tmp_path, metadata=unsaid)
+    old = integrity.invoke("inspect", old_log)
     assert old.exit_code == 0 and "recorded on: not recorded in this log" in old.stdout
     assert replay_log(fresh, registry).environment_known
-    assert not replay_log(LOGS / "fake_nominal.mcap", registry).environment_known
+    assert not replay_log(old_log, registry).environment_known
 
 
 def test_a_divergence_on_another_machine_says_so(registry, fresh, tmp_path):

@@ -134,11 +134,12 @@ class MissionRun:
                 **comp,
             )
             self.chart = build_pick_place_chart(self.services)
+            self.tally = FailureTally()
             self.machine = Machine(
                 self.chart,
                 clock=self.backend.clock,
                 initial={"grasp_force_n": loaded.config.grasp.initial_force_n},
-                listeners=[*listeners],
+                listeners=[self.tally, *listeners],
             )
         except BaseException:  # Ctrl-C or SIGTERM while starting up too: the backend is closed
             self.backend.close()
@@ -200,19 +201,7 @@ class MissionRun:
     def summary(self) -> dict[str, Any]:
         m = self.machine
         trace = m.trace
-        phases = {"phase1": 0, "phase2": 0, "phase3": 0}
-        failures = []
-        recoveries = pending = 0
-        for rec in trace:
-            phase = FAILURE_PHASE.get(rec.event)
-            if phase is not None:
-                phases[f"phase{phase}"] += 1
-                failures.append({"t": round(rec.t, 3), "phase": phase, "event": rec.event, "state": rec.source,
-                                 "reason": rec.reason, "to": rec.target})  # fmt: skip
-                pending += 1
-            elif rec.event == "released":
-                recoveries += pending
-                pending = 0
+        tally = self.tally
         placed = m.context["placed"]
         objects = _call(self.backend, "object_count")
         out: dict[str, Any] = {
@@ -224,17 +213,19 @@ class MissionRun:
             "placed": len(placed),
             # Done with objects left means the controller stopped seeing them, not success.
             "objects_left": None if objects is None else max(0, objects - len(placed)),
-            "failures_detected": phases,
-            "failures": failures,
-            "recoveries": recoveries,
+            "failures_detected": dict(tally.phases),
+            "failures": list(tally.failures),
+            "recoveries": tally.recoveries,
             "sim_time_s": round(m.now, 6),
             "per_object": [
                 {"category": p.category, "bin": p.bin_name, "cycle_time_s": round(p.cycle_time_s, 3),
                  "attempts": p.attempts, "t": round(p.t, 3)}
                 for p in placed
             ],  # fmt: skip
-            "transitions": len(trace),
+            "transitions": m.transitions_taken,
         }
+        if len(trace) < m.transitions_taken:
+            out["trace_kept"] = len(trace)  # the machine keeps the latest; the tally saw every one
         if m.final_state == (self.chart.abort_node.name if self.chart.abort_node else None) and trace:
             out["abort_reason"] = trace[-1].reason
         elif out["objects_left"] and trace:
@@ -245,6 +236,28 @@ class MissionRun:
         if isinstance(extra, dict):
             out.update(extra)
         return out
+
+
+class FailureTally:
+    """Counts the detected failures and recoveries from every transition, as it
+    happens (a listener): the machine's trace keeps only the latest ones."""
+
+    def __init__(self) -> None:
+        self.phases = {"phase1": 0, "phase2": 0, "phase3": 0}
+        self.failures: list[dict[str, Any]] = []
+        self.recoveries = 0
+        self._pending = 0
+
+    def __call__(self, rec: TransitionRecord) -> None:
+        phase = FAILURE_PHASE.get(rec.event)
+        if phase is not None:
+            self.phases[f"phase{phase}"] += 1
+            self.failures.append({"t": round(rec.t, 3), "phase": phase, "event": rec.event, "state": rec.source,
+                                  "reason": rec.reason, "to": rec.target})  # fmt: skip
+            self._pending += 1
+        elif rec.event == "released":
+            self.recoveries += self._pending
+            self._pending = 0
 
 
 def _call(obj: Any, name: str) -> Any:

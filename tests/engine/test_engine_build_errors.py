@@ -80,7 +80,10 @@ def test_unhandled_timeout_and_unhandled_done():
         j.final("End")
     ps = problems(b)
     assert "state 'Wait' raises 'timeout' but neither it nor an enclosing state handles it" in ps
-    assert "state 'Job' raises 'done' but neither it nor an enclosing state handles it" in ps
+    assert (
+        "state 'Job' raises 'done.Job' when it completes, but no state handles it "
+        "(give 'Job' on={'done': ...})"
+    ) in ps
 
 
 def test_transition_that_can_never_fire():
@@ -172,7 +175,7 @@ def test_bad_initial():
     with b.composite("Grasp", initial="Clsoe") as g:
         g.state("Close", on={"go": "Verify"})
         g.state("Verify")
-    assert "state 'Grasp': initial 'Clsoe' is not one of its children (Close, Verify)" in (
+    assert "state 'Grasp': initial -> 'Clsoe': no such state (did you mean 'Close'?)" in (
         problems(b)
     )
 

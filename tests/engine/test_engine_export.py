@@ -132,7 +132,31 @@ def test_dot_nests_clusters_like_the_chart_and_highlights_active_states():
 
 def test_internal_transitions_are_drawn_as_loops():
     b = ChartBuilder("Root", events=("ping",))
-    b.state("A", on={"ping": None})
+    b.state("A", on={"ping": Transition.internal()})
     chart = b.build()
-    assert "A --> A : ping" in chart.to_mermaid()
-    assert '"A" -> "A" [label="ping"];' in chart.to_dot()
+    assert "A --> A : ping (internal)" in chart.to_mermaid()
+    assert '"A" -> "A" [label="ping (internal)"];' in chart.to_dot()
+
+
+def test_history_local_transitions_and_region_handlers_are_drawn():
+    b = ChartBuilder("Root", events=("pause", "resume", "reset", "tick", "halt"))
+    with b.composite("Work", on={"pause": "Paused", "reset": Transition("Step1", local=True)}) as w:
+        w.history("WorkH", deep=True)
+        w.state("Step1", on={"tick": "Step2"})
+        w.state("Step2", on={"tick": "Both"})
+    b.state("Paused", on={"resume": "WorkH"})
+    with b.parallel("Both") as p:
+        with p.region("Left", on={"halt": "Paused"}) as r:
+            r.state("L1")
+        with p.region("Right") as r:
+            r.state("R1")
+    chart = b.build()
+    mermaid = chart.to_mermaid()
+    assert 'state "H* WorkH" as WorkH' in mermaid
+    assert "Paused --> WorkH : resume" in mermaid
+    assert "Work --> Step1 : reset (local)" in mermaid
+    assert "note right of Both : region Left: halt to Paused" in mermaid
+    dot = chart.to_dot()
+    assert '"WorkH" [label="H*", shape=circle, width=0.3];' in dot
+    assert '"Paused" -> "WorkH" [label="resume"];' in dot
+    assert '"L1" -> "Paused" [label="halt", ltail="cluster_Left"];' in dot

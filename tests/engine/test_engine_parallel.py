@@ -55,11 +55,11 @@ def test_regions_share_the_context_and_join_all_waits_for_every_region():
     for _ in range(5):
         m.tick()
     assert m.is_active("P"), "join=all: one region final is not enough"
-    assert "done" not in [r.event for r in m.trace]
+    assert "done.P" not in [r.event for r in m.trace]
     m.send("stop")
     assert m.active_leaves == ("After",)
     assert [(r.event, r.source, r.target) for r in m.trace] == [
-        ("enough", "Consume", "CEnd"), ("stop", "Produce", "PEnd"), ("done", "P", "After"),
+        ("enough", "Consume", "CEnd"), ("stop", "Produce", "PEnd"), ("done.P", "P", "After"),
     ]  # fmt: skip
 
 
@@ -71,7 +71,7 @@ def test_join_any_completes_on_the_first_final_region_and_cancels_the_others():
     rec.take()
     m.tick()
     assert m.active_leaves == ("After",)
-    assert [r.event for r in m.trace] == ["enough", "done"]
+    assert [r.event for r in m.trace] == ["enough", "done.P"]
     # The producer region was still working: it is halted, then exited.
     assert rec.take() == [
         ("exit", "Consume"), ("entry", "CEnd"),
@@ -165,7 +165,7 @@ def test_stale_event_of_a_state_reentered_in_the_same_tick_is_dropped():
             r.state("a", rec("a", outcomes=("x",), tick="x"))
         with p.region("R2") as r:
             b_state = rec("b", outcomes=("y",), tick="y")
-            r.state("b", b_state, on={"y": Transition(None, action=note_y)})
+            r.state("b", b_state, on={"y": Transition.internal(action=note_y)})
     m = Machine(b.build(), clock=ManualClock()).start()
     m.tick()
     # "x" re-entered P (and b); b's "y" was raised by the b that was left.

@@ -9,6 +9,7 @@ import pytest
 
 from enginekit import Recorder, check_configuration
 from pickfsm.engine import (
+    UnknownEventError,
     Action,
     ChartBuilder,
     Event,
@@ -186,7 +187,7 @@ def test_first_passing_guard_fires_and_no_passing_guard_drops_the_event():
         "Start",
         on={
             "ev": [Transition("Small", guard=small), Transition("Medium", guard=medium)],
-            "bump": Transition(None, action=bump),
+            "bump": Transition.internal(action=bump),
         },
     )
     b.state("Small", on={"back": "Start"})
@@ -208,8 +209,11 @@ def test_first_passing_guard_fires_and_no_passing_guard_drops_the_event():
     assert m.active_leaves == ("Start",)
     assert m.dropped_events == 1
     assert len(m.trace) == before
-    m.send("nobody-handles-this")
-    assert m.dropped_events == 2
+    assert [d.event for d in m.drops] == ["ev"]
+    assert "no transition of Start or an enclosing state is enabled" in m.drops[0].why
+    with pytest.raises(UnknownEventError, match="handles event 'nobody-handles-this'"):
+        m.send("nobody-handles-this")
+    assert m.dropped_events == 1
 
 
 def test_transition_action_runs_between_exit_and_entry_with_declared_keys():
@@ -244,7 +248,7 @@ def test_internal_transition_runs_action_without_exit_or_entry():
         ctx.n = ctx.n + 1
 
     b = ChartBuilder("Root", context=Counts, events=("ping",))
-    with b.composite("C", rec("C"), on={"ping": Transition(None, action=count)}) as c:
+    with b.composite("C", rec("C"), on={"ping": Transition.internal(action=count)}) as c:
         c.state("A", rec("A"), timeout=1.0, on={"timeout": "B"})
         c.state("B", rec("B"))
     clock = ManualClock()
@@ -311,22 +315,31 @@ def test_event_from_a_state_left_earlier_in_the_tick_is_stale():
     assert rec.take() == [("halt", "Descend"), ("exit", "Descend"), ("exit", "Approach")]
 
 
-def test_external_event_goes_to_leaves_in_document_order():
-    b = ChartBuilder("Root", events=("poke", "other"))
-    with b.parallel("P") as p:
+def test_an_external_event_reaches_every_region():
+    rec = Recorder()
+    b = ChartBuilder("Root", events=("poke", "other", "stop"))
+    with b.parallel("P", on={"stop": "Stopped"}) as p:
         with p.region("R1") as r:
-            r.state("A", on={"other": "A2"})
+            r.state("A", rec("A"), on={"other": "A2"})
             r.state("A2")
         with p.region("R2") as r:
-            r.state("B", on={"poke": "B2", "other": "B3"})
+            r.state("B", rec("B"), on={"poke": "B2", "other": "B3"})
             r.state("B2")
             r.state("B3")
+    b.state("Stopped")
     m = Machine(b.build(), clock=ManualClock()).start()
     m.send("poke")  # only B handles it
     assert m.active_leaves == ("A", "B2")
     m2 = Machine(m.chart, clock=ManualClock()).start()
-    m2.send("other")  # A comes first in document order and takes it
-    assert m2.active_leaves == ("A2", "B")
+    rec.take()
+    m2.send("other")  # both regions take it, in one microstep: exits, then entries
+    assert m2.active_leaves == ("A2", "B3")
+    assert rec.take() == [("halt", "B"), ("exit", "B"), ("halt", "A"), ("exit", "A")]
+    assert [(r.source, r.target) for r in m2.trace] == [("A", "A2"), ("B", "B3")]
+    # The parallel state's own transition is taken once, whichever region reached it.
+    m2.send("stop")
+    assert m2.active_leaves == ("Stopped",)
+    assert [(r.source, r.via) for r in m2.trace[2:]] == [("A2", "P")]
 
 
 def test_root_final_state_ends_the_machine():
@@ -358,7 +371,7 @@ def test_final_child_completes_its_composite():
     m.send("fin")
     assert m.active_leaves == ("After",)
     assert [(r.event, r.source, r.via) for r in m.trace] == [
-        ("fin", "Run", "Run"), ("done", "Job", "Job"),
+        ("fin", "Run", "Run"), ("done.Job", "Job", "Job"),
     ]  # fmt: skip
     assert not m.finished
 
@@ -369,7 +382,7 @@ def test_livelock_is_detected():
     b.state("Ping", Recorder()("Ping", outcomes=("next",), entry="next"), on={"next": "Pong"})
     b.state("Pong", Recorder()("Pong", outcomes=("next",), entry="next"), on={"next": "Ping"})
     m = Machine(b.build(), clock=ManualClock(), max_microsteps=50).start()
-    with pytest.raises(LivelockError, match="more than 50 transitions in one step"):
+    with pytest.raises(LivelockError, match="livelock: more than 50 transitions for one event"):
         m.send("kick")
 
 

@@ -80,7 +80,7 @@ def test_snapshot_is_json_and_leaves_out_transient_keys():
     _, _, _, m = running_machine()
     snap = m.snapshot()
     assert json.loads(m.snapshot_json()) == snap
-    assert snap["format"] == "pickfsm.snapshot/1" and snap["chart"] == "Cell"
+    assert snap["format"] == "pickfsm.snapshot/2" and snap["chart"] == "Cell"
     assert snap["active"] == ["Cell", "Approach", "Monitor", "Watch", "Motion", "Move", "Descend"]
     assert snap["time"] == 102.0
     assert snap["timers_left"] == {"Watch": 3.0}
@@ -190,5 +190,5 @@ def test_malformed_snapshots_are_refused():
     with pytest.raises(SnapshotError, match="parallel 'Approach' needs all regions"):
         bad = [a for a in good["active"] if a not in ("Motion", "Move", "Descend")]
         Machine.restore(chart, {**good, "active": bad}, clock=ManualClock())
-    with pytest.raises(SnapshotError, match="states this chart does not have"):
+    with pytest.raises(SnapshotError, match="a state this chart does not have"):
         Machine.restore(chart, {**good, "active": [*good["active"], "Ghost"]}, clock=ManualClock())

@@ -31,7 +31,7 @@ def count_timeout(ctx):
 
 def test_timeout_fires_once_at_the_deadline():
     b = ChartBuilder("Root", context=Ctx)
-    b.state("Wait", timeout=2.0, on={TIMEOUT: Transition(None, action=count_timeout)})
+    b.state("Wait", timeout=2.0, on={TIMEOUT: Transition.internal(action=count_timeout)})
     clock = ManualClock(10.0)
     m = Machine(b.build(), clock=clock).start()
     clock.advance(1.999)

@@ -3,15 +3,17 @@
 Usable on its own; pickfsm's pick-and-place mission is one chart built with it.
 """
 
-from pickfsm.engine.chart import DONE, TIMEOUT, Chart, ChartBuilder, ChartError, Kind
+from pickfsm.engine.chart import ALWAYS, DONE, TIMEOUT, Chart, ChartBuilder, ChartError, Kind, done_event
 from pickfsm.engine.clock import ManualClock
 from pickfsm.engine.context import ContextError, ContextView, transient
 from pickfsm.engine.machine import (
+    DroppedEvent,
     LivelockError,
     Machine,
     MachineFault,
     SnapshotError,
     TransitionRecord,
+    UnknownEventError,
 )
 from pickfsm.engine.state import (
     Action,
@@ -27,8 +29,8 @@ from pickfsm.engine.state import (
 )
 
 __all__ = [
-    "DONE", "TIMEOUT", "Action", "Chart", "ChartBuilder", "ChartError", "ContextError",
-    "ContextView", "Event", "EventLike", "Guard", "Kind", "LivelockError", "Machine", "MachineFault",
-    "ManualClock", "Passive", "SnapshotError", "State", "Transition", "TransitionRecord",
-    "action", "guard", "keys", "transient",
+    "ALWAYS", "DONE", "TIMEOUT", "Action", "Chart", "ChartBuilder", "ChartError", "ContextError",
+    "ContextView", "DroppedEvent", "Event", "EventLike", "Guard", "Kind", "LivelockError", "Machine",
+    "MachineFault", "ManualClock", "Passive", "SnapshotError", "State", "Transition",
+    "TransitionRecord", "UnknownEventError", "action", "done_event", "guard", "keys", "transient",
 ]  # fmt: skip

@@ -124,47 +124,76 @@ def transient(default: Any = None, *, default_factory: Callable[[], Any] | None 
 
 
 class ContextView:
-    """Base of the per-state views. `values` is the machine's dict; `now` its clock."""
+    """Base of the per-state views: the machine's values, its clock, and (for a
+    state's own view) the state's time since entry and its scratch data."""
 
-    __slots__ = ("_values", "_clock")
-    owner = "?"
+    __slots__ = ("_values", "_clock", "_machine", "_nid", "_owner")
 
-    def __init__(self, values: dict[str, Any], clock_now: Callable[[], float]) -> None:
+    def __init__(
+        self,
+        values: dict[str, Any],
+        clock_now: Callable[[], float],
+        owner: str = "?",
+        machine: Any = None,
+        nid: int = -1,
+    ) -> None:
         object.__setattr__(self, "_values", values)
         object.__setattr__(self, "_clock", clock_now)
+        object.__setattr__(self, "_owner", owner)
+        object.__setattr__(self, "_machine", machine)
+        object.__setattr__(self, "_nid", nid)
 
     @property
     def now(self) -> float:
         return self._clock()
 
+    @property
+    def elapsed(self) -> float:
+        """Seconds since this state was (last) entered."""
+        if self._machine is None:
+            raise ContextError(f"{self._owner}: only a state's own view has `elapsed`")
+        return self._machine.now - self._machine._entered_at[self._nid]
+
+    @property
+    def local(self) -> Any:
+        """This state's scratch data (an instance of its `scratch` dataclass, made at entry)."""
+        data = self._machine._scratch[self._nid] if self._machine is not None else None
+        if data is None:
+            raise ContextError(f"{self._owner}: declares no scratch dataclass (State.scratch)")
+        return data
+
     def __getattr__(self, name: str) -> Any:
         raise ContextError(
-            f"{self.owner}: context key {name!r} is not declared "
-            f"(add it to the reads/writes of {self.owner})"
+            f"{self._owner}: context key {name!r} is not declared "
+            f"(add it to the reads/writes of {self._owner})"
         )
 
     def __setattr__(self, name: str, value: Any) -> None:
         prop = getattr(type(self), name, None)
-        if isinstance(prop, property):
+        if isinstance(prop, property) and name not in ("now", "elapsed", "local"):
             prop.__set__(self, value)
             return
         raise ContextError(
-            f"{self.owner}: context key {name!r} is not declared writable "
-            f"(add it to the writes of {self.owner})"
+            f"{self._owner}: context key {name!r} is not declared writable "
+            f"(add it to the writes of {self._owner})"
         )
 
 
 def make_view_class(
-    owner: str, schema: ContextSchema, reads: Mapping[str, Any], writes: Mapping[str, Any]
+    schema: ContextSchema, reads: Mapping[str, Any], writes: Mapping[str, Any]
 ) -> type[ContextView]:
-    """A view class exposing exactly `reads` (read-only) and `writes` (read/write)."""
-    ns: dict[str, Any] = {"__slots__": (), "owner": owner}
-    for name in dict.fromkeys([*reads, *writes]):
-        ns[name] = _key_property(owner, name, schema.keys[name], name in writes)
-    return type(f"ContextOf{owner}", (ContextView,), ns)
+    """A view class exposing exactly `reads` (read-only) and `writes` (read/write).
+    It names its owner (the state, guard or action) from the instance, so one
+    class serves every owner with the same declaration."""
+    names = list(dict.fromkeys([*reads, *writes]))
+    ns: dict[str, Any] = {"__slots__": ()}
+    for name in names:
+        ns[name] = _key_property(name, schema.keys[name], name in writes)
+    label = "_".join(names) or "nothing"
+    return type(f"ContextView_{label}"[:80], (ContextView,), ns)
 
 
-def _key_property(owner: str, name: str, info: KeyInfo, writable: bool) -> property:
+def _key_property(name: str, info: KeyInfo, writable: bool) -> property:
     def get(self: ContextView) -> Any:
         return self._values[name]
 
@@ -173,12 +202,12 @@ def _key_property(owner: str, name: str, info: KeyInfo, writable: bool) -> prope
     def set_checked(self: ContextView, value: Any) -> None:
         if not isinstance(value, allowed):
             raise ContextError(
-                f"{owner}: context key {name!r} expects {type_name(info.annotation)}, "
+                f"{self._owner}: context key {name!r} expects {type_name(info.annotation)}, "
                 f"got {type(value).__name__}"
             )
         self._values[name] = value
 
     def set_refused(self: ContextView, value: Any) -> None:
-        raise ContextError(f"{owner}: context key {name!r} is declared read-only")
+        raise ContextError(f"{self._owner}: context key {name!r} is declared read-only")
 
     return property(get, set_checked if writable else set_refused)

@@ -11,7 +11,11 @@ if TYPE_CHECKING:
 
 
 def _edge_label(t: CompiledTransition) -> str:
-    label = t.event
+    label = "done" if t.event == t.source.done else (t.event or "(always)")
+    if t.domain is None:
+        label += " (internal)"
+    elif t.domain is t.source and t.source.parent is not None:
+        label += " (local)"
     if t.guard is not None:
         label += f" [{getattr(t.guard, '__name__', 'guard')}]"
     if t.consumes:
@@ -40,8 +44,11 @@ def to_mermaid(chart: Chart, active: set[str]) -> str:
             inner = indent + "    " if opened else indent
             if opened:
                 lines.append(f"{indent}state {_mermaid_id(node.name)} {{")
-            if node.initial is not None:
-                lines.append(f"{inner}[*] --> {_mermaid_id(node.initial.name)}")
+            for target in node.initial_targets:
+                lines.append(f"{inner}[*] --> {_mermaid_id(target.name)}")
+            for h in node.histories:
+                mark = "H*" if h.deep else "H"
+                lines.append(f'{inner}state "{mark} {h.name}" as {_mermaid_id(h.name)}')
             for child in node.children:
                 block(child, inner)
             if opened:
@@ -55,10 +62,14 @@ def to_mermaid(chart: Chart, active: set[str]) -> str:
 
     block(chart.root, "    ")
     for t in chart.transitions:
-        target = t.target.name if t.target is not None else t.source.name
-        lines.append(
-            f"    {_mermaid_id(t.source.name)} --> {_mermaid_id(target)} : {_edge_label(t)}"
-        )
+        if t.source.is_region:
+            # Mermaid's regions have no names to draw an edge from: a note on the parallel state.
+            to = ", ".join(x.name for x in t.targets) or "(internal)"
+            owner = _mermaid_id(t.source.parent.name)  # type: ignore[union-attr]
+            lines.append(f"    note right of {owner} : region {t.source.name}: {_edge_label(t)} to {to}")
+            continue
+        for target in t.targets or (t.source,):
+            lines.append(f"    {_mermaid_id(t.source.name)} --> {_mermaid_id(target.name)} : {_edge_label(t)}")
     lines.append("    classDef active fill:#f9a825,stroke:#333,stroke-width:2px")
     shown = [_mermaid_id(n) for n in chart.state_names() if n in active and n != chart.name]
     if shown:
@@ -73,7 +84,7 @@ def _q(text: str) -> str:
 def _anchor(node: Node) -> Node:
     """The node an edge to/from a cluster is drawn at (DOT edges join nodes, not clusters)."""
     while node.children:
-        node = node.initial if node.initial is not None else node.children[0]
+        node = node.initial_targets[0] if node.initial_targets else node.children[0]
     return node
 
 
@@ -87,6 +98,9 @@ def to_dot(chart: Chart, active: set[str]) -> str:
     ]
 
     def block(node: Node, indent: str) -> None:
+        for h in node.histories:
+            mark = "H*" if h.deep else "H"
+            lines.append(f'{indent}{_q(h.name)} [label="{mark}", shape=circle, width=0.3];')
         for child in node.children:
             if child.children:
                 kind = (
@@ -112,17 +126,18 @@ def to_dot(chart: Chart, active: set[str]) -> str:
                 lines.append(f"{indent}{_q(child.name)} [{', '.join(attrs)}];")
 
     block(chart.root, "    ")
-    if chart.root.initial is not None:
+    if chart.root.initial_targets:
         lines.append('    "__start" [shape=point, label=""];')
-        lines.append(f"    \"__start\" -> {_q(_anchor(chart.root.initial).name)};")
+        for target in chart.root.initial_targets:
+            lines.append(f"    \"__start\" -> {_q(_anchor(target).name)};")
     for t in chart.transitions:
-        target = t.target if t.target is not None else t.source
-        tail, head = _anchor(t.source), _anchor(target)
-        attrs = [f"label={_q(_edge_label(t))}"]
-        if t.source.children:
-            attrs.append(f"ltail={_q('cluster_' + t.source.name)}")
-        if target.children:
-            attrs.append(f"lhead={_q('cluster_' + target.name)}")
-        lines.append(f"    {_q(tail.name)} -> {_q(head.name)} [{', '.join(attrs)}];")
+        for target in t.targets or (t.source,):
+            tail, head = _anchor(t.source), _anchor(target)
+            attrs = [f"label={_q(_edge_label(t))}"]
+            if t.source.children:
+                attrs.append(f"ltail={_q('cluster_' + t.source.name)}")
+            if target.children:
+                attrs.append(f"lhead={_q('cluster_' + target.name)}")
+            lines.append(f"    {_q(tail.name)} -> {_q(head.name)} [{', '.join(attrs)}];")
     lines.append("}")
     return "\n".join(lines) + "\n"

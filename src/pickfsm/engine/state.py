@@ -55,15 +55,22 @@ EventLike = str | Event | None
 class State:
     """Base class of a state's behaviour. Override only what you need.
 
-    `on_entry` and `on_tick` may return an event name (or `Event`) to raise it;
-    it is offered to this state first and bubbles outward through its
-    ancestors. `ctx` is this state's view of the context: only the keys the
-    state declared are attributes of it, plus `ctx.now` (the machine's clock).
+    `on_entry` and `on_tick` may return one of the state's declared `outcomes`
+    (a name or an `Event`) to raise it: it is offered to this state first and
+    bubbles outward through its ancestors; an undeclared one is a fault.
+    `on_halt` and `on_exit` return nothing. `ctx` is this state's view of the
+    context: the keys the state declared, `ctx.now` (the machine's clock),
+    `ctx.elapsed` (time since this state was entered) and `ctx.local` (an
+    instance of `scratch`).
     """
 
     outcomes: tuple[str, ...] = ()
     reads: KeySpec = NO_KEYS
     writes: KeySpec = NO_KEYS
+    # A dataclass for this state's run-time data (`ctx.local`): a fresh one at
+    # every entry, owned by the machine and kept in its snapshots, so two
+    # machines on one chart never share it.
+    scratch: type | None = None
 
     def on_entry(self, ctx: ContextView) -> EventLike:
         return None
@@ -138,7 +145,14 @@ def action(
 
 @dataclass(frozen=True)
 class Transition:
-    """What an event does in a state: go to `target` (None: internal, no exit/entry).
+    """What an event does in a state: go to `target`, exiting and entering states.
+
+    `target` is a state name, or a tuple of names in different regions of one
+    parallel state (all entered together). A transition leaves its source
+    (UML/SCXML "external"); with `local=True` and targets inside a composite
+    source, the source itself is not exited (SCXML `type="internal"`). A
+    transition that stays where it is, running only its action, is
+    `Transition.internal(...)`.
 
     `consumes` names a retry budget: each firing spends one unit, and when the
     budget is spent the machine goes to the chart's abort state instead.
@@ -146,12 +160,27 @@ class Transition:
     Alternatives for one event are tried in order; the first whose guard holds fires.
     """
 
-    target: str | None
+    target: str | tuple[str, ...] | None
     guard: Guard | Callable[[Any], bool] | None = None
     action: Action | Callable[[Any], None] | None = None
     reason: str = ""
     consumes: str | None = None
     resets: tuple[str, ...] = field(default=())
+    local: bool = False
+    stays: bool = False  # set by Transition.internal(): no exit, no entry
+
+    @classmethod
+    def internal(
+        cls,
+        *,
+        guard: Guard | Callable[[Any], bool] | None = None,
+        action: Action | Callable[[Any], None] | None = None,
+        reason: str = "",
+        consumes: str | None = None,
+        resets: tuple[str, ...] = (),
+    ) -> Transition:
+        """An internal transition: its action runs, no state is exited or entered."""
+        return cls(None, guard, action, reason, consumes, tuple(resets), stays=True)
 
 
-TransitionSpec = str | Transition | list[Transition] | tuple[Transition, ...] | None
+TransitionSpec = str | Transition | list[Transition] | tuple[Transition, ...]
