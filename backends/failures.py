@@ -132,8 +132,7 @@ class Disturbance(_Strict):
 
 
 Failure = Annotated[
-    Displace | SqueezeOut | PopOut | Drop | CameraDropout | ProprioNaN | ArmFault | DeviceError
-    | Disturbance,
+    Displace | SqueezeOut | PopOut | Drop | CameraDropout | ProprioNaN | ArmFault | DeviceError | Disturbance,
     Field(discriminator="kind"),
 ]
 

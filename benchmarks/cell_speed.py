@@ -57,11 +57,15 @@ def main() -> None:
     camera.capture = timed(totals, counts, "camera (incl. rendering)", camera.capture)
     s = run.services
     for obj, method, label in [
-        (s.detector, "detect", "perception"), (s.pose, "estimate", "perception"),
-        (s.tracker, "init", "perception"), (s.tracker, "update", "perception"),
-        (s.planner, "plan_pick_place", "planning"), (s.planner, "plan_joint_move", "planning"),
-        (s.planner, "plan_retreat", "planning"), (s.contact, "update", "proprioception"),
-    ]:  # fmt: skip
+        (s.detector, "detect", "perception"),
+        (s.pose, "estimate", "perception"),
+        (s.tracker, "init", "perception"),
+        (s.tracker, "update", "perception"),
+        (s.planner, "plan_pick_place", "planning"),
+        (s.planner, "plan_joint_move", "planning"),
+        (s.planner, "plan_retreat", "planning"),
+        (s.contact, "update", "proprioception"),
+    ]:
         setattr(obj, method, timed(totals, counts, label, getattr(obj, method)))
     t0 = time.perf_counter()
     summary = run.run()
@@ -71,8 +75,10 @@ def main() -> None:
     totals["camera noise model"] = camera_only
     accounted = sum(totals.values())
     totals["states, engine, rest"] = wall - accounted
-    print(f"mission {loaded.config.name}: {summary['final_state']}, placed {summary['placed']}/{summary['objects']}"
-          f", correct bin {summary.get('correct_bin', '?')}, sim {sim:.1f} s, wall {wall:.1f} s")  # fmt: skip
+    print(
+        f"mission {loaded.config.name}: {summary['final_state']}, placed {summary['placed']}/{summary['objects']}"
+        f", correct bin {summary.get('correct_bin', '?')}, sim {sim:.1f} s, wall {wall:.1f} s"
+    )
     print(f"{'part':<24} {'wall s':>8} {'share':>7} {'calls':>7} {'ms/call':>8}")
     for label, t in sorted(totals.items(), key=lambda kv: -kv[1]):
         n = counts.get(label, 0)

@@ -186,8 +186,7 @@ def bench_pickfsm(nested: bool) -> Bench:
         check(len(m.trace) == min(bench.done, TRACE_LIMIT), "pickfsm: one trace record per transition")
         return m.active_leaves[0]
 
-    bench = Bench(f"pickfsm ({'nested' if nested else 'flat'}, trace on)",
-                  lambda: send("next"), leaf, counters, nested)  # fmt: skip
+    bench = Bench(f"pickfsm ({'nested' if nested else 'flat'}, trace on)", lambda: send("next"), leaf, counters, nested)
     return bench
 
 
@@ -216,9 +215,7 @@ def bench_transitions() -> Bench:
             "initial": leaves[0],
             "on_enter": "entered",
             "on_exit": "exited",
-            "children": [
-                {"name": leaf, "on_enter": "entered", "on_exit": "exited"} for leaf in leaves
-            ],
+            "children": [{"name": leaf, "on_enter": "entered", "on_exit": "exited"} for leaf in leaves],
         }
         for comp, leaves in COMPOSITES.items()
     ]
@@ -233,12 +230,10 @@ def bench_transitions() -> Bench:
         for leaf in LEAVES
     ]
     model = Model()
-    HierarchicalMachine(model=model, states=states, transitions=transitions, initial="A",
-                        auto_transitions=False)  # fmt: skip
+    HierarchicalMachine(model=model, states=states, transitions=transitions, initial="A", auto_transitions=False)
     check(model.state == "A_a1", f"transitions starts in {model.state}")
     step = model.next  # type: ignore[attr-defined]
-    return Bench("transitions HierarchicalMachine", step, lambda: model.state.split(sep)[-1],
-                 counters, nested=True)  # fmt: skip
+    return Bench("transitions HierarchicalMachine", step, lambda: model.state.split(sep)[-1], counters, nested=True)
 
 
 # --------------------------------------------------------------------------- python-statemachine
@@ -271,11 +266,15 @@ def bench_python_statemachine() -> Bench | str:
             b4 = PState(**cb)
 
         next = (
-            A.a1.to(A.a2, cond="is_enabled") | A.a2.to(A.a3, cond="is_enabled")
-            | A.a3.to(A.a4, cond="is_enabled") | A.a4.to(B.b1, cond="is_enabled")
-            | B.b1.to(B.b2, cond="is_enabled") | B.b2.to(B.b3, cond="is_enabled")
-            | B.b3.to(B.b4, cond="is_enabled") | B.b4.to(A.a1, cond="is_enabled")
-        )  # fmt: skip
+            A.a1.to(A.a2, cond="is_enabled")
+            | A.a2.to(A.a3, cond="is_enabled")
+            | A.a3.to(A.a4, cond="is_enabled")
+            | A.a4.to(B.b1, cond="is_enabled")
+            | B.b1.to(B.b2, cond="is_enabled")
+            | B.b2.to(B.b3, cond="is_enabled")
+            | B.b3.to(B.b4, cond="is_enabled")
+            | B.b4.to(A.a1, cond="is_enabled")
+        )
 
         def is_enabled(self) -> bool:
             counters.guards += 1
@@ -295,8 +294,7 @@ def bench_python_statemachine() -> Bench | str:
         check(len(ids) == 2 and ids[0] == PARENT[ids[1]], f"configuration {ids}")
         return ids[1]
 
-    return Bench(f"python-statemachine {statemachine.__version__} StateChart", sm.next, leaf,
-                 counters, nested=True)  # fmt: skip
+    return Bench(f"python-statemachine {statemachine.__version__} StateChart", sm.next, leaf, counters, nested=True)
 
 
 # --------------------------------------------------------------------------- reference
@@ -324,14 +322,12 @@ def bench_dict_loop() -> Bench:
             state[0] = table[state[0]]
             entered()
 
-    return Bench("plain dict loop (flat, reference)", step, lambda: state[0], counters,
-                 nested=False)  # fmt: skip
+    return Bench("plain dict loop (flat, reference)", step, lambda: state[0], counters, nested=False)
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--transitions", type=int, default=100_000,
-                   help="transitions per peer library (default 100000)")  # fmt: skip
+    p.add_argument("--transitions", type=int, default=100_000, help="transitions per peer library (default 100000)")
     p.add_argument("--repeats", type=int, default=5, help="timed chunks; the best is kept")
     p.add_argument("--no-build", action="store_true", help="skip the 10,000-state chart section")
     args = p.parse_args(argv)
@@ -341,11 +337,15 @@ def main(argv: list[str] | None = None) -> int:
     chunk = n // repeats
     fast_rounds = FAST_FACTOR * repeats
 
-    print(f"2-level chart, {len(COMPOSITES) + len(LEAVES)} states, guards and entry/exit actions "
-          f"on all; Python {sys.version.split()[0]}")  # fmt: skip
-    print(f"peers: {chunk * repeats} transitions each, best of {repeats} chunks; "
-          f"pickfsm and the dict loop: {chunk * fast_rounds} each, "
-          f"best of {fast_rounds} (interleaved)")  # fmt: skip
+    print(
+        f"2-level chart, {len(COMPOSITES) + len(LEAVES)} states, guards and entry/exit actions "
+        f"on all; Python {sys.version.split()[0]}"
+    )
+    print(
+        f"peers: {chunk * repeats} transitions each, best of {repeats} chunks; "
+        f"pickfsm and the dict loop: {chunk * fast_rounds} each, "
+        f"best of {fast_rounds} (interleaved)"
+    )
     nested, flat = bench_pickfsm(nested=True), bench_pickfsm(nested=False)
     floor = bench_dict_loop()
     drive([nested, flat, floor], chunk, fast_rounds)
@@ -365,10 +365,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"ratio python-statemachine/pickfsm: {psm.best_s / nested.best_s:.1f}")
     vs = peer.best_s / nested.best_s
     print(f"ratio transitions/pickfsm: {vs:.1f}")
-    print(f"goal: pickfsm nested <= {GOAL_NESTED_US:g} us/transition: "
-          f"{nested.us_per_transition:.2f} us, {verdict(nested.us_per_transition <= GOAL_NESTED_US)}")  # fmt: skip
-    print(f"goal: pickfsm nested >= {GOAL_VS_TRANSITIONS:g}x faster than transitions: "
-          f"{vs:.1f}x, {verdict(vs >= GOAL_VS_TRANSITIONS)}")  # fmt: skip
+    print(
+        f"goal: pickfsm nested <= {GOAL_NESTED_US:g} us/transition: "
+        f"{nested.us_per_transition:.2f} us, {verdict(nested.us_per_transition <= GOAL_NESTED_US)}"
+    )
+    print(
+        f"goal: pickfsm nested >= {GOAL_VS_TRANSITIONS:g}x faster than transitions: "
+        f"{vs:.1f}x, {verdict(vs >= GOAL_VS_TRANSITIONS)}"
+    )
     if not args.no_build:
         big_charts(min(repeats, 3))
     return 0
@@ -429,8 +433,10 @@ def time_big_run(chart: Any, event: str, rounds: int, leaf_after: Callable[[int]
 
 
 def big_charts(rounds: int) -> None:
-    print(f"chart build, {BIG_STATES} states (declare + compile), best of {rounds}; "
-          f"then {BIG_TRANSITIONS} transitions per chunk, best of {rounds}")  # fmt: skip
+    print(
+        f"chart build, {BIG_STATES} states (declare + compile), best of {rounds}; "
+        f"then {BIG_TRANSITIONS} transitions per chunk, best of {rounds}"
+    )
 
     def flat_leaf(n: int) -> str:
         return f"s{(-n) % BIG_STATES}"
@@ -448,8 +454,10 @@ def big_charts(rounds: int) -> None:
         states = len(chart.state_names()) - 1  # without the root
         check(states >= BIG_STATES, f"{label}: {states} states")
         us = time_big_run(chart, event, rounds, leaf_after)
-        print(f"  {label + ' build':<{width}} {build_s:9.3f} s   (goal < {GOAL_BUILD_S:g} s: "
-              f"{verdict(build_s < GOAL_BUILD_S)})")  # fmt: skip
+        print(
+            f"  {label + ' build':<{width}} {build_s:9.3f} s   (goal < {GOAL_BUILD_S:g} s: "
+            f"{verdict(build_s < GOAL_BUILD_S)})"
+        )
         print(f"  {label + ' run':<{width}} {us:9.2f} us/transition")
 
 

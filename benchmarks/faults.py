@@ -76,8 +76,17 @@ CELLS = {"pybullet": ROOT / "configs" / "pybullet_cell.yaml", "fake": ROOT / "co
 # The failure kinds a mission's script draws from ("slip" is a part too heavy for the first grasp
 # force, as in examples/failure_recovery.yaml: a physical consequence, not a scripted failure).
 DEVICE_ERRORS = ("device_error:camera", "device_error:proprio", "device_error:arm", "device_error:gripper")
-RECOVERABLE = ("camera_dropout", "proprio_nan", "displace", "squeeze_out", "pop_out", "pop_out_gradual", "drop",
-               "disturbance", "slip")  # fmt: skip
+RECOVERABLE = (
+    "camera_dropout",
+    "proprio_nan",
+    "displace",
+    "squeeze_out",
+    "pop_out",
+    "pop_out_gradual",
+    "drop",
+    "disturbance",
+    "slip",
+)
 FATAL = ("arm_fault", *DEVICE_ERRORS)  # each aborts the mission once it fires
 KINDS = (*RECOVERABLE, *FATAL)
 UNSUPPORTED = {"fake": {"disturbance"}, "pybullet": set()}  # backends/fake/scenario.py UNSUPPORTED
@@ -176,8 +185,11 @@ def _failure(kind: str, rng: random.Random, n_objects: int, horizon_s: float) ->
     if kind == "proprio_nan":
         return {"kind": kind, "start_s": when(), "duration_s": _r(rng.uniform(0.05, 2.0), 2)}
     if kind == "arm_fault":
-        return {"kind": kind, "at_s": when(), "message": rng.choice(["joint 3 over-current", "joint 6 encoder lost",
-                                                                       "reflex: collision detected"])}  # fmt: skip
+        return {
+            "kind": kind,
+            "at_s": when(),
+            "message": rng.choice(["joint 3 over-current", "joint 6 encoder lost", "reflex: collision detected"]),
+        }
     if kind.startswith("device_error:"):
         device = kind.split(":", 1)[1]
         message = f"{device} driver error (faults.py)"
@@ -186,16 +198,29 @@ def _failure(kind: str, rng: random.Random, n_objects: int, horizon_s: float) ->
         # A nudge (moved -> Relocate) mostly, sometimes a shove out of the close-range view (lost -> Reset).
         r = rng.uniform(0.02, 0.06) if rng.random() < 0.75 else rng.uniform(0.09, 0.13)
         a = rng.uniform(-math.pi, math.pi)
-        return {"kind": kind, "attempt": attempt(), "after_s": _r(rng.uniform(0.3, 1.2), 2),
-                "offset_m": [_r(r * math.cos(a)), _r(r * math.sin(a))]}  # fmt: skip
+        return {
+            "kind": kind,
+            "attempt": attempt(),
+            "after_s": _r(rng.uniform(0.3, 1.2), 2),
+            "offset_m": [_r(r * math.cos(a)), _r(r * math.sin(a))],
+        }
     if kind == "squeeze_out":
         return {"kind": kind, "attempt": attempt(), "offset_m": [0.0, _r(rng.uniform(0.025, 0.04))]}
     if kind == "pop_out":
-        return {"kind": kind, "attempt": attempt(), "after_s": _r(rng.uniform(0.05, 0.2), 2),
-                "offset_m": [_r(rng.uniform(0.03, 0.05)), 0.0]}  # fmt: skip
+        return {
+            "kind": kind,
+            "attempt": attempt(),
+            "after_s": _r(rng.uniform(0.05, 0.2), 2),
+            "offset_m": [_r(rng.uniform(0.03, 0.05)), 0.0],
+        }
     if kind == "pop_out_gradual":
-        return {"kind": "pop_out", "attempt": attempt(), "after_s": _r(rng.uniform(0.05, 0.15), 2),
-                "over_s": _r(rng.uniform(0.15, 0.4), 2), "offset_m": [_r(rng.uniform(0.04, 0.06)), 0.0]}  # fmt: skip
+        return {
+            "kind": "pop_out",
+            "attempt": attempt(),
+            "after_s": _r(rng.uniform(0.05, 0.15), 2),
+            "over_s": _r(rng.uniform(0.15, 0.4), 2),
+            "offset_m": [_r(rng.uniform(0.04, 0.06)), 0.0],
+        }
     if kind == "drop":
         return {"kind": kind, "attempt": attempt(), "after_s": _r(rng.uniform(0.2, 0.8), 2)}
     if kind == "disturbance":
@@ -234,9 +259,17 @@ def generate_mission(seed: int, index: int, backend: str = "pybullet") -> dict[s
         for cat, pos in zip(categories, positions, strict=True):
             if cat == "cuboid":
                 # 0.5-0.7 kg at friction 0.5 needs 4.9-6.9 N: it slips at 4 N, holds at 8 N.
-                parts.append({"shape": "cuboid", "category": "cuboid", "position_m": pos,
-                              "yaw_rad": _r(rng.uniform(-1.2, 1.2)), "size_m": [0.05, 0.03, 0.03],
-                              "mass_kg": _r(rng.uniform(0.5, 0.7), 2), "friction": 0.5})  # fmt: skip
+                parts.append(
+                    {
+                        "shape": "cuboid",
+                        "category": "cuboid",
+                        "position_m": pos,
+                        "yaw_rad": _r(rng.uniform(-1.2, 1.2)),
+                        "size_m": [0.05, 0.03, 0.03],
+                        "mass_kg": _r(rng.uniform(0.5, 0.7), 2),
+                        "friction": 0.5,
+                    }
+                )
             else:
                 bolt: dict[str, Any] = {"category": cat, "position_m": pos, "yaw_rad": _r(rng.uniform(-1.2, 1.2))}
                 if rng.random() < 0.3:
@@ -245,8 +278,10 @@ def generate_mission(seed: int, index: int, backend: str = "pybullet") -> dict[s
         scenario = {"bolts": bolts} if bolts else {}
         if parts:
             scenario["parts"] = parts
-            components = {"detector": {"name": "depth_segmentation", "extra_templates": [dict(CUBOID_TEMPLATE)]},
-                          "pose": {"name": "depth", "extra_templates": [dict(CUBOID_TEMPLATE)]}}  # fmt: skip
+            components = {
+                "detector": {"name": "depth_segmentation", "extra_templates": [dict(CUBOID_TEMPLATE)]},
+                "pose": {"name": "depth", "extra_templates": [dict(CUBOID_TEMPLATE)]},
+            }
     else:
         objects = []
         for cat, pos in zip(categories, positions, strict=True):
@@ -284,8 +319,15 @@ def generate_mission(seed: int, index: int, backend: str = "pybullet") -> dict[s
         plan = {"signal": name, "delay_s": _r(rng.uniform(lo, hi), 3), "second_after_s": None}
         if rng.random() < 0.2:  # a second one while the first is being handled
             plan["second_after_s"] = _r(rng.uniform(*layout["second_signal_s"]), 3)
-    meta = {"index": index, "seed": run_seed(seed, index), "backend": backend, "kinds": kinds,
-            "objects": categories, "signal": plan, "script": failures}  # fmt: skip
+    meta = {
+        "index": index,
+        "seed": run_seed(seed, index),
+        "backend": backend,
+        "kinds": kinds,
+        "objects": categories,
+        "signal": plan,
+        "script": failures,
+    }
     return {"data": data, "meta": meta}
 
 
@@ -306,8 +348,9 @@ def _failure_phase() -> dict[str, int]:
     return dict(FAILURE_PHASE)
 
 
-def check_summary_vs_trace(summary: dict[str, Any], trace: list[dict[str, Any]],
-                           failure_phase: dict[str, int] | None = None) -> list[str]:  # fmt: skip
+def check_summary_vs_trace(
+    summary: dict[str, Any], trace: list[dict[str, Any]], failure_phase: dict[str, int] | None = None
+) -> list[str]:
     """What in the summary disagrees with the trace (empty: they match); mission.py's summary()."""
     phase_of = failure_phase if failure_phase is not None else _failure_phase()
     bad: list[str] = []
@@ -360,8 +403,9 @@ def check_exit_vs_summary(exit_code: int, summary: dict[str, Any]) -> list[str]:
     return []
 
 
-def check_arm_stopped(trace: list[dict[str, Any]], arm_commands: list[tuple[float, Any]],
-                      arm_moving: list[tuple[float, Any]]) -> list[str]:  # fmt: skip
+def check_arm_stopped(
+    trace: list[dict[str, Any]], arm_commands: list[tuple[float, Any]], arm_moving: list[tuple[float, Any]]
+) -> list[str]:
     """After the abort transition: a `stop` command at or after it, no `execute` after that stop,
     and the last `/arm/moving` reading after it (if any) is false. Empty: the arm was stopped.
     `arm_commands`, `arm_moving`: the log's (t, message) pairs, in recorded order."""
@@ -372,8 +416,10 @@ def check_arm_stopped(trace: list[dict[str, Any]], arm_commands: list[tuple[floa
     stops = [i for i, (t, m) in enumerate(arm_commands) if m.get("kind") == "stop" and t >= t_abort - TIME_EPS]
     if not stops:
         last = arm_commands[-1] if arm_commands else None
-        return [f"no /arm/command stop at or after the abort (t={t_abort:.3f})"
-                + (f"; the last command was {last[1].get('kind')} at t={last[0]:.3f}" if last else "; no commands")]
+        return [
+            f"no /arm/command stop at or after the abort (t={t_abort:.3f})"
+            + (f"; the last command was {last[1].get('kind')} at t={last[0]:.3f}" if last else "; no commands")
+        ]
     bad = []
     t_stop = arm_commands[stops[0]][0]
     later = [t for t, m in arm_commands[stops[0] + 1 :] if m.get("kind") == "execute"]
@@ -413,20 +459,23 @@ def check_log(log_path: Path, trace: list[dict[str, Any]] | None, summary: dict[
         a = [tuple(m.get(k) for k in key) for m in logged]
         b = [tuple(r.get(k) for k in key) for r in trace]
         if a != b:
-            first = next((i for i, (x, y) in enumerate(zip(a, b)) if x != y), min(len(a), len(b)))
+            first = next((i for i, (x, y) in enumerate(zip(a, b, strict=False)) if x != y), min(len(a), len(b)))
             out["matches"].append(f"the log has {len(a)} transitions, the trace {len(b)}; first difference at {first}")
     if summary is not None:
         logged_summary = log.messages("/pickfsm/summary")
         if not logged_summary:
             out["matches"].append("no /pickfsm/summary message in the log")
         elif logged_summary[-1][1].get("final_state") != summary.get("final_state"):
-            out["matches"].append(f"the log's summary ends {logged_summary[-1][1].get('final_state')!r}, "
-                                  f"the summary file {summary.get('final_state')!r}")  # fmt: skip
+            out["matches"].append(
+                f"the log's summary ends {logged_summary[-1][1].get('final_state')!r}, "
+                f"the summary file {summary.get('final_state')!r}"
+            )
     return out
 
 
-def classify(exit_code: int | None, hung: bool, stderr_text: str, summary: dict[str, Any] | None,
-             outputs_missing: list[str]) -> tuple[str, str]:  # fmt: skip
+def classify(
+    exit_code: int | None, hung: bool, stderr_text: str, summary: dict[str, Any] | None, outputs_missing: list[str]
+) -> tuple[str, str]:
     """(class, why) of a finished mission."""
     if hung:
         return "hung", "killed at the wall-time limit"
@@ -475,9 +524,14 @@ class Campaign:
     def paths(self, index: int) -> dict[str, Path]:
         n = f"{index:04d}"
         o = self.out
-        return {"mission": o / "missions" / f"{n}.yaml", "log": o / "logs" / f"{n}.mcap",
-                "trace": o / "traces" / f"{n}.jsonl", "summary": o / "summaries" / f"{n}.json",
-                "stderr": o / "stderr" / f"{n}.txt", "stdout": o / "stdout" / f"{n}.txt"}  # fmt: skip
+        return {
+            "mission": o / "missions" / f"{n}.yaml",
+            "log": o / "logs" / f"{n}.mcap",
+            "trace": o / "traces" / f"{n}.jsonl",
+            "summary": o / "summaries" / f"{n}.json",
+            "stderr": o / "stderr" / f"{n}.txt",
+            "stdout": o / "stdout" / f"{n}.txt",
+        }
 
     def stop_all(self) -> None:
         """The harness itself is stopping: stop every mission still running (safely: SIGTERM)."""
@@ -495,17 +549,36 @@ class Campaign:
         p["mission"].write_text(mission_yaml(mission["data"]))
         for k in ("log", "trace", "summary"):
             p[k].unlink(missing_ok=True)
-        cmd = [*pickfsm_command(), "run", str(p["mission"]), "--seed", str(meta["seed"]),
-               "--record", str(p["log"]), "--trace", str(p["trace"]), "--summary", str(p["summary"]),
-               "--log-format", "json"]  # fmt: skip
+        cmd = [
+            *pickfsm_command(),
+            "run",
+            str(p["mission"]),
+            "--seed",
+            str(meta["seed"]),
+            "--record",
+            str(p["log"]),
+            "--trace",
+            str(p["trace"]),
+            "--summary",
+            str(p["summary"]),
+            "--log-format",
+            "json",
+        ]
         env = {**os.environ, "PYTHONFAULTHANDLER": "1", "PYTHONUNBUFFERED": "1"}
         plan = meta["signal"]
         started = threading.Event()
         t0 = time.monotonic()
         with open(p["stdout"], "wb") as out, open(p["stderr"], "w", encoding="utf-8", errors="replace") as err:
             # Own session: a Ctrl-C at the harness's terminal is not also every mission's.
-            proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
-                                    env=env, cwd=ROOT, start_new_session=True)  # fmt: skip
+            proc = subprocess.Popen(
+                cmd,
+                stdout=out,
+                stderr=subprocess.PIPE,
+                stdin=subprocess.DEVNULL,
+                env=env,
+                cwd=ROOT,
+                start_new_session=True,
+            )
             with self._lock:
                 self._procs.add(proc)
             reader = threading.Thread(target=_pump, args=(proc.stderr, err, started), daemon=True)
@@ -540,8 +613,14 @@ class Campaign:
         result["log_kept"] = p["log"].exists()
         return result
 
-    def _signal(self, proc: subprocess.Popen[bytes], plan: dict[str, Any], started: threading.Event, t0: float,
-                sent: list[dict[str, Any]]) -> None:  # fmt: skip
+    def _signal(
+        self,
+        proc: subprocess.Popen[bytes],
+        plan: dict[str, Any],
+        started: threading.Event,
+        t0: float,
+        sent: list[dict[str, Any]],
+    ) -> None:
         """Wait for the run's first transition line, then the plan's delay, and send its signal(s)."""
         while not started.wait(0.1):
             if proc.poll() is not None or time.monotonic() - t0 > self.timeout_s:
@@ -589,8 +668,9 @@ def _load_json(path: Path) -> tuple[Any, str | None]:
         return None, f"unreadable: {exc}"
 
 
-def evaluate(meta: dict[str, Any], p: dict[str, Path], exit_code: int | None, hung: bool, wall: float,
-             sent: list[dict[str, Any]]) -> dict[str, Any]:  # fmt: skip
+def evaluate(
+    meta: dict[str, Any], p: dict[str, Path], exit_code: int | None, hung: bool, wall: float, sent: list[dict[str, Any]]
+) -> dict[str, Any]:
     """The result line of a finished mission: its class and every check."""
     stderr_text = p["stderr"].read_text(errors="replace") if p["stderr"].exists() else ""
     summary, summary_err = _load_json(p["summary"])
@@ -618,8 +698,10 @@ def evaluate(meta: dict[str, Any], p: dict[str, Path], exit_code: int | None, hu
         put("summary_matches_trace", check_summary_vs_trace(summary, trace) + (log_info["matches"] if log_info else []))
     else:
         put("summary_matches_trace", None)
-    put("exit_matches_summary", check_exit_vs_summary(exit_code, summary)
-        if summary is not None and exit_code in (0, 1, 3) else None)  # fmt: skip
+    put(
+        "exit_matches_summary",
+        check_exit_vs_summary(exit_code, summary) if summary is not None and exit_code in (0, 1, 3) else None,
+    )
     aborted = summary is not None and summary.get("final_state") == ABORT_STATE
     if aborted:
         reason = summary.get("abort_reason")
@@ -677,12 +759,22 @@ def load_results(path: Path) -> dict[int, dict[str, Any]]:
     return done
 
 
-CLASSES = (("done", "Done"), ("done_objects_left", "Done with objects left"),
-           ("aborted", "Aborted with a reason"), ("aborted_no_reason", "Aborted without a reason"),
-           ("signal", "stopped by signal"), ("crashed", "crashed"), ("hung", "hung"))  # fmt: skip
-CHECKS = (("log_readable", "logs readable"), ("summary_matches_trace", "summaries matching traces"),
-          ("exit_matches_summary", "exit status matching the summary"),
-          ("abort_has_reason", "aborts with a reason"), ("arm_stopped", "aborts with the arm stopped"))  # fmt: skip
+CLASSES = (
+    ("done", "Done"),
+    ("done_objects_left", "Done with objects left"),
+    ("aborted", "Aborted with a reason"),
+    ("aborted_no_reason", "Aborted without a reason"),
+    ("signal", "stopped by signal"),
+    ("crashed", "crashed"),
+    ("hung", "hung"),
+)
+CHECKS = (
+    ("log_readable", "logs readable"),
+    ("summary_matches_trace", "summaries matching traces"),
+    ("exit_matches_summary", "exit status matching the summary"),
+    ("abort_has_reason", "aborts with a reason"),
+    ("arm_stopped", "aborts with the arm stopped"),
+)
 
 
 def summarise(results: list[dict[str, Any]]) -> dict[str, Any]:
@@ -733,18 +825,24 @@ def markdown(s: dict[str, Any]) -> str:
     for k, label in CHECKS:
         c = s["checks"][k]
         lines.append(f"| {label} | {c['passed']} / {c['applicable']} |")
-    lines += ["", "| failure | injected | missions | ended Done | ended Aborted | other |",
-              "|---|---:|---:|---:|---:|---:|"]  # fmt: skip
+    lines += [
+        "",
+        "| failure | injected | missions | ended Done | ended Aborted | other |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
     for kind, row in s["per_kind"].items():
-        lines.append(f"| {kind} | {row['injected']} | {row['missions']} | {row['done']} | {row['aborted']} | "
-                     f"{row['other']} |")  # fmt: skip
+        lines.append(
+            f"| {kind} | {row['injected']} | {row['missions']} | {row['done']} | {row['aborted']} | {row['other']} |"
+        )
     bad = f" (missions {', '.join(map(str, s['bad_missions']))})" if s["bad_missions"] else ""
     lines += [
         "",
-        (f"mean wall time per mission: {s['wall_s_mean']} s (max {s['wall_s_max']} s); mean sim time "
-         f"{s['sim_time_s_mean']} s; signals sent {s['signals_sent']} of {s['signals_planned']} planned"),
+        (
+            f"mean wall time per mission: {s['wall_s_mean']} s (max {s['wall_s_max']} s); mean sim time "
+            f"{s['sim_time_s_mean']} s; signals sent {s['signals_sent']} of {s['signals_planned']} planned"
+        ),
         f"gate: {s['gate']}{bad}",
-    ]  # fmt: skip
+    ]
     return "\n".join(lines)
 
 
@@ -752,28 +850,45 @@ def _progress(r: dict[str, Any], n_done: int, total: int) -> str:
     sig = f" {r['signals_sent'][0]['signal']}@{r['signals_sent'][0]['wall_s']}s" if r["signals_sent"] else ""
     bad = f" FAILED {','.join(r['failed_checks'])}" if r["failed_checks"] else ""
     why = f": {r['why']}" if r["why"] else ""
-    return (f"[{n_done}/{total}] #{r['index']:04d} exit {r['exit_code']} {r['class']}{why}{sig}{bad} "
-            f"({r['wall_s']:.1f} s wall, {r['sim_time_s']} s sim) [{', '.join(r['failures'])}]")  # fmt: skip
+    return (
+        f"[{n_done}/{total}] #{r['index']:04d} exit {r['exit_code']} {r['class']}{why}{sig}{bad} "
+        f"({r['wall_s']:.1f} s wall, {r['sim_time_s']} s sim) [{', '.join(r['failures'])}]"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter,
-                                 epilog="\n".join(__doc__.splitlines()[1:]))  # fmt: skip
+    ap = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="\n".join(__doc__.splitlines()[1:]),
+    )
     ap.add_argument("--missions", type=int, default=300, help="how many missions (default 300)")
     ap.add_argument("--workers", type=int, default=2, help="missions at a time (default 2)")
     ap.add_argument("--seed", type=int, default=0, help="the campaign's seed: it fixes every mission (default 0)")
     ap.add_argument("--out", type=Path, default=ROOT / "out" / "faults", help="output folder (default out/faults)")
-    ap.add_argument("--backend", choices=sorted(CELL_LAYOUT), default="pybullet",
-                    help="pybullet (the campaign) or fake (a quick check of the harness)")  # fmt: skip
+    ap.add_argument(
+        "--backend",
+        choices=sorted(CELL_LAYOUT),
+        default="pybullet",
+        help="pybullet (the campaign) or fake (a quick check of the harness)",
+    )
     ap.add_argument("--timeout-s", type=float, default=600.0, help="wall-time limit per mission (default 600)")
     ap.add_argument("--resume", action="store_true", help="skip missions already in OUT/results.jsonl")
     ap.add_argument("--first", type=int, default=0, help="index of the first mission (default 0)")
-    ap.add_argument("--keep-logs", choices=["failed", "all"], default="failed",
-                    help="keep the MCAP logs of every mission, or (default) only of those that crashed, hung or "
-                         "failed a check (a pybullet log is 10-50 MB)")  # fmt: skip
-    ap.add_argument("--only", type=str, default=None, metavar="I,J,...",
-                    help="run just these mission indices (to rerun a failing one); overrides --first/--missions")
+    ap.add_argument(
+        "--keep-logs",
+        choices=["failed", "all"],
+        default="failed",
+        help="keep the MCAP logs of every mission, or (default) only of those that crashed, hung or "
+        "failed a check (a pybullet log is 10-50 MB)",
+    )
+    ap.add_argument(
+        "--only",
+        type=str,
+        default=None,
+        metavar="I,J,...",
+        help="run just these mission indices (to rerun a failing one); overrides --first/--missions",
+    )
     args = ap.parse_args(argv)
     if args.missions < 1 or args.workers < 1 or args.timeout_s <= 0 or args.first < 0:
         ap.error("--missions and --workers must be >= 1, --timeout-s > 0, --first >= 0")
@@ -809,8 +924,11 @@ def main(argv: list[str] | None = None) -> int:
     done = {i: r for i, r in load_results(results_path).items() if i in indices} if args.resume else {}
     todo = [i for i in indices if i not in done]
     campaign = Campaign(out, args.timeout_s, args.keep_logs)
-    print(f"fault campaign: {len(indices)} {args.backend} missions (seed {args.seed}), {len(done)} already done, "
-          f"{len(todo)} to run, {args.workers} at a time, into {out}", file=sys.stderr)  # fmt: skip
+    print(
+        f"fault campaign: {len(indices)} {args.backend} missions (seed {args.seed}), {len(done)} already done, "
+        f"{len(todo)} to run, {args.workers} at a time, into {out}",
+        file=sys.stderr,
+    )
 
     stopping: list[int] = []
 
@@ -848,15 +966,18 @@ def main(argv: list[str] | None = None) -> int:
                     print(_progress(r, len(results), len(indices)), file=sys.stderr, flush=True)
         except KeyboardInterrupt:
             interrupted = True
-            print("stopping: the missions still running are stopped and will run again with --resume",
-                  file=sys.stderr)  # fmt: skip
+            print("stopping: the missions still running are stopped and will run again with --resume", file=sys.stderr)
             for fut in pending:
                 fut.cancel()
             campaign.stop_all()
     ordered = [results[i] for i in sorted(results)]
     s = summarise(ordered)
-    s |= {"seed": args.seed, "backend": args.backend, "harness_errors": harness_errors,
-          "complete": len(ordered) == len(indices) and not interrupted}  # fmt: skip
+    s |= {
+        "seed": args.seed,
+        "backend": args.backend,
+        "harness_errors": harness_errors,
+        "complete": len(ordered) == len(indices) and not interrupted,
+    }
     if harness_errors:
         s["gate"] = "fail"
     (out / "summary.json").write_text(json.dumps(s, indent=2) + "\n")

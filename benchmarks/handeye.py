@@ -76,9 +76,18 @@ def level(label: str, specs: list[SyntheticSpec], images: bool) -> dict[str, obj
     dt = np.array([r[REFINED][1] - r[best_t][1] for r in runs])
     dr = np.array([r[REFINED][0] - r[best_r][0] for r in runs])
     se = np.sqrt(len(runs))
-    return {"label": label, "rot": rot, "trans": trans, "best_t": best_t, "best_r": best_r,
-            "wins_t": wins_t, "wins_r": wins_r, "n": len(runs),
-            "diff_t": (dt.mean(), dt.std(ddof=1) / se), "diff_r": (dr.mean(), dr.std(ddof=1) / se)}  # fmt: skip
+    return {
+        "label": label,
+        "rot": rot,
+        "trans": trans,
+        "best_t": best_t,
+        "best_r": best_r,
+        "wins_t": wins_t,
+        "wins_r": wins_r,
+        "n": len(runs),
+        "diff_t": (dt.mean(), dt.std(ddof=1) / se),
+        "diff_r": (dr.mean(), dr.std(ddof=1) / se),
+    }
 
 
 def table(rows: list[dict[str, object]], key: str, best: str, wins: str, diff: str, unit: str, fmt: str) -> None:
@@ -90,9 +99,16 @@ def table(rows: list[dict[str, object]], key: str, best: str, wins: str, diff: s
         b = str(row[best])
         ratio = values[REFINED] / values[b] if values[b] > 0 else float("nan")
         d, d_se = row[diff]  # type: ignore[misc]
-        lines.append([str(row["label"]), *(format(values[m], fmt) for m in METHODS),
-                      f"{b} {format(values[b], fmt)}", f"{ratio:.2f}", f"{d:+.4f} ± {d_se:.4f}",
-                      f"{row[wins]}/{row['n']}"])  # fmt: skip
+        lines.append(
+            [
+                str(row["label"]),
+                *(format(values[m], fmt) for m in METHODS),
+                f"{b} {format(values[b], fmt)}",
+                f"{ratio:.2f}",
+                f"{d:+.4f} ± {d_se:.4f}",
+                f"{row[wins]}/{row['n']}",
+            ]
+        )
     widths = [max(len(h), *(len(r[i]) for r in lines)) for i, h in enumerate(head)]
     print(f"\n{unit}")
     print("  ".join(h.rjust(w) if i else h.ljust(w) for i, (h, w) in enumerate(zip(head, widths, strict=True))))
@@ -113,15 +129,25 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
 
     def specs(px: float, render: bool = False) -> list[SyntheticSpec]:
-        return [SyntheticSpec(n_poses=args.poses, noise_px=px, noise_rot_deg=args.robot_deg,
-                              noise_trans_mm=args.robot_mm, seed=1000 + k, render=render)
-                for k in range(args.seeds)]  # fmt: skip
+        return [
+            SyntheticSpec(
+                n_poses=args.poses,
+                noise_px=px,
+                noise_rot_deg=args.robot_deg,
+                noise_trans_mm=args.robot_mm,
+                seed=1000 + k,
+                render=render,
+            )
+            for k in range(args.seeds)
+        ]
 
     rows = [level(f"σ_px {px:g}", specs(px), images=False) for px in levels]
     if not args.no_images:
         rows.append(level("images", specs(0.0, render=True), images=True))
-    print(f"hand-eye calibration, {args.poses} stations, {args.seeds} seeds per row, robot noise "
-          f"{args.robot_deg:g}° / {args.robot_mm:g} mm per axis (means over seeds)")  # fmt: skip
+    print(
+        f"hand-eye calibration, {args.poses} stations, {args.seeds} seeds per row, robot noise "
+        f"{args.robot_deg:g}° / {args.robot_mm:g} mm per axis (means over seeds)"
+    )
     table(rows, "trans", "best_t", "wins_t", "diff_t", "translation error (mm)", ".4f")
     table(rows, "rot", "best_r", "wins_r", "diff_r", "rotation error (deg)", ".4f")
     print()

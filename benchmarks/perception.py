@@ -47,10 +47,12 @@ def main() -> None:
     for i in range(args.scenes):
         bolt = scene(rng)
         data = {
-            "version": 1, "name": "perception-benchmark", "cell": str(ROOT / "configs" / "pybullet_cell.yaml"),
+            "version": 1,
+            "name": "perception-benchmark",
+            "cell": str(ROOT / "configs" / "pybullet_cell.yaml"),
             "scenario": {"bolts": [bolt]},
             "bins": {"all": {"position_m": [0.15, 0.45, 0.0], "categories": list(CATEGORIES)}},
-        }  # fmt: skip
+        }
         loaded = mission_from_data(data, registry, path=ROOT / "benchmarks" / "scene.yaml")
         build = BuildContext(loaded.config, loaded.cell_dir, loaded.scenario, bins_from_config(loaded.config), i)
         backend = loaded.backend.info.factory(loaded.backend.params, build)
@@ -85,10 +87,15 @@ def main() -> None:
     detected = [r for r in rows if r["detected"]]
     print(f"\nperception baseline (depth segmentation), {len(rows)} single-bolt scenes, seed {args.seed}")
     print(f"detected              {len(detected)}/{len(rows)} ({100 * len(detected) / len(rows):.1f}%)")
-    print(f"category accuracy     {sum(r['correct'] for r in detected)}/{len(detected)} "
-          f"({100 * sum(r['correct'] for r in detected) / max(len(detected), 1):.1f}% of detected)")  # fmt: skip
-    for label, subset in (("all", detected), ("standing", [r for r in detected if r["upright"]]),
-                          ("lying", [r for r in detected if not r["upright"]])):  # fmt: skip
+    print(
+        f"category accuracy     {sum(r['correct'] for r in detected)}/{len(detected)} "
+        f"({100 * sum(r['correct'] for r in detected) / max(len(detected), 1):.1f}% of detected)"
+    )
+    for label, subset in (
+        ("all", detected),
+        ("standing", [r for r in detected if r["upright"]]),
+        ("lying", [r for r in detected if not r["upright"]]),
+    ):
         print(f"grasp point error mm  {label:<9} {stats([r['error_mm'] for r in subset])}")
     print(f"psi error deg (lying) {'':<9} {stats([r['psi_deg'] for r in detected if 'psi_deg' in r])}")
     for cat in CATEGORIES:

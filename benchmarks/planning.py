@@ -1,18 +1,18 @@
 """Motion planning on the Franka Panda: IK time, five-segment plan time, quintic vs ruckig durations.
 
-    (1) IK per pose: pickfsm's placo IK (tolerance 0.1 mm / 0.05 deg, joint limits) against
-        pybullet's calculateInverseKinematics (DIRECT, same URDF, up to 200 iterations,
-        position residual 1e-6), both seeded at the Panda's ready pose, on the same random
-        reachable tool poses; median time and the share that ends inside the tolerance and
-        the joint limits. Also the warm-started IK of one Cartesian line sample (5 mm on).
-    (2) The whole five-segment plan (key-pose IK, three IK-sampled lines, timing, clearance
-        checks against the table, two bins and three neighbours) for random candidates on
-        the table area x 0.35–0.65, y ±0.2 (each planned 3 times, the fastest kept), median
-        and 90th percentile over the candidates. Goal: < 20 ms.
-    (3) Trajectory durations of the same plans with the quintic and the ruckig profile
-        under the same joint limits (0.3 × the Panda datasheet), per segment, with ratios.
+(1) IK per pose: pickfsm's placo IK (tolerance 0.1 mm / 0.05 deg, joint limits) against
+    pybullet's calculateInverseKinematics (DIRECT, same URDF, up to 200 iterations,
+    position residual 1e-6), both seeded at the Panda's ready pose, on the same random
+    reachable tool poses; median time and the share that ends inside the tolerance and
+    the joint limits. Also the warm-started IK of one Cartesian line sample (5 mm on).
+(2) The whole five-segment plan (key-pose IK, three IK-sampled lines, timing, clearance
+    checks against the table, two bins and three neighbours) for random candidates on
+    the table area x 0.35–0.65, y ±0.2 (each planned 3 times, the fastest kept), median
+    and 90th percentile over the candidates. Goal: < 20 ms.
+(3) Trajectory durations of the same plans with the quintic and the ruckig profile
+    under the same joint limits (0.3 × the Panda datasheet), per segment, with ratios.
 
-    python benchmarks/planning.py [--candidates N] [--poses N] [--seed S]
+python benchmarks/planning.py [--candidates N] [--poses N] [--seed S]
 """
 
 from __future__ import annotations
@@ -67,23 +67,32 @@ class PybulletIK:
         self.pb = pb
         self.cid = pb.connect(pb.DIRECT)
         self.body = pb.loadURDF(os.fspath(default_urdf()), useFixedBase=True, physicsClientId=self.cid)
-        names = [pb.getJointInfo(self.body, j, physicsClientId=self.cid)[1].decode()
-                 for j in range(pb.getNumJoints(self.body, physicsClientId=self.cid))]  # fmt: skip
+        names = [
+            pb.getJointInfo(self.body, j, physicsClientId=self.cid)[1].decode()
+            for j in range(pb.getNumJoints(self.body, physicsClientId=self.cid))
+        ]
         self.arm_joints = [names.index(n) for n in arm.joint_names]
         self.tool = names.index("panda_grasptarget_hand")  # the link index of panda_grasptarget
         for name, value in arm.locked_values.items():
             pb.resetJointState(self.body, names.index(name), value, physicsClientId=self.cid)
-        self.movable = [j for j in range(len(names))
-                        if pb.getJointInfo(self.body, j, physicsClientId=self.cid)[2] != pb.JOINT_FIXED]  # fmt: skip
+        self.movable = [
+            j for j in range(len(names)) if pb.getJointInfo(self.body, j, physicsClientId=self.cid)[2] != pb.JOINT_FIXED
+        ]
 
     def solve(self, T: np.ndarray, seed: np.ndarray) -> np.ndarray:
         pb = self.pb
         for j, v in zip(self.arm_joints, seed, strict=True):
             pb.resetJointState(self.body, j, float(v), physicsClientId=self.cid)
         x, y, z, w = _quaternion_xyzw(T[:3, :3])
-        out = pb.calculateInverseKinematics(self.body, self.tool, T[:3, 3].tolist(), [x, y, z, w],
-                                            maxNumIterations=200, residualThreshold=1e-6,
-                                            physicsClientId=self.cid)  # fmt: skip
+        out = pb.calculateInverseKinematics(
+            self.body,
+            self.tool,
+            T[:3, 3].tolist(),
+            [x, y, z, w],
+            maxNumIterations=200,
+            residualThreshold=1e-6,
+            physicsClientId=self.cid,
+        )
         q_all = dict(zip(self.movable, out, strict=True))
         return np.array([q_all[j] for j in self.arm_joints])
 
@@ -125,8 +134,10 @@ def bench_ik(arm: ArmModel, ik: PlacoIK, n: int, rng: np.random.Generator) -> No
         warm.append(time.perf_counter() - t0)
         check(r2.ok or not arm.within_limits(r2.q), "warm-started IK failed on a 5 mm step")
 
-    print(f"IK on {n} random reachable poses (seeded at the ready pose), tolerance "
-          f"{ik.tol_pos * 1e3:.1f} mm / {np.degrees(ik.tol_rot):.2f} deg:")  # fmt: skip
+    print(
+        f"IK on {n} random reachable poses (seeded at the ready pose), tolerance "
+        f"{ik.tol_pos * 1e3:.1f} mm / {np.degrees(ik.tol_rot):.2f} deg:"
+    )
     print(f"  {'solver':<22}{'median':>12}{'inside tol + limits':>22}")
     for name, t, share in rows:
         print(f"  {name:<22}{t * 1e3:>9.3f} ms{100 * share:>21.1f}%")
@@ -137,11 +148,13 @@ def bench_ik(arm: ArmModel, ik: PlacoIK, n: int, rng: np.random.Generator) -> No
 def random_candidates(n: int, rng: np.random.Generator) -> list[tuple[Candidate, list[Candidate], BinSpec]]:
     out = []
     for i in range(n):
+
         def make(k: int, x: float, y: float) -> Candidate:
             psi = float(rng.uniform(-np.pi / 2, np.pi / 2))
             p = np.array([x, y, 0.006])
-            return Candidate(k, Detection("M6", 0.9, (0.0, 0.0, 30.0, 12.0)), p, psi, grasp_pose(p, psi), "M6",
-                             size_m=(0.04, 0.012))  # fmt: skip
+            return Candidate(
+                k, Detection("M6", 0.9, (0.0, 0.0, 30.0, 12.0)), p, psi, grasp_pose(p, psi), "M6", size_m=(0.04, 0.012)
+            )
 
         target = make(0, rng.uniform(0.35, 0.65), rng.uniform(-0.2, 0.2))
         others = []
@@ -187,8 +200,10 @@ def bench_plans(n: int, rng: np.random.Generator) -> None:
     print(f"\nFive-segment plan, {n} random candidates ({n - len(rejected)} feasible), goal < 20 ms:")
     for p, t in times.items():
         t_ms = np.array(t) * 1e3
-        print(f"  {p:<8} median {np.median(t_ms):6.2f} ms   p90 {np.percentile(t_ms, 90):6.2f} ms   "
-              f"max {t_ms.max():6.2f} ms")  # fmt: skip
+        print(
+            f"  {p:<8} median {np.median(t_ms):6.2f} ms   p90 {np.percentile(t_ms, 90):6.2f} ms   "
+            f"max {t_ms.max():6.2f} ms"
+        )
     for why in rejected:
         print(f"  rejected: {why}")
 

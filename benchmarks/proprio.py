@@ -111,7 +111,7 @@ class Dataset:
         a, b = self.free
         rec = ProprioRecorder()
         starts = np.concatenate([[0], self.tick_end[:-1]])
-        for s0, e0 in zip(starts, self.tick_end):
+        for s0, e0 in zip(starts, self.tick_end, strict=False):
             lo, hi = max(s0, a), min(e0, b)
             if hi > lo:
                 s = self.samples[lo:hi]
@@ -119,14 +119,32 @@ class Dataset:
         return rec.to_log()
 
     def save(self, path: Path) -> None:
-        fields = ["part", "kind", "force_n", "t_close", "t_lift", "t_move", "t_hold", "t_inject", "t_open",
-                  "t_end", "close_tick"]  # fmt: skip
+        fields = [
+            "part",
+            "kind",
+            "force_n",
+            "t_close",
+            "t_lift",
+            "t_move",
+            "t_hold",
+            "t_inject",
+            "t_open",
+            "t_end",
+            "close_tick",
+        ]
         table = {f"cycle_{f}": np.array([getattr(c, f) for c in self.cycles]) for f in fields}
         np.savez_compressed(
-            path, samples=self.samples, tick_end=self.tick_end, truth=self.truth, free=np.array(self.free),
-            nominal=self.nominal.model_dump_json(), true_model=self.true_model.model_dump_json(),
-            timing=np.array([self.sim_s, self.wall_s]), meta=json.dumps(self.meta), **table,
-        )  # fmt: skip
+            path,
+            samples=self.samples,
+            tick_end=self.tick_end,
+            truth=self.truth,
+            free=np.array(self.free),
+            nominal=self.nominal.model_dump_json(),
+            true_model=self.true_model.model_dump_json(),
+            timing=np.array([self.sim_s, self.wall_s]),
+            meta=json.dumps(self.meta),
+            **table,
+        )
 
     @staticmethod
     def load(path: Path) -> Dataset:
@@ -140,10 +158,17 @@ class Dataset:
             c.close_tick = int(z["cycle_close_tick"][i])
             cycles.append(c)
         return Dataset(
-            z["samples"], z["tick_end"], z["truth"], cycles, GripperModel.model_validate_json(str(z["nominal"])),
-            GripperModel.model_validate_json(str(z["true_model"])), (int(z["free"][0]), int(z["free"][1])),
-            float(z["timing"][0]), float(z["timing"][1]), json.loads(str(z["meta"])) if "meta" in z.files else {},
-        )  # fmt: skip
+            z["samples"],
+            z["tick_end"],
+            z["truth"],
+            cycles,
+            GripperModel.model_validate_json(str(z["nominal"])),
+            GripperModel.model_validate_json(str(z["true_model"])),
+            (int(z["free"][0]), int(z["free"][1])),
+            float(z["timing"][0]),
+            float(z["timing"][1]),
+            json.loads(str(z["meta"])) if "meta" in z.files else {},
+        )
 
 
 # ----------------------------------------------------------------------- simulation
@@ -174,17 +199,26 @@ def simulate(cycles: list[Cycle], seed: int, mismatch: float | None, progress: b
 
     def mission(failures: list[dict[str, Any]]) -> Any:
         scenario: dict[str, Any] = {
-            "parts": [{"category": name, "size_m": list(SIZE_M), **{k: (list(v) if isinstance(v, tuple) else v)
-                                                                      for k, v in p.items()}}
-                      for name, p in PARTS.items()],
+            "parts": [
+                {
+                    "category": name,
+                    "size_m": list(SIZE_M),
+                    **{k: (list(v) if isinstance(v, tuple) else v) for k, v in p.items()},
+                }
+                for name, p in PARTS.items()
+            ],
             "failures": failures,
-        }  # fmt: skip
+        }
         if mismatch is not None:
             scenario["gripper_mismatch"] = mismatch
-        data = {"version": 1, "name": "proprio-benchmark", "cell": str(CELL), "scenario": scenario,
-                "components": {"detector": {"name": "fake"}, "tracker": {"name": "fake"},
-                               "pose": {"name": "table_plane"}},
-                "bins": {"all": BIN}}  # fmt: skip
+        data = {
+            "version": 1,
+            "name": "proprio-benchmark",
+            "cell": str(CELL),
+            "scenario": scenario,
+            "components": {"detector": {"name": "fake"}, "tracker": {"name": "fake"}, "pose": {"name": "table_plane"}},
+            "bins": {"all": BIN},
+        }
         loaded = mission_from_data(data, registry, path=ROOT / "benchmarks" / "proprio.yaml")
         build = BuildContext(loaded.config, loaded.cell_dir, loaded.scenario, bins_from_config(loaded.config), seed)
         return loaded, build
@@ -197,18 +231,27 @@ def simulate(cycles: list[Cycle], seed: int, mismatch: float | None, progress: b
     for i, (name, home) in enumerate(homes.items()):
         cand = Candidate(i, Detection(name, 0.9, (0, 0, 10, 10)), home, 0.0, grasp_pose(home, 0.0), name)
         plans[name] = planner.plan_pick_place(q_cam, cand, build.bins[0])
-    drop_after = {n: plans[n].segment("grasp_to_lift").duration + plans[n].segment("lift_to_bin").duration + HOLD_S
-                  for n in PARTS}  # fmt: skip
+    drop_after = {
+        n: plans[n].segment("grasp_to_lift").duration + plans[n].segment("lift_to_bin").duration + HOLD_S for n in PARTS
+    }
     failures: list[dict[str, Any]] = []
     counts: dict[str, int] = {}
     for c in cycles:
         counts[c.part] = counts.get(c.part, 0) + 1
         if c.kind == "drop":
-            failures.append({"kind": "drop", "category": c.part, "attempt": counts[c.part],
-                             "after_s": round(drop_after[c.part], 3)})  # fmt: skip
+            failures.append(
+                {"kind": "drop", "category": c.part, "attempt": counts[c.part], "after_s": round(drop_after[c.part], 3)}
+            )
         elif c.kind == "pop":
-            failures.append({"kind": "pop_out", "category": c.part, "attempt": counts[c.part],
-                             "after_s": round(POP_AFTER_S + c.force_n / 7.5, 3), "offset_m": [0.0, 0.04]})  # fmt: skip
+            failures.append(
+                {
+                    "kind": "pop_out",
+                    "category": c.part,
+                    "attempt": counts[c.part],
+                    "after_s": round(POP_AFTER_S + c.force_n / 7.5, 3),
+                    "offset_m": [0.0, 0.04],
+                }
+            )
     loaded, build = mission(failures)
     backend = loaded.backend.info.factory(loaded.backend.params, build)
     world = backend.world
@@ -245,7 +288,7 @@ def simulate(cycles: list[Cycle], seed: int, mismatch: float | None, progress: b
             body = bodies[c.part]
             # Reset: the part at home, the arm above it, the gripper open.
             q_pre = plan.segment("cam_to_pregrasp").q[-1]
-            for j, v in zip(world.arm_joints, q_pre):
+            for j, v in zip(world.arm_joints, q_pre, strict=False):
                 pb.resetJointState(world.robot, j, float(v), 0.0, physicsClientId=world.cid)
             backend.arm.stop()
             pb.resetBasePositionAndOrientation(body, homes[c.part].tolist(), [0, 0, 0, 1], physicsClientId=world.cid)
@@ -278,8 +321,11 @@ def simulate(cycles: list[Cycle], seed: int, mismatch: float | None, progress: b
             tick(40)
             c.t_end = world.t
             if progress and (i + 1) % 10 == 0:
-                print(f"  cycle {i + 1}/{len(cycles)}  sim {world.t:7.1f} s  wall {time.perf_counter() - wall0:6.1f} s",
-                      file=sys.stderr, flush=True)  # fmt: skip
+                print(
+                    f"  cycle {i + 1}/{len(cycles)}  sim {world.t:7.1f} s  wall {time.perf_counter() - wall0:6.1f} s",
+                    file=sys.stderr,
+                    flush=True,
+                )
         samples = np.concatenate(batches)
         tick_end = np.cumsum([len(b) for b in batches])
         log = oracle.true_force_log()
@@ -290,13 +336,26 @@ def simulate(cycles: list[Cycle], seed: int, mismatch: float | None, progress: b
         truth[idx[ok]] = log[ok, 1]
         sim_s = world.t
         true_model = world.gripper_model
-        meta = {"finger_damping": world.params.finger_damping_n_s_per_m, "seed": seed,
-                "pressure_noise_kpa": world.params.pressure_noise_kpa,
-                "position_noise_m": world.params.position_noise_m}
+        meta = {
+            "finger_damping": world.params.finger_damping_n_s_per_m,
+            "seed": seed,
+            "pressure_noise_kpa": world.params.pressure_noise_kpa,
+            "position_noise_m": world.params.position_noise_m,
+        }
     finally:
         backend.close()
-    return Dataset(samples, tick_end, truth, cycles, loaded.config.cell.gripper, true_model, (free0, free1), sim_s,
-                   time.perf_counter() - wall0, meta)  # fmt: skip
+    return Dataset(
+        samples,
+        tick_end,
+        truth,
+        cycles,
+        loaded.config.cell.gripper,
+        true_model,
+        (free0, free1),
+        sim_s,
+        time.perf_counter() - wall0,
+        meta,
+    )
 
 
 # ----------------------------------------------------------------------- replay and analysis
@@ -346,7 +405,7 @@ class Replay:
         del estimator.forces
         # The per-sample flags must agree with the estimator's own per-tick decisions.
         starts = np.concatenate([[0], data.tick_end[:-1]])
-        per_tick = np.array([self.loss_sample[a:b].any() for a, b in zip(starts, data.tick_end)])
+        per_tick = np.array([self.loss_sample[a:b].any() for a, b in zip(starts, data.tick_end, strict=False)])
         self.disagreements = int(np.sum(per_tick != self.lost_tick))
 
 
@@ -419,8 +478,9 @@ def analyse(data: Dataset, replays: list[Replay], k_o: float) -> list[CycleResul
             lo = r.contact_true_i if r.contact_true_i is not None else i_close
             if r.stable:
                 e["false_losses"] = int(np.sum(rep.loss_sample[lo:stable_hi]))
-                e["false_loss_events"] = int(np.sum(np.diff(rep.loss_sample[lo:stable_hi].astype(int)) == 1)
-                                             + int(rep.loss_sample[lo]))  # fmt: skip
+                e["false_loss_events"] = int(
+                    np.sum(np.diff(rep.loss_sample[lo:stable_hi].astype(int)) == 1) + int(rep.loss_sample[lo])
+                )
                 f = fe[lo:stable_hi]
                 k = rep.est.k
                 e["worst_drop"] = float(-(f[k:] - f[:-k]).min()) if len(f) > k else 0.0
@@ -452,23 +512,29 @@ def rms(x: np.ndarray) -> float:
 def table(title: str, header: list[str], rows: list[list[str]]) -> None:
     widths = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(header)]
     print(f"\n{title}")
-    print("  " + "  ".join(h.rjust(w) for h, w in zip(header, widths)))
+    print("  " + "  ".join(h.rjust(w) for h, w in zip(header, widths, strict=False)))
     for row in rows:
-        print("  " + "  ".join(v.rjust(w) for v, w in zip(row, widths)))
+        print("  " + "  ".join(v.rjust(w) for v, w in zip(row, widths, strict=False)))
 
 
 def report(data: Dataset, replays: list[Replay], results: list[CycleResult], params: MomentumObserverParams) -> dict:
     names = [r.name for r in replays]
     T = 1e-3
     summary: dict[str, Any] = {}
-    print(f"\n{len(data.cycles)} cycles, {data.sim_s:.0f} s simulated in {data.wall_s:.0f} s "
-          f"({data.sim_s / max(data.wall_s, 1e-9):.1f}x real time); samples {len(data.samples)}")  # fmt: skip
-    mm = {k: getattr(data.true_model, k) / getattr(data.nominal, k) - 1 for k in ("area_m2", "k_a_n_per_m",
-                                                                                   "r_x_m_per_rad")}  # fmt: skip
+    print(
+        f"\n{len(data.cycles)} cycles, {data.sim_s:.0f} s simulated in {data.wall_s:.0f} s "
+        f"({data.sim_s / max(data.wall_s, 1e-9):.1f}x real time); samples {len(data.samples)}"
+    )
+    mm = {
+        k: getattr(data.true_model, k) / getattr(data.nominal, k) - 1
+        for k in ("area_m2", "k_a_n_per_m", "r_x_m_per_rad")
+    }
     print("simulated gripper vs the nominal model: " + ", ".join(f"{k} {100 * v:+.1f} %" for k, v in mm.items()))
-    print(f"momentum observer: K_o = {params.k_o_per_s:g} /s, window w = {params.velocity_window}, "
-          f"damping b = {params.damping_n_s_per_m:g} N·s/m; "
-          f"σ = {params.sigma_n} N, Δ = {params.delta_n} N, k = {params.k}")  # fmt: skip
+    print(
+        f"momentum observer: K_o = {params.k_o_per_s:g} /s, window w = {params.velocity_window}, "
+        f"damping b = {params.damping_n_s_per_m:g} N·s/m; "
+        f"σ = {params.sigma_n} N, Δ = {params.delta_n} N, k = {params.k}"
+    )
 
     # RMSE while in contact
     rows = []
@@ -484,8 +550,12 @@ def report(data: Dataset, replays: list[Replay], results: list[CycleResult], par
             summary[f"rmse_{part}_{n}"] = rms(es_)
         rows.append(row)
     hdr = ["part"] + [f"{n} {h}" for n in names for h in ("RMSE", "bias", "RMSE all")]
-    table("Fingertip force vs the oracle while in contact (N; settled: from 3/K_o after contact to the loss; "
-          "all: every contact sample; goal RMSE <= 0.2 N)", hdr, rows)  # fmt: skip
+    table(
+        "Fingertip force vs the oracle while in contact (N; settled: from 3/K_o after contact to the loss; "
+        "all: every contact sample; goal RMSE <= 0.2 N)",
+        hdr,
+        rows,
+    )
 
     # False contact losses over stable grasps
     stable = [r for r in results if r.stable]
@@ -499,8 +569,11 @@ def report(data: Dataset, replays: list[Replay], results: list[CycleResult], par
         summary[f"false_losses_{n}"] = ev
     summary["stable_grasps"] = len(stable)
     summary["k"] = params.k
-    table("False contact-loss events (eq. 12) over stable grasps: contact, lift, move, hold (goal 0)",
-          ["estimator", "grasps", "events", "grasps with one", "time held", "worst k-sample drop (N)"], rows)
+    table(
+        "False contact-loss events (eq. 12) over stable grasps: contact, lift, move, hold (goal 0)",
+        ["estimator", "grasps", "events", "grasps with one", "time held", "worst k-sample drop (N)"],
+        rows,
+    )
 
     # Loss detection and latency
     rows = []
@@ -521,20 +594,52 @@ def report(data: Dataset, replays: list[Replay], results: list[CycleResult], par
                     closed_lat.append(e["closed_i"] - r.true_i)
             lat_a = np.array(lat, dtype=float)
             cl = np.array(closed_lat, dtype=float)
-            stats = ([f"{np.median(lat_a):.0f}", f"{np.percentile(lat_a, 95):.0f}", f"{lat_a.max():.0f}",
-                      f"{lat_a.max() * T * 1e3:.0f}"] if len(lat_a) else ["-"] * 4)  # fmt: skip
-            rows.append([kind, n, str(len(sel)), str(len(sel) - missed), str(missed), *stats,
-                         f"{np.median(cl):.0f}" if len(cl) else "-", str(len(not_injected))])  # fmt: skip
+            stats = (
+                [
+                    f"{np.median(lat_a):.0f}",
+                    f"{np.percentile(lat_a, 95):.0f}",
+                    f"{lat_a.max():.0f}",
+                    f"{lat_a.max() * T * 1e3:.0f}",
+                ]
+                if len(lat_a)
+                else ["-"] * 4
+            )
+            rows.append(
+                [
+                    kind,
+                    n,
+                    str(len(sel)),
+                    str(len(sel) - missed),
+                    str(missed),
+                    *stats,
+                    f"{np.median(cl):.0f}" if len(cl) else "-",
+                    str(len(not_injected)),
+                ]
+            )
             if kind == "all":
                 summary["losses"] = len(sel)
                 summary[f"missed_{n}"] = missed
                 summary[f"latency_max_ms_{n}"] = float(lat_a.max() * T * 1e3) if len(lat_a) else math.nan
                 summary[f"latency_median_{n}"] = float(np.median(lat_a) * T * 1e3) if len(lat_a) else math.nan
     lag = params.velocity_window / 2 + 1.0 / (params.k_o_per_s * T)
-    table(f"Contact-loss detection (eq. 12 within 100 ms of the true loss); latency in samples of 1 ms "
-          f"(goal <= k + observer lag = {params.k} + {lag:.1f} samples, and < 10 ms)",
-          ["loss", "estimator", "losses", "detected", "missed", "median", "p95", "max", "max ms",
-           "closed median", "no true loss"], rows)  # fmt: skip
+    table(
+        f"Contact-loss detection (eq. 12 within 100 ms of the true loss); latency in samples of 1 ms "
+        f"(goal <= k + observer lag = {params.k} + {lag:.1f} samples, and < 10 ms)",
+        [
+            "loss",
+            "estimator",
+            "losses",
+            "detected",
+            "missed",
+            "median",
+            "p95",
+            "max",
+            "max ms",
+            "closed median",
+            "no true loss",
+        ],
+        rows,
+    )
 
     # Contact detection
     rows = []
@@ -546,11 +651,23 @@ def report(data: Dataset, replays: list[Replay], results: list[CycleResult], par
             if part in ("rigid", "soft"):
                 summary[f"contact_missed_{n}"] = summary.get(f"contact_missed_{n}", 0) + missed
             la = np.array(lat, dtype=float)
-            rows.append([part, n, str(len(sel)), str(len(lat)), str(missed),
-                         f"{np.median(la):.0f}" if len(la) else "-", f"{la.min():.0f}" if len(la) else "-",
-                         f"{la.max():.0f}" if len(la) else "-"])  # fmt: skip
-    table("Contact detection (eq. 11, F_g > σ) from the first touch of the part (oracle); latency in samples of 1 ms",
-          ["part", "estimator", "grasps", "detected", "missed", "median", "min", "max"], rows)
+            rows.append(
+                [
+                    part,
+                    n,
+                    str(len(sel)),
+                    str(len(lat)),
+                    str(missed),
+                    f"{np.median(la):.0f}" if len(la) else "-",
+                    f"{la.min():.0f}" if len(la) else "-",
+                    f"{la.max():.0f}" if len(la) else "-",
+                ]
+            )
+    table(
+        "Contact detection (eq. 11, F_g > σ) from the first touch of the part (oracle); latency in samples of 1 ms",
+        ["part", "estimator", "grasps", "detected", "missed", "median", "min", "max"],
+        rows,
+    )
 
     # Free motions
     a, b = data.free
@@ -558,11 +675,15 @@ def report(data: Dataset, replays: list[Replay], results: list[CycleResult], par
     rows = []
     for rep in replays:
         f = rep.force[a:b][away]
-        rows.append([rep.name, f"{np.abs(f).max():.3f}", f"{f.max():.3f}", f"{f.min():.3f}",
-                     f"{np.abs(f).max() + 0.15:.2f}"])  # fmt: skip
+        rows.append(
+            [rep.name, f"{np.abs(f).max():.3f}", f"{f.max():.3f}", f"{f.min():.3f}", f"{np.abs(f).max() + 0.15:.2f}"]
+        )
         summary[f"mu_max_{rep.name}"] = float(np.abs(f).max())
-    table("Free open/close motions (no object; 1 mm and 25 ms away from the stops): μ_max = max |F_g| (N)",
-          ["estimator", "μ_max", "max", "min", "σ = μ_max + 0.15"], rows)
+    table(
+        "Free open/close motions (no object; 1 mm and 25 ms away from the stops): μ_max = max |F_g| (N)",
+        ["estimator", "μ_max", "max", "min", "σ = μ_max + 0.15"],
+        rows,
+    )
     for rep in replays:
         if rep.disagreements:
             print(f"warning: {rep.name}: per-sample eq. 12 flags disagree with {rep.disagreements} tick decisions")
@@ -577,10 +698,16 @@ def throughput(data: Dataset, params: MomentumObserverParams, seconds: float = 1
     rows = []
     rates: dict[tuple[str, int], float] = {}
     for batch_size in (1, 10):
-        batches = [ProprioBatch(s[i : i + batch_size, 0], s[i : i + batch_size, 1], s[i : i + batch_size, 2],
-                                s[i : i + batch_size, 3]) for i in range(0, len(s), batch_size)]  # fmt: skip
-        makers = {"momentum_observer": lambda: MomentumObserverEstimator(params, data.nominal),
-                  "quasistatic": lambda: QuasiStaticContactEstimator(ContactThresholds(), data.nominal)}
+        batches = [
+            ProprioBatch(
+                s[i : i + batch_size, 0], s[i : i + batch_size, 1], s[i : i + batch_size, 2], s[i : i + batch_size, 3]
+            )
+            for i in range(0, len(s), batch_size)
+        ]
+        makers = {
+            "momentum_observer": lambda: MomentumObserverEstimator(params, data.nominal),
+            "quasistatic": lambda: QuasiStaticContactEstimator(ContactThresholds(), data.nominal),
+        }
         for name, make in makers.items():
             best = 0.0
             for _ in range(3):
@@ -600,8 +727,11 @@ def throughput(data: Dataset, params: MomentumObserverParams, seconds: float = 1
     for batch_size in (1, 10):
         ratio = rates[("momentum_observer", batch_size)] / rates[("quasistatic", batch_size)]
         rows.append(["ratio observer / quasistatic", str(batch_size), f"{ratio:.2f}", ""])
-    table("Throughput of the estimator chain (update: F_g, eq. 11, eq. 12) on one core; goal >= 20 kHz",
-          ["estimator", "samples/update", "samples/s", "per update"], rows)
+    table(
+        "Throughput of the estimator chain (update: F_g, eq. 11, eq. 12) on one core; goal >= 20 kHz",
+        ["estimator", "samples/update", "samples/s", "per update"],
+        rows,
+    )
     return rates[("momentum_observer", 1)]
 
 
@@ -645,9 +775,11 @@ def main(argv: list[str] | None = None) -> int:
     cal = calibrate_contact(free_log, data.nominal, "momentum_observer", base, margin_n=0.15)
     damping = args.damping if args.damping is not None else cal.damping_n_s_per_m
     params = base.model_copy(update={"damping_n_s_per_m": damping})
-    print(f"calibration on the free motions: damping b = {cal.damping_n_s_per_m} N·s/m (the simulated fingers: "
-          f"{data.finger_damping:g}); μ_max {cal.mu_max_n:.3f} N, with b = 0 {cal.mu_max_without_damping_n:.3f} N",
-          file=sys.stderr)  # fmt: skip
+    print(
+        f"calibration on the free motions: damping b = {cal.damping_n_s_per_m} N·s/m (the simulated fingers: "
+        f"{data.finger_damping:g}); μ_max {cal.mu_max_n:.3f} N, with b = 0 {cal.mu_max_without_damping_n:.3f} N",
+        file=sys.stderr,
+    )
     replays = [
         Replay("observer", MomentumObserverEstimator(params, data.nominal), data),
         Replay("observer_b0", MomentumObserverEstimator(base, data.nominal), data),
@@ -667,12 +799,18 @@ def goals(s: dict[str, Any], rate: float | None) -> None:
     print(f"\nGoals (issue 5), momentum observer with the calibrated damping, k = {s['k']}:")
     rmse = s["rmse_rigid_observer"]
     line(rmse <= 0.2, f"force RMSE on rigid parts while in contact {rmse:.3f} N <= 0.2 N")
-    line(s["stable_grasps"] >= 100 and s["false_losses_observer"] == 0,
-         f"{s['stable_grasps']} stable grasps (>= 100) with {s['false_losses_observer']} false contact-loss events")
-    line(s["losses"] >= 100 and s["missed_observer"] == 0,
-         f"{s['losses']} injected losses (>= 100), {s['losses'] - s['missed_observer']} detected by eq. 12")
-    line(s["latency_max_ms_observer"] < 10, f"worst latency {s['latency_max_ms_observer']:.0f} ms < 10 ms "
-                                            f"(median {s['latency_median_observer']:.0f} ms)")
+    line(
+        s["stable_grasps"] >= 100 and s["false_losses_observer"] == 0,
+        f"{s['stable_grasps']} stable grasps (>= 100) with {s['false_losses_observer']} false contact-loss events",
+    )
+    line(
+        s["losses"] >= 100 and s["missed_observer"] == 0,
+        f"{s['losses']} injected losses (>= 100), {s['losses'] - s['missed_observer']} detected by eq. 12",
+    )
+    line(
+        s["latency_max_ms_observer"] < 10,
+        f"worst latency {s['latency_max_ms_observer']:.0f} ms < 10 ms (median {s['latency_median_observer']:.0f} ms)",
+    )
     line(s["contact_missed_observer"] == 0, "contact detected on every rigid and soft grasp")
     if rate is not None:
         line(rate >= 20e3, f"throughput {rate / 1e3:.0f} kHz >= 20 kHz (one sample per update)")

@@ -25,12 +25,20 @@ from pickfsm.registry import load_registry
 ROOT = Path(__file__).resolve().parents[1]
 
 ONE_BOLT = {
-    "version": 1, "name": "recording-benchmark", "cell": str(ROOT / "configs" / "pybullet_cell.yaml"),
-    "scenario": {"bolts": [{"category": "M8x40", "position_m": [0.48, 0.03], "yaw_rad": 0.4},
-                           {"category": "M10x50", "position_m": [0.56, -0.08], "upright": True}]},
-    "bins": {"m8": {"position_m": [0.60, 0.42, 0.0], "categories": ["M8x40"]},
-             "m10": {"position_m": [0.15, -0.45, 0.0], "categories": ["M10x50"]}},
-}  # fmt: skip
+    "version": 1,
+    "name": "recording-benchmark",
+    "cell": str(ROOT / "configs" / "pybullet_cell.yaml"),
+    "scenario": {
+        "bolts": [
+            {"category": "M8x40", "position_m": [0.48, 0.03], "yaw_rad": 0.4},
+            {"category": "M10x50", "position_m": [0.56, -0.08], "upright": True},
+        ]
+    },
+    "bins": {
+        "m8": {"position_m": [0.60, 0.42, 0.0], "categories": ["M8x40"]},
+        "m10": {"position_m": [0.15, -0.45, 0.0], "categories": ["M10x50"]},
+    },
+}
 
 
 def timed_run(loaded, record_to: Path | None) -> tuple[float, dict, McapRecorder | None]:  # type: ignore[no-untyped-def]
@@ -73,13 +81,16 @@ def main() -> None:
     print(f"mission {loaded.config.name} ({loaded.backend.info.name}): {s1['final_state']}, sim {sim:.1f} s")
     print(f"{'':<34} {'wall s':>8}")
     print(f"{'without recording':<34} {plain:8.2f}")
-    print(f"{'with recording':<34} {recorded:8.2f}   (recorder's own time {rec.seconds:.2f} s, "
-          f"{rec.messages} messages)")  # fmt: skip
+    print(
+        f"{'with recording':<34} {recorded:8.2f}   (recorder's own time {rec.seconds:.2f} s, {rec.messages} messages)"
+    )
     print(f"recording overhead: {100 * (recorded / plain - 1):+.1f} % (goal <= +20 %)")
     print(f"log size: {size / 1e6:.2f} MB, {size / 1e6 / (sim / 60):.2f} MB per minute of sim time")
     print(f"replay, whole machine: {full:.2f} s, identical={report.identical}: {sim / full:.1f}x faster than sim time")
-    print(f"replay, proprioception only: {only:.2f} s, identical={proprio.identical}: "
-          f"{sim / only:.1f}x faster than sim time (goal >= 20x)")  # fmt: skip
+    print(
+        f"replay, proprioception only: {only:.2f} s, identical={proprio.identical}: "
+        f"{sim / only:.1f}x faster than sim time (goal >= 20x)"
+    )
 
 
 if __name__ == "__main__":

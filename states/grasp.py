@@ -54,8 +54,9 @@ class Close(State):
         sigma = self.s.contact.sigma_n
         # Checked first: fingers that meet press on each other, which reads as force too.
         if r.x_f_m <= self.s.settings.cell.gripper.closed_x_f_m:
-            return Event("grasp_failed", f"fingers closed (x_f {1000 * r.x_f_m:.1f} mm) without contact: "
-                                         "nothing between them")  # fmt: skip
+            return Event(
+                "grasp_failed", f"fingers closed (x_f {1000 * r.x_f_m:.1f} mm) without contact: nothing between them"
+            )
         if r.contact:
             return Event("contact", f"F_g {r.f_g_max_n:.2f} N > σ {sigma} N")
         return None
@@ -82,8 +83,9 @@ class Verify(State):
             return None
         c = self.s.contact
         if r.contact_lost:
-            return Event("grasp_failed", f"contact lost while grasping: ΔF_g({c.k}T) = "
-                                         f"{r.delta_min_n:.2f} N < -Δ {c.delta_n} N")  # fmt: skip
+            return Event(
+                "grasp_failed", f"contact lost while grasping: ΔF_g({c.k}T) = {r.delta_min_n:.2f} N < -Δ {c.delta_n} N"
+            )
         if r.x_f_m <= self.s.settings.cell.gripper.closed_x_f_m:
             return Event("grasp_failed", f"fingers closed (x_f {1000 * r.x_f_m:.1f} mm): the part slipped out")
         mon = self.s.settings.monitors
@@ -156,8 +158,9 @@ class Release(State):
             return None
         target = ctx.target
         start = ctx.cycle_start_s if ctx.cycle_start_s is not None else ctx.now
-        record = PlacedRecord(ctx.now, target.id, target.category, ctx.plan.bin_name, ctx.now - start,
-                              ctx.attempts)  # fmt: skip
+        record = PlacedRecord(ctx.now, target.id, target.category, ctx.plan.bin_name, ctx.now - start, ctx.attempts)
         ctx.placed = [*ctx.placed, record]
-        return Event("released", f"{target.category} in bin {ctx.plan.bin_name} after "
-                                 f"{record.cycle_time_s:.1f} s ({ctx.attempts} attempts)")  # fmt: skip
+        return Event(
+            "released",
+            f"{target.category} in bin {ctx.plan.bin_name} after {record.cycle_time_s:.1f} s ({ctx.attempts} attempts)",
+        )

@@ -119,8 +119,9 @@ class Select(State):
         if ctx.cycle_start_s is None:
             ctx.cycle_start_s = ctx.now
         ctx.attempts = ctx.attempts + 1
-        return Event("selected", f"#{target.id} {target.category} (score {target.score:.2f}) "
-                                 f"of {len(feasible)} feasible")  # fmt: skip
+        return Event(
+            "selected", f"#{target.id} {target.category} (score {target.score:.2f}) of {len(feasible)} feasible"
+        )
 
 
 @dataclass
@@ -189,8 +190,11 @@ class TargetWatch(State):
             return None
         moved = displacement_m(frame, np.asarray(data.anchor), res.box)
         if moved is not None and moved > mon.moved_m:
-            return Event("moved", f"target {1000 * moved:.0f} mm from where it was detected "
-                                  f"(> {1000 * mon.moved_m:.0f} mm, PSR {res.psr:.1f})")  # fmt: skip
+            return Event(
+                "moved",
+                f"target {1000 * moved:.0f} mm from where it was detected "
+                f"(> {1000 * mon.moved_m:.0f} mm, PSR {res.psr:.1f})",
+            )
         return None
 
 
@@ -238,12 +242,13 @@ class Redetect(_FreshLook):
         radius = self.s.settings.monitors.relocate_radius_m
         last = ctx.last_position
         near = [
-            c for c in ctx.candidates
-            if last is not None and np.linalg.norm((c.position_base - last)[:2]) <= radius
-        ]  # fmt: skip
+            c for c in ctx.candidates if last is not None and np.linalg.norm((c.position_base - last)[:2]) <= radius
+        ]
         if not near:
-            return Event("not_found", f"nothing within {1000 * radius:.0f} mm of the last position "
-                                      f"({detections} detections in view)")  # fmt: skip
+            return Event(
+                "not_found",
+                f"nothing within {1000 * radius:.0f} mm of the last position ({detections} detections in view)",
+            )
         q = self.s.arm.joint_state().q
         near.sort(key=lambda c: float(np.linalg.norm((c.position_base - last)[:2])))
         feasible, plans, rejected = plan_candidates(self.s, q, near, ctx.candidates)

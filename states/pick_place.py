@@ -54,10 +54,12 @@ def build_pick_place_chart(s: CellServices) -> Chart:
         b.budget(name, getattr(cfg.retries, name))
 
     b.state("Reset", MoveToCamera(s), on={"arrived": "Survey", "unreachable": "Aborted"}, **motion)
-    b.state("Survey", Survey(s), on={"surveyed": "Select",
-                                     "timeout": Transition("Reset", consumes="reset",
-                                                           reason="no camera frame")},
-            timeout=mon.survey_timeout_s)  # fmt: skip
+    b.state(
+        "Survey",
+        Survey(s),
+        on={"surveyed": "Select", "timeout": Transition("Reset", consumes="reset", reason="no camera frame")},
+        timeout=mon.survey_timeout_s,
+    )
     b.state("Select", Select(s), on={"selected": "Approach", "none_left": "Done"})
 
     with b.parallel(
@@ -81,10 +83,16 @@ def build_pick_place_chart(s: CellServices) -> Chart:
         GraspWatch(s),
         on={"done": "Transport", "grasp_failed": Transition("Relocate", consumes="grasp")},
     ) as grasp:
-        grasp.state("Close", Close(s), on={"contact": "Verify"},
-                    timeout=mon.grasp_timeout_s, timeout_event="grasp_failed")  # fmt: skip
-        grasp.state("Verify", Verify(s), on={"verified": "Grasped"},
-                    timeout=mon.verify_max_s + 1.0, timeout_event="grasp_failed")  # fmt: skip
+        grasp.state(
+            "Close", Close(s), on={"contact": "Verify"}, timeout=mon.grasp_timeout_s, timeout_event="grasp_failed"
+        )
+        grasp.state(
+            "Verify",
+            Verify(s),
+            on={"verified": "Grasped"},
+            timeout=mon.verify_max_s + 1.0,
+            timeout_event="grasp_failed",
+        )
         grasp.final("Grasped")
 
     with b.parallel(
@@ -110,16 +118,29 @@ def build_pick_place_chart(s: CellServices) -> Chart:
         },
     ) as place:
         place.state("Lower", FollowSegment(s, "bin_to_release"), on={"arrived": "Release"}, **motion)
-        place.state("Release", Release(s), on={"released": "Released"},
-                    timeout=mon.release_timeout_s, timeout_event="release_failed")  # fmt: skip
+        place.state(
+            "Release",
+            Release(s),
+            on={"released": "Released"},
+            timeout=mon.release_timeout_s,
+            timeout_event="release_failed",
+        )
         place.final("Released")
 
     with b.composite("Relocate") as relocate:
-        relocate.state("Retreat", Retreat(s), on={"arrived": "Redetect",
-                                                  "unreachable": Transition("Reset", consumes="reset")},
-                       **motion)  # fmt: skip
-        relocate.state("Redetect", Redetect(s), timeout=mon.survey_timeout_s, timeout_event="not_found",
-                       on={"found": "Approach", "not_found": Transition("Reset", consumes="reset")})  # fmt: skip
+        relocate.state(
+            "Retreat",
+            Retreat(s),
+            on={"arrived": "Redetect", "unreachable": Transition("Reset", consumes="reset")},
+            **motion,
+        )
+        relocate.state(
+            "Redetect",
+            Redetect(s),
+            timeout=mon.survey_timeout_s,
+            timeout_event="not_found",
+            on={"found": "Approach", "not_found": Transition("Reset", consumes="reset")},
+        )
 
     b.final("Done")
     b.abort("Aborted", SafeStop(s))

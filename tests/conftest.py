@@ -30,8 +30,9 @@ def registry() -> Registry:
     return load_registry(plugins=False)
 
 
-def fake_mission(objects: list[dict[str, Any]] | None = None, failures: list[dict[str, Any]] | None = None,
-                 **sections: Any) -> dict[str, Any]:  # fmt: skip
+def fake_mission(
+    objects: list[dict[str, Any]] | None = None, failures: list[dict[str, Any]] | None = None, **sections: Any
+) -> dict[str, Any]:
     """A mission dict in the fake cell; keyword sections replace or extend the defaults."""
     data: dict[str, Any] = {
         "version": 1,

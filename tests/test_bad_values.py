@@ -18,23 +18,28 @@ import math
 from typing import Any
 
 import pytest
-from conftest import BINS, M6, ROOT
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from schema_walk import dotted, full_document, mission_leaves, with_value
 
 from pickfsm.config import ConfigError, mission_from_data, read_yaml
 from pickfsm.registry import load_registry
+
+from conftest import BINS, M6, ROOT
+from schema_walk import dotted, full_document, mission_leaves, with_value
 
 REGISTRY = load_registry(plugins=False)
 HERE = ROOT / "tests" / "mission.yaml"
 
 FAILURES_FAKE = [
-    {"kind": "displace", "attempt": 1}, {"kind": "squeeze_out"}, {"kind": "pop_out", "over_s": 0.2},
-    {"kind": "drop"}, {"kind": "camera_dropout", "start_s": 1.0, "duration_s": 0.5},
-    {"kind": "proprio_nan", "start_s": 2.0, "duration_s": 0.1}, {"kind": "arm_fault", "at_s": 30.0},
+    {"kind": "displace", "attempt": 1},
+    {"kind": "squeeze_out"},
+    {"kind": "pop_out", "over_s": 0.2},
+    {"kind": "drop"},
+    {"kind": "camera_dropout", "start_s": 1.0, "duration_s": 0.5},
+    {"kind": "proprio_nan", "start_s": 2.0, "duration_s": 0.1},
+    {"kind": "arm_fault", "at_s": 30.0},
     {"kind": "device_error", "at_s": 3.0, "device": "gripper"},
-]  # fmt: skip
+]
 FAILURES_PYBULLET = [*FAILURES_FAKE, {"kind": "disturbance", "at_s": 4.0}]
 
 
@@ -43,30 +48,47 @@ def _cell(name: str) -> dict[str, Any]:
 
 
 def fake_doc() -> dict[str, Any]:
-    return {"version": 1, "name": "bad-values", "cell": _cell("fake_cell.yaml"),
-            "scenario": {"objects": [M6], "failures": FAILURES_FAKE}, "bins": copy.deepcopy(BINS)}  # fmt: skip
+    return {
+        "version": 1,
+        "name": "bad-values",
+        "cell": _cell("fake_cell.yaml"),
+        "scenario": {"objects": [M6], "failures": FAILURES_FAKE},
+        "bins": copy.deepcopy(BINS),
+    }
 
 
 def pybullet_doc(**components: Any) -> dict[str, Any]:
     return {
-        "version": 1, "name": "bad-values-pb", "cell": _cell("pybullet_cell.yaml"),
-        "scenario": {"bolts": [{"category": "M10x50", "position_m": [0.52, 0.0]}],
-                     "parts": [{"shape": "cuboid", "category": "M10x50", "position_m": [0.45, 0.1]}],
-                     "random_bolts": {"count": 2}, "failures": FAILURES_PYBULLET},
-        "bins": {"m10": {"position_m": [0.15, -0.45, 0.0], "categories": ["M10x50", "M6x30", "M8x40", "M4x20",
-                                                                          "M12x60"]}},
+        "version": 1,
+        "name": "bad-values-pb",
+        "cell": _cell("pybullet_cell.yaml"),
+        "scenario": {
+            "bolts": [{"category": "M10x50", "position_m": [0.52, 0.0]}],
+            "parts": [{"shape": "cuboid", "category": "M10x50", "position_m": [0.45, 0.1]}],
+            "random_bolts": {"count": 2},
+            "failures": FAILURES_PYBULLET,
+        },
+        "bins": {
+            "m10": {"position_m": [0.15, -0.45, 0.0], "categories": ["M10x50", "M6x30", "M8x40", "M4x20", "M12x60"]}
+        },
         "components": components,
-    }  # fmt: skip
+    }
 
 
 # Each mission names other components, so that every registered component's parameters are walked.
 DOCUMENTS = {
     "fake": fake_doc(),
-    "fake-momentum": {**fake_doc(), "components": {"contact": {"name": "momentum_observer"},
-                                                   "selector": {"name": "confidence"}}},  # fmt: skip
+    "fake-momentum": {
+        **fake_doc(),
+        "components": {"contact": {"name": "momentum_observer"}, "selector": {"name": "confidence"}},
+    },
     "pybullet": pybullet_doc(),
-    "pybullet-alt": pybullet_doc(tracker={"name": "dcf"}, pose={"name": "table_plane"},
-                                 contact={"name": "momentum_observer"}, selector={"name": "nearest"}),  # fmt: skip
+    "pybullet-alt": pybullet_doc(
+        tracker={"name": "dcf"},
+        pose={"name": "table_plane"},
+        contact={"name": "momentum_observer"},
+        selector={"name": "nearest"},
+    ),
     "pybullet-alt2": pybullet_doc(tracker={"name": "template"}, selector={"name": "random"}),
     "pybullet-mil": pybullet_doc(tracker={"name": "mil"}),
 }
@@ -76,10 +98,25 @@ DOCUMENTS = {
 # slopes (seed 000 eq. 14-15 need alpha, beta < 0), thresholds on normalised
 # cross-correlation scores (in [-1, 1]).
 SIGNED = {
-    "position_m", "yaw_rad", "offset_m", "force_n", "camera_q", "seed_q", "locked_joints", "T_flange_cam",
-    "dist", "alpha", "beta", "table_z_m", "workspace_min", "workspace_max", "region_m", "search_turns_deg",
-    "update_above", "occluded_below",
-}  # fmt: skip
+    "position_m",
+    "yaw_rad",
+    "offset_m",
+    "force_n",
+    "camera_q",
+    "seed_q",
+    "locked_joints",
+    "T_flange_cam",
+    "dist",
+    "alpha",
+    "beta",
+    "table_z_m",
+    "workspace_min",
+    "workspace_max",
+    "region_m",
+    "search_turns_deg",
+    "update_above",
+    "occluded_below",
+}
 
 
 @functools.cache
@@ -124,15 +161,26 @@ def _names_the_key(problems: list[str], path: tuple[Any, ...]) -> bool:
 def test_the_walk_reaches_every_kind_of_field():
     fields = {(n, dotted(p)) for n, p, _ in CASES}
     assert len(CASES) > 400
-    for where in ("cell.camera.fx", "cell.gripper.area_m2", "cell.backend.physics_hz", "limits.tick_s",
-                  "scenario.failures[4].duration_s", "scenario.random_bolts.count", "components.tracker.lam",
-                  "components.planner.v_max_rad_s[6]", "bins.m10.size_m[2]",
-                  "components.contact.k_o_per_s"):  # fmt: skip
+    for where in (
+        "cell.camera.fx",
+        "cell.gripper.area_m2",
+        "cell.backend.physics_hz",
+        "limits.tick_s",
+        "scenario.failures[4].duration_s",
+        "scenario.random_bolts.count",
+        "components.tracker.lam",
+        "components.planner.v_max_rad_s[6]",
+        "bins.m10.size_m[2]",
+        "components.contact.k_o_per_s",
+    ):
         assert any(f == where for _, f in fields), where
 
 
-@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1e308, -1e308, True, False, "5"],
-                         ids=["nan", "inf", "-inf", "1e308", "-1e308", "true", "false", "string"])  # fmt: skip
+@pytest.mark.parametrize(
+    "bad",
+    [math.nan, math.inf, -math.inf, 1e308, -1e308, True, False, "5"],
+    ids=["nan", "inf", "-inf", "1e308", "-1e308", "true", "false", "string"],
+)
 def test_non_finite_huge_boolean_and_text_values_are_refused_naming_the_key(bad):
     docs = {name: full_document(_loaded(name)) for name in DOCUMENTS}
     accepted, unnamed = [], []
@@ -152,9 +200,11 @@ def _published_admits(loaded: Any, path: tuple[Any, ...], value: float) -> bool:
     lo, lo_open = schema.get("minimum"), schema.get("exclusiveMinimum")
     hi, hi_open = schema.get("maximum"), schema.get("exclusiveMaximum")
     return not (
-        (lo is not None and value < lo) or (lo_open is not None and value <= lo_open)
-        or (hi is not None and value > hi) or (hi_open is not None and value >= hi_open)
-    )  # fmt: skip
+        (lo is not None and value < lo)
+        or (lo_open is not None and value <= lo_open)
+        or (hi is not None and value > hi)
+        or (hi_open is not None and value >= hi_open)
+    )
 
 
 def _schema_at(loaded: Any, path: tuple[Any, ...]) -> dict[str, Any]:
@@ -241,10 +291,14 @@ def _problems_name_only_this(name: str, docs: dict[str, Any], path: tuple[Any, .
 # ----------------------------------------------------------------------- hypothesis
 
 ANY_VALUE = st.one_of(
-    st.floats(allow_nan=True, allow_infinity=True), st.integers(min_value=-(2**80), max_value=2**80),
-    st.booleans(), st.none(), st.text(max_size=5), st.lists(st.floats(), max_size=3),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(min_value=-(2**80), max_value=2**80),
+    st.booleans(),
+    st.none(),
+    st.text(max_size=5),
+    st.lists(st.floats(), max_size=3),
     st.dictionaries(st.text(max_size=3), st.integers(), max_size=2),
-)  # fmt: skip
+)
 
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -269,8 +323,9 @@ def _get(doc: Any, path: tuple[Any, ...]) -> Any:
 
 
 @settings(max_examples=150, deadline=None)
-@given(st.lists(st.sampled_from(range(len(CASES))), min_size=1, max_size=4), st.lists(ANY_VALUE, min_size=4,
-                                                                                      max_size=4))  # fmt: skip
+@given(
+    st.lists(st.sampled_from(range(len(CASES))), min_size=1, max_size=4), st.lists(ANY_VALUE, min_size=4, max_size=4)
+)
 def test_several_bad_values_at_once_are_all_reported(indices, values):
     name = CASES[indices[0]][0]
     doc = DOCUMENTS[name]

@@ -10,9 +10,10 @@ from pathlib import Path
 import pytest
 import yaml
 from click.testing import CliRunner
-from conftest import M6, fake_mission
 
 from pickfsm.cli import main
+
+from conftest import M6, fake_mission
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).resolve().parent / "data"
@@ -29,7 +30,8 @@ BROKEN = {
     "not_mapping.yaml": ["(top level): must be a mapping of keys, not a list"],
     "out_of_range.yaml": ["components.contact.sigma_n: must be > 0"],
     "unknown_component.yaml": [
-        "components.contact.name: unknown contact estimator 'quasi' (did you mean 'quasistatic'?); known: momentum_observer, quasistatic"
+        "components.contact.name: unknown contact estimator 'quasi' (did you mean 'quasistatic'?); "
+        "known: momentum_observer, quasistatic"
     ],
     "unknown_failure.yaml": ["scenario.failures[0].kind: unknown kind 'explode' (one of: 'displace'"],
     "unknown_key.yaml": ["retries.relocat: unknown key (did you mean 'relocate'?"],
@@ -89,9 +91,7 @@ def test_validate_broken_file(name):
 
 def test_validate_cell_reports_schema_and_component_problems_together(tmp_path):
     cell = tmp_path / "cell.yaml"
-    cell.write_text(
-        "name: c\nbackend: {name: fake, proprio_rate_hz: 0}\ngripper: {area_m2: -1.0}\n", encoding="utf-8"
-    )
+    cell.write_text("name: c\nbackend: {name: fake, proprio_rate_hz: 0}\ngripper: {area_m2: -1.0}\n", encoding="utf-8")
     result = invoke("validate", cell)
     assert result.exit_code == 2
     lines = result.stderr.splitlines()
@@ -123,8 +123,11 @@ def _run_example(tmp_path: Path, tag: str) -> tuple[Path, Path, subprocess.Compl
     trace, summary = tmp_path / f"trace-{tag}.jsonl", tmp_path / f"summary-{tag}.json"
     proc = subprocess.run(
         [PICKFSM, "run", EXAMPLE, "--seed", "0", "--trace", trace, "--summary", summary, "-q"],
-        capture_output=True, text=True, timeout=120, check=False,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     return trace, summary, proc
 
 
@@ -213,9 +216,21 @@ def test_the_printed_summary_escapes_what_came_from_files(capsys):
     from pickfsm.cli import _print_summary
 
     evil = "\x1b[2J[red]x[/red]\n"
-    _print_summary({"mission": evil, "final_state": "Aborted", "sim_time_s": 1.0, "transitions": 1, "placed": 0,
-                    "objects": 1, "failures_detected": {"phase1": 0, "phase2": 0, "phase3": 0}, "recoveries": 0,
-                    "failures": [], "per_object": [], "abort_reason": evil})  # fmt: skip
+    _print_summary(
+        {
+            "mission": evil,
+            "final_state": "Aborted",
+            "sim_time_s": 1.0,
+            "transitions": 1,
+            "placed": 0,
+            "objects": 1,
+            "failures_detected": {"phase1": 0, "phase2": 0, "phase3": 0},
+            "recoveries": 0,
+            "failures": [],
+            "per_object": [],
+            "abort_reason": evil,
+        }
+    )
     out = capsys.readouterr().out
     assert "\x1b" not in out and "[red]x[/red]" in out and "\\x1b[2J" in out
 
@@ -276,7 +291,12 @@ def test_components_lists_the_builtins():
 def test_components_of_one_kind():
     result = invoke("components", "--kind", "target_selector")
     assert result.exit_code == 0
-    assert [line.split()[1] for line in result.stdout.splitlines()] == ["confidence", "nearest", "optimization", "random"]
+    assert [line.split()[1] for line in result.stdout.splitlines()] == [
+        "confidence",
+        "nearest",
+        "optimization",
+        "random",
+    ]
 
 
 @pytest.mark.parametrize("command", [[], *[[name] for name in sorted(main.commands)]])

@@ -150,7 +150,11 @@ def test_unknown_component_lists_the_known_ones():
         f"known: {', '.join(REGISTRY.names('contact_estimator'))}"
     ]
     (line,) = problems_of(minimal(components={"selector": {"name": "greedy"}}))
-    assert line == "components.selector.name: unknown target selector 'greedy'; known: confidence, nearest, optimization, random"
+    assert (
+        line
+        == "components.selector.name: unknown target selector 'greedy'; "
+        "known: confidence, nearest, optimization, random"
+    )
 
 
 def test_unknown_backend():
@@ -193,9 +197,7 @@ def test_unknown_failure_kind():
     assert problems_of(data) == ["scenario.failures[0]: needs a kind key"]
 
 
-@pytest.mark.parametrize(
-    ("top", "what"), [([1, 2], "a list"), ("cell", "a string"), (None, "empty"), (3, "int")]
-)
+@pytest.mark.parametrize(("top", "what"), [([1, 2], "a list"), ("cell", "a string"), (None, "empty"), (3, "int")])
 def test_top_level_not_a_mapping(top, what):
     assert problems_of(top) == [f"(top level): must be a mapping of keys, not {what}"]
 
@@ -228,7 +230,9 @@ def test_cell_file_that_is_not_a_mapping(tmp_path):
     (tmp_path / "cell.yaml").write_text("42\n", encoding="utf-8")
     with pytest.raises(ConfigError) as exc:
         mission_from_data(minimal(cell="cell.yaml"), REGISTRY, path=tmp_path / "m.yaml")
-    assert exc.value.problems == [f"cell: {(tmp_path / 'cell.yaml').resolve()}: the top level must be a mapping, not int"]
+    assert exc.value.problems == [
+        f"cell: {(tmp_path / 'cell.yaml').resolve()}: the top level must be a mapping, not int"
+    ]
 
 
 def test_several_problems_are_all_reported():
@@ -292,8 +296,10 @@ def test_defaults_fill_slots_nobody_names():
         del cell["components"][slot]
     m = mission_from_data(minimal(cell=cell), REGISTRY)
     assert {s: m.components[s].info.name for s in ("contact", "fusion", "selector")} == {
-        "contact": "quasistatic", "fusion": "paper", "selector": "optimization"
-    }  # fmt: skip
+        "contact": "quasistatic",
+        "fusion": "paper",
+        "selector": "optimization",
+    }
 
 
 # ----------------------------------------------------------------------- overrides
@@ -339,9 +345,21 @@ _yamlish = st.recursive(
     max_leaves=12,
 )
 _top_keys = st.sampled_from(
-    ["version", "name", "description", "cell", "scenario", "components", "bins", "retries", "grasp",
-     "monitors", "limits", "extra"]
-)  # fmt: skip
+    [
+        "version",
+        "name",
+        "description",
+        "cell",
+        "scenario",
+        "components",
+        "bins",
+        "retries",
+        "grasp",
+        "monitors",
+        "limits",
+        "extra",
+    ]
+)
 
 
 def _paths(node, prefix=()):

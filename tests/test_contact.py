@@ -114,9 +114,7 @@ def test_no_contact_loss_for_a_drop_of_exactly_delta():
     assert r.delta_min_n == -0.75
     assert not r.contact_lost
     # One ulp more and it is a loss.
-    r = estimator(EXACT, delta_n=math.nextafter(0.75, 0.0), k=3).update(
-        batch_for(EXACT, [2, 2, 2, 2, 1.25, 1.25])
-    )
+    r = estimator(EXACT, delta_n=math.nextafter(0.75, 0.0), k=3).update(batch_for(EXACT, [2, 2, 2, 2, 1.25, 1.25]))
     assert r.contact_lost
 
 

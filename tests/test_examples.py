@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from conftest import ROOT
-
 from pickfsm.config import load_mission
 from pickfsm.mission import MissionRun
+
+from conftest import ROOT
 
 RECOVERY_EDGES = {
     ("TargetWatch", "moved", "Relocate"),

@@ -44,7 +44,7 @@ def test_generator_is_deterministic(backend: str) -> None:
         faults.generate_mission(7, i, backend)["meta"] for i in range(5)
     ]
     other = [faults.mission_yaml(faults.generate_mission(8, i, backend)["data"]) for i in range(50)]
-    assert sum(x != y for x, y in zip(a, other)) > 40
+    assert sum(x != y for x, y in zip(a, other, strict=False)) > 40
     assert len(set(a)) == 50
 
 
@@ -141,9 +141,10 @@ def test_summary_check_accepts_a_matching_summary_and_finds_each_doctored_field(
         bad = {**good, key: value}
         problems = faults.check_summary_vs_trace(bad, trace)
         assert problems, key
-    assert "final_state 'Done' but the trace ends in 'Aborted'" in faults.check_summary_vs_trace(
-        {**good, "final_state": "Done"}, trace
-    )[0]
+    assert (
+        "final_state 'Done' but the trace ends in 'Aborted'"
+        in faults.check_summary_vs_trace({**good, "final_state": "Done"}, trace)[0]
+    )
     assert faults.check_summary_vs_trace(good, []) == ["the trace is empty"]
 
 
@@ -201,8 +202,12 @@ def _seed_with_sigterm() -> int:
         metas = [faults.generate_mission(seed, i, "fake")["meta"] for i in range(4)]
         plans = [m["signal"] for m in metas]
         sigterm = [p for p in plans if p and p["signal"] == "SIGTERM" and p["second_after_s"] is None]
-        early_fatal = [m for m in metas if m["signal"] is None and any(
-            f["kind"] in ("arm_fault", "device_error") and f["at_s"] < 4.0 for f in m["script"])]  # fmt: skip
+        early_fatal = [
+            m
+            for m in metas
+            if m["signal"] is None
+            and any(f["kind"] in ("arm_fault", "device_error") and f["at_s"] < 4.0 for f in m["script"])
+        ]
         if len(sigterm) == 1 and sum(p is not None for p in plans) == 1 and early_fatal:
             return seed
     raise AssertionError("no seed with a SIGTERM in its first 4 missions")
@@ -212,12 +217,27 @@ def _seed_with_sigterm() -> int:
 def fake_campaign(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-def]
     out = tmp_path_factory.mktemp("faults")
     seed = _seed_with_sigterm()
-    cmd = [sys.executable, str(SCRIPT), "--backend", "fake", "--missions", "4", "--workers", "2",
-           "--seed", str(seed), "--out", str(out), "--timeout-s", "120", "--keep-logs", "all"]  # fmt: skip
+    cmd = [
+        sys.executable,
+        str(SCRIPT),
+        "--backend",
+        "fake",
+        "--missions",
+        "4",
+        "--workers",
+        "2",
+        "--seed",
+        str(seed),
+        "--out",
+        str(out),
+        "--timeout-s",
+        "120",
+        "--keep-logs",
+        "all",
+    ]
     proc = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=300, cwd=ROOT)
     results = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
-    return {"out": out, "seed": seed, "proc": proc, "cmd": cmd,
-            "results": {r["index"]: r for r in results}}  # fmt: skip
+    return {"out": out, "seed": seed, "proc": proc, "cmd": cmd, "results": {r["index"]: r for r in results}}
 
 
 def test_fake_campaign_classifies_and_checks(fake_campaign) -> None:  # type: ignore[no-untyped-def]
@@ -248,8 +268,9 @@ def test_fake_campaign_classifies_and_checks(fake_campaign) -> None:  # type: ig
 def test_fake_campaign_resume_runs_nothing_again(fake_campaign) -> None:  # type: ignore[no-untyped-def]
     out = fake_campaign["out"]
     before = (out / "results.jsonl").read_text()
-    proc = subprocess.run([*fake_campaign["cmd"], "--resume"], check=False, capture_output=True, text=True,
-                          timeout=120, cwd=ROOT)  # fmt: skip
+    proc = subprocess.run(
+        [*fake_campaign["cmd"], "--resume"], check=False, capture_output=True, text=True, timeout=120, cwd=ROOT
+    )
     assert proc.returncode == 0, proc.stderr
     assert "4 already done, 0 to run" in proc.stderr
     assert (out / "results.jsonl").read_text() == before

@@ -12,7 +12,6 @@ from pathlib import Path
 import pytest
 import yaml
 from click.testing import CliRunner
-from conftest import FAKE_CELL, M6, ROOT, fake_mission
 
 from pickfsm.calibration.cellfile import CellFileError, write_T_flange_cam
 from pickfsm.cli import main
@@ -21,6 +20,8 @@ from pickfsm.proprioception.calibrate import CalibrationError, write_contact_par
 from pickfsm.registry import load_registry
 from pickfsm.safeio import FileProblem, write_atomic
 from pickfsm.yamlfile import MAX_DEPTH
+
+from conftest import FAKE_CELL, M6, ROOT, fake_mission
 
 REGISTRY = load_registry(plugins=False)
 
@@ -38,12 +39,17 @@ def mission_file(tmp_path: Path, **sections) -> Path:  # type: ignore[no-untyped
 # ----------------------------------------------------------------------- strict YAML
 
 
-@pytest.mark.parametrize("text, line", [
-    ("bins:\n  a: {position_m: [0.1, 0.4, 0], categories: [M6]}\nbins:\n  b: {}\n",
-     "6:1: duplicate key 'bins' (first given on line 4)"),
-    ("retries:\n  grasp: 3\n  grasp: 0\n", "6:3: duplicate key 'grasp' (first given on line 5)"),
-    ("scenario:\n  objects:\n    - {category: M6, category: M8}\n", "duplicate key 'category'"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "text, line",
+    [
+        (
+            "bins:\n  a: {position_m: [0.1, 0.4, 0], categories: [M6]}\nbins:\n  b: {}\n",
+            "6:1: duplicate key 'bins' (first given on line 4)",
+        ),
+        ("retries:\n  grasp: 3\n  grasp: 0\n", "6:3: duplicate key 'grasp' (first given on line 5)"),
+        ("scenario:\n  objects:\n    - {category: M6, category: M8}\n", "duplicate key 'category'"),
+    ],
+)
 def test_duplicate_keys_are_refused_at_any_depth(tmp_path, text, line):
     path = tmp_path / "dup.yaml"
     path.write_text(f"version: 1\nname: d\ncell: {FAKE_CELL}\n{text}", encoding="utf-8")
@@ -98,8 +104,10 @@ def test_a_50_mb_file_is_refused_from_its_size(tmp_path):
 
 def _cell_problem(tmp_path: Path, cell: str) -> str:
     path = tmp_path / "m.yaml"
-    path.write_text(f"version: 1\nname: c\ncell: {cell}\nbins: {{a: {{position_m: [0.1, 0.4, 0], "
-                    f"categories: [M6]}}}}\n", encoding="utf-8")  # fmt: skip
+    path.write_text(
+        f"version: 1\nname: c\ncell: {cell}\nbins: {{a: {{position_m: [0.1, 0.4, 0], categories: [M6]}}}}\n",
+        encoding="utf-8",
+    )
     r = invoke("validate", str(path))
     assert r.exit_code == 2 and "Traceback" not in r.output, r.output
     return r.stderr
@@ -174,8 +182,19 @@ def test_outputs_are_checked_before_the_run(tmp_path):
     ro_dir = tmp_path / "ro"
     ro_dir.mkdir()
     ro_dir.chmod(0o555)
-    r = invoke("run", str(path), "-q", "--trace", str(tmp_path / "missing" / "t.jsonl"), "--summary", str(ro),
-               "--record", str(ro_dir / "r.mcap"), "--proprio-log", "/dev/full/p.npz")  # fmt: skip
+    r = invoke(
+        "run",
+        str(path),
+        "-q",
+        "--trace",
+        str(tmp_path / "missing" / "t.jsonl"),
+        "--summary",
+        str(ro),
+        "--record",
+        str(ro_dir / "r.mcap"),
+        "--proprio-log",
+        "/dev/full/p.npz",
+    )
     lines = r.stderr.splitlines()
     assert r.exit_code == 2 and len(lines) == 4, r.stderr
     assert "--trace" in lines[0] and "the folder" in lines[0] and "does not exist" in lines[0]

@@ -58,16 +58,22 @@ def test_mu_p_is_exactly_one_half_at_half_f_max(f_max, alpha):
 def test_mu_p_hand_computed_value():
     # α = −0.3, F_g = 2.5, F_max = 4: e^{0.3·2.25} / (e^{0.3·2.25} + e^{0.3·6.25})
     #   = 1 / (1 + e^{0.3·(6.25 − 2.25)}) = 1 / (1 + e^{1.2}) = 0.231475216...
-    assert proprioceptive_failure_probability(2.5, 4.0, -0.3) == pytest.approx(
-        0.23147521650098238, rel=1e-12
-    )
+    assert proprioceptive_failure_probability(2.5, 4.0, -0.3) == pytest.approx(0.23147521650098238, rel=1e-12)
 
 
 @pytest.mark.parametrize(
     ("f_g", "f_max", "alpha"),
-    [(2.5, 4.0, -0.3), (1.0, 4.0, -1.0), (3.9, 4.0, -0.5), (6.0, 8.0, -0.2), (0.3, 1.2, -2.0),
-     (5.0, 4.0, -0.4), (0.0, 2.0, -0.7), (12.0, 12.0, -0.05)],
-)  # fmt: skip
+    [
+        (2.5, 4.0, -0.3),
+        (1.0, 4.0, -1.0),
+        (3.9, 4.0, -0.5),
+        (6.0, 8.0, -0.2),
+        (0.3, 1.2, -2.0),
+        (5.0, 4.0, -0.4),
+        (0.0, 2.0, -0.7),
+        (12.0, 12.0, -0.05),
+    ],
+)
 def test_mu_p_matches_the_literal_formula(f_g, f_max, alpha):
     assert proprioceptive_failure_probability(f_g, f_max, alpha) == pytest.approx(
         literal_mu_p(f_g, f_max, alpha), rel=1e-12, abs=1e-300
@@ -101,9 +107,7 @@ def test_mu_p_huge_f_max():
 def test_mu_v_at_start_position_is_about_zero():
     # d = 0, a = 60, b = 80 -> D = 100; β = −0.002:
     # z = β(d² − (D−d)²) = −0.002·(0 − 10 000) = 20, μ_v = 1/(1 + e^20) = 2.06e-9.
-    assert visual_failure_probability(0.0, 60.0, 80.0, -0.002) == pytest.approx(
-        2.0611536181902037e-09, rel=1e-9
-    )
+    assert visual_failure_probability(0.0, 60.0, 80.0, -0.002) == pytest.approx(2.0611536181902037e-09, rel=1e-9)
 
 
 @pytest.mark.parametrize(("a", "b"), [(30.0, 40.0), (60.0, 80.0), (12.0, 5.0), (7.0, 7.0)])
@@ -130,16 +134,20 @@ def test_mu_v_is_one_on_and_beyond_the_diagonal():
 def test_mu_v_hand_computed_value():
     # d = 10, a = 30, b = 40 (D = 50), β = −0.002:
     # e^{0.002·100} / (e^{0.002·1600} + e^{0.002·100}) = 1/(1 + e^{3.2 − 0.2}) = 1/(1 + e^3) = 0.047425873...
-    assert visual_failure_probability(10.0, 30.0, 40.0, -0.002) == pytest.approx(
-        0.04742587317756678, rel=1e-12
-    )
+    assert visual_failure_probability(10.0, 30.0, 40.0, -0.002) == pytest.approx(0.04742587317756678, rel=1e-12)
 
 
 @pytest.mark.parametrize(
     ("d", "a", "b", "beta"),
-    [(10.0, 30.0, 40.0, -0.002), (0.0, 30.0, 40.0, -0.002), (37.0, 30.0, 40.0, -0.01),
-     (3.0, 12.0, 5.0, -0.05), (49.0, 30.0, 40.0, -0.002), (80.0, 100.0, 20.0, -0.001)],
-)  # fmt: skip
+    [
+        (10.0, 30.0, 40.0, -0.002),
+        (0.0, 30.0, 40.0, -0.002),
+        (37.0, 30.0, 40.0, -0.01),
+        (3.0, 12.0, 5.0, -0.05),
+        (49.0, 30.0, 40.0, -0.002),
+        (80.0, 100.0, 20.0, -0.001),
+    ],
+)
 def test_mu_v_matches_the_literal_formula(d, a, b, beta):
     assert visual_failure_probability(d, a, b, beta) == pytest.approx(
         literal_mu_v(d, a, b, beta), rel=1e-12, abs=1e-300
@@ -211,9 +219,18 @@ def test_default_params():
 
 @pytest.mark.parametrize(
     "bad",
-    [{"alpha": 0.0}, {"alpha": 1.0}, {"beta": 0.0}, {"beta": 0.5}, {"blend": -0.01},
-     {"blend": 1.01}, {"mu0": 0.0}, {"mu0": 1.0}, {"gamma": 1.0}],
-)  # fmt: skip
+    [
+        {"alpha": 0.0},
+        {"alpha": 1.0},
+        {"beta": 0.0},
+        {"beta": 0.5},
+        {"blend": -0.01},
+        {"blend": 1.01},
+        {"mu0": 0.0},
+        {"mu0": 1.0},
+        {"gamma": 1.0},
+    ],
+)
 def test_bad_params_are_refused(bad):
     with pytest.raises(ValidationError):
         FusionParams(**bad)

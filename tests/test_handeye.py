@@ -80,8 +80,9 @@ def test_refinement_beats_the_best_opencv_method_with_noise() -> None:
     errors: dict[str, list[tuple[float, float]]] = {m: [] for m in METHODS}
     for seed in range(5):
         ds = make_synthetic(SyntheticSpec(n_poses=20, noise_px=0.3, noise_rot_deg=0.01, noise_trans_mm=0.05, seed=seed))
-        cal = calibrate_handeye(ds.T_base_flange, ds.T_cam_board, observations=observations(ds),
-                                noise=NoiseModel(None, 0.01, 0.05))  # fmt: skip
+        cal = calibrate_handeye(
+            ds.T_base_flange, ds.T_cam_board, observations=observations(ds), noise=NoiseModel(None, 0.01, 0.05)
+        )
         assert cal.refinement is not None and cal.refinement.converged
         # Never worse than its start on what it minimises (the start is the best closed form).
         assert cal.estimates[REFINED].objective <= min(cal.estimates[m].objective for m in CLOSED_FORM)
@@ -166,8 +167,10 @@ BAD_INPUTS = {
     "too few": (lambda A, B: (A[:2], B[:2]), "need at least 3"),
     "counts": (lambda A, B: (A, B[:-1]), "8 flange poses but 7 board poses"),
     "nan": (lambda A, B: (_with(A, (3, 0, 3), np.nan), B), r"T_base_flange\[3\]: contains NaN"),
-    "not a rotation": (lambda A, B: (A, _with(B, (2, slice(0, 3), slice(0, 3)), 1.1, scale=True)),
-                       r"T_cam_board\[2\]: the 3x3 block is not a rotation"),
+    "not a rotation": (
+        lambda A, B: (A, _with(B, (2, slice(0, 3), slice(0, 3)), 1.1, scale=True)),
+        r"T_cam_board\[2\]: the 3x3 block is not a rotation",
+    ),
     "last row": (lambda A, B: (_with(A, (1, 3, 0), 0.5), B), r"T_base_flange\[1\]: last row must be"),
     "shape": (lambda A, B: (A[:, :3, :], B), "expected N 4x4 poses"),
     "order": (lambda A, B: (A, B[::-1]), "flange and board motions disagree"),
@@ -266,12 +269,26 @@ def test_pose_files_in_every_format(tmp_path: Path) -> None:
     poses, _ = _poses(5)
     quats = [R_to_quat_xyzw(T[:3, :3]) for T in poses]
     write_flange_poses(tmp_path / "m.yaml", poses)
-    (tmp_path / "q.yaml").write_text(yaml.safe_dump({"unit": "mm", "poses": [
-        {"xyz": (T[:3, 3] * 1000).tolist(), "quat_xyzw": q.tolist()} for T, q in zip(poses, quats, strict=True)]}))
-    (tmp_path / "w.json").write_text(json.dumps([
-        {"xyz": T[:3, 3].tolist(), "quat_wxyz": np.roll(q, 1).tolist()} for T, q in zip(poses, quats, strict=True)]))
+    (tmp_path / "q.yaml").write_text(
+        yaml.safe_dump(
+            {
+                "unit": "mm",
+                "poses": [
+                    {"xyz": (T[:3, 3] * 1000).tolist(), "quat_xyzw": q.tolist()}
+                    for T, q in zip(poses, quats, strict=True)
+                ],
+            }
+        )
+    )
+    (tmp_path / "w.json").write_text(
+        json.dumps(
+            [{"xyz": T[:3, 3].tolist(), "quat_wxyz": np.roll(q, 1).tolist()} for T, q in zip(poses, quats, strict=True)]
+        )
+    )
     header = "stamp,x,y,z,qx,qy,qz,qw\n" + "".join(
-        f"{k},{','.join(repr(float(v)) for v in (*T[:3, 3], *q))}\n" for k, (T, q) in enumerate(zip(poses, quats, strict=True)))
+        f"{k},{','.join(repr(float(v)) for v in (*T[:3, 3], *q))}\n"
+        for k, (T, q) in enumerate(zip(poses, quats, strict=True))
+    )
     (tmp_path / "h.csv").write_text(header)
     (tmp_path / "n.csv").write_text("".join(",".join(repr(float(v)) for v in T.ravel()) + "\n" for T in poses))
     for name in ("m.yaml", "q.yaml", "w.json", "h.csv", "n.csv"):
@@ -323,8 +340,22 @@ def test_cell_write_keeps_comments_and_other_keys(tmp_path: Path) -> None:
 def test_cli_synthetic_writes_the_cell(tmp_path: Path) -> None:
     cell = tmp_path / "cell.yaml"
     shutil.copy(FAKE_CELL, cell)
-    result = CliRunner().invoke(calibrate, ["handeye", "--synthetic", "--poses-count", "20", "--noise-px", "0.3",
-                                            "--seed", "2", "--cell", str(cell), "--write"])  # fmt: skip
+    result = CliRunner().invoke(
+        calibrate,
+        [
+            "handeye",
+            "--synthetic",
+            "--poses-count",
+            "20",
+            "--noise-px",
+            "0.3",
+            "--seed",
+            "2",
+            "--cell",
+            str(cell),
+            "--write",
+        ],
+    )
     assert result.exit_code == 0, result.output
     for method in METHODS:
         assert method in result.output
@@ -337,15 +368,44 @@ def test_cli_synthetic_writes_the_cell(tmp_path: Path) -> None:
 def test_cli_images_round_trip(tmp_path: Path) -> None:
     runner = CliRunner()
     out = tmp_path / "session"
-    result = runner.invoke(calibrate, ["handeye", "--synthetic", "--render", "--poses-count", "8", "--seed", "4",
-                                       "--export", str(out), "--method", "tsai"])  # fmt: skip
+    result = runner.invoke(
+        calibrate,
+        [
+            "handeye",
+            "--synthetic",
+            "--render",
+            "--poses-count",
+            "8",
+            "--seed",
+            "4",
+            "--export",
+            str(out),
+            "--method",
+            "tsai",
+        ],
+    )
     assert result.exit_code == 0, result.output
     assert len(list((out / "images").glob("*.png"))) == 8
     cell = tmp_path / "cell.yaml"
     shutil.copy(FAKE_CELL, cell)
-    result = runner.invoke(calibrate, ["handeye", "--poses", str(out / "poses.yaml"), "--images", str(out / "images"),
-                                       "--board", "9x6", "--square-m", "0.025", "--cell", str(cell), "--write",
-                                       "--json"])  # fmt: skip
+    result = runner.invoke(
+        calibrate,
+        [
+            "handeye",
+            "--poses",
+            str(out / "poses.yaml"),
+            "--images",
+            str(out / "images"),
+            "--board",
+            "9x6",
+            "--square-m",
+            "0.025",
+            "--cell",
+            str(cell),
+            "--write",
+            "--json",
+        ],
+    )
     assert result.exit_code == 0, result.output
     report = json.loads(result.output)
     assert report["chosen"] == REFINED and set(report["methods"]) == set(METHODS)
@@ -381,13 +441,17 @@ def test_cli_mismatched_images_and_poses(tmp_path: Path) -> None:
     images.mkdir()
     for k in range(3):
         cv2.imwrite(str(images / f"{k}.png"), np.full((48, 64), 128, np.uint8))
-    result = CliRunner().invoke(calibrate, ["handeye", "--poses", str(tmp_path / "poses.yaml"), "--images",
-                                            str(images), "--intrinsics", str(FAKE_CELL)])  # fmt: skip
+    result = CliRunner().invoke(
+        calibrate,
+        ["handeye", "--poses", str(tmp_path / "poses.yaml"), "--images", str(images), "--intrinsics", str(FAKE_CELL)],
+    )
     assert result.exit_code == 2
     assert "4 poses" in result.output and "3 images" in result.output
     (images / "3.png").write_bytes(cv2.imencode(".png", np.full((48, 64), 128, np.uint8))[1].tobytes())
-    result = CliRunner().invoke(calibrate, ["handeye", "--poses", str(tmp_path / "poses.yaml"), "--images",
-                                            str(images), "--intrinsics", str(FAKE_CELL)])  # fmt: skip
+    result = CliRunner().invoke(
+        calibrate,
+        ["handeye", "--poses", str(tmp_path / "poses.yaml"), "--images", str(images), "--intrinsics", str(FAKE_CELL)],
+    )
     assert result.exit_code == 2
     assert len([ln for ln in result.output.splitlines() if "checkerboard 9x6 not found" in ln]) == 4
 

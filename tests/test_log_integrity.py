@@ -14,7 +14,6 @@ from typing import Any
 
 import pytest
 from click.testing import CliRunner
-from conftest import M6, ROOT, fake_mission
 from mcap.records import Attachment, Channel, Chunk, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import Writer
@@ -25,6 +24,8 @@ from pickfsm.mission import MissionRun
 from pickfsm.recording import recorder as recorder_module
 from pickfsm.recording.log import LogError, read_log
 from pickfsm.recording.recorder import McapRecorder
+
+from conftest import M6, ROOT, fake_mission
 
 SHORT = fake_mission([M6], limits={"max_sim_time_s": 3, "tick_s": 0.01})  # to the descent, ~0.2 s to record
 FEW = {"/pickfsm/transition"}  # what the CRC checks need no decoding of: they run on every chunk all the same
@@ -38,8 +39,12 @@ def record(registry, path, data=SHORT, **recorder_args):  # type: ignore[no-unty
     return recorder, run.run()
 
 
-def rewrite_log(src: Path, dst: Path, edit=lambda topic, n, message: message,  # type: ignore[no-untyped-def]
-                metadata=None):
+def rewrite_log(
+    src: Path,
+    dst: Path,
+    edit=lambda topic, n, message: message,  # type: ignore[no-untyped-def]
+    metadata=None,
+):
     """Copy a log record by record; each message goes through `edit(topic, n, message)` (n counts from 1),
     which returns a JSON value, or bytes to write as they are; `metadata(dict)` edits the pickfsm metadata."""
     with open(src, "rb") as f, open(dst, "wb") as out:
@@ -52,8 +57,10 @@ def rewrite_log(src: Path, dst: Path, edit=lambda topic, n, message: message,  #
             if isinstance(rec, Schema) and rec.id not in schemas:
                 schemas[rec.id] = writer.register_schema(rec.name, rec.encoding, rec.data)
             elif isinstance(rec, Channel) and rec.id not in channels:
-                channels[rec.id] = (writer.register_channel(rec.topic, rec.message_encoding, schemas[rec.schema_id]),
-                                    rec.topic)  # fmt: skip
+                channels[rec.id] = (
+                    writer.register_channel(rec.topic, rec.message_encoding, schemas[rec.schema_id]),
+                    rec.topic,
+                )
             elif isinstance(rec, Message):
                 cid, topic = channels[rec.channel_id]
                 numbers[topic] += 1
@@ -162,8 +169,11 @@ def test_a_flipped_bit_inside_a_chunk_loses_that_chunk_only(small_chunks, tmp_pa
                 # The flip hit a bit of the compressed frame that does not change what it decompresses to.
                 assert message_count(log) == total
                 continue
-            assert re.search(rf": chunk {k + 1} \(bytes {start}-{end}, t=\d+\.\d+-\d+\.\d+ s\): .*; skipped, "
-                             rf"{n} messages lost \(/", log.problems[0]), log.problems[0]  # fmt: skip
+            assert re.search(
+                rf": chunk {k + 1} \(bytes {start}-{end}, t=\d+\.\d+-\d+\.\d+ s\): .*; skipped, "
+                rf"{n} messages lost \(/",
+                log.problems[0],
+            ), log.problems[0]
             # Every other chunk is still read, those after it included.
             assert message_count(log) == total - n
 
@@ -255,7 +265,7 @@ def test_every_malformed_message_is_reported_and_dropped(small_chunks, malformed
     full = read_log(small_chunks[0])
     log = read_log(malformed)
     assert len(log.problems) == len(MALFORMED), log.problems
-    for pattern, line in zip(MALFORMED, sorted(log.problems, key=lambda p: _order(p))):
+    for pattern, line in zip(MALFORMED, sorted(log.problems, key=lambda p: _order(p)), strict=False):
         assert re.fullmatch(re.escape(f"{malformed}: ") + pattern, line), line
     assert len(log.messages("/pickfsm/transition")) == len(full.messages("/pickfsm/transition")) - 2
     assert log.messages("/pickfsm/summary") == []
@@ -297,8 +307,9 @@ def test_an_image_that_does_not_decode_is_found_by_replay_and_refused(small_chun
     result = invoke("replay", path)
     assert_no_traceback(result)
     assert result.exit_code == 2
-    assert re.search(r"error: .*image\.mcap: /camera/image, message 3: frame \d+: the colour image does not decode",
-                     result.stderr), result.stderr  # fmt: skip
+    assert re.search(
+        r"error: .*image\.mcap: /camera/image, message 3: frame \d+: the colour image does not decode", result.stderr
+    ), result.stderr
 
 
 def test_inspect_and_replay_of_a_log_with_a_corrupt_chunk_exit_2(small_chunks, tmp_path):
@@ -308,8 +319,9 @@ def test_inspect_and_replay_of_a_log_with_a_corrupt_chunk_exit_2(small_chunks, t
     inspected = invoke("inspect", bad)
     assert_no_traceback(inspected)
     assert inspected.exit_code == 2 and "final state:" in inspected.stdout
-    assert re.search(rf"error: .*chunk 2 \(bytes {start}-{end}, t=\d+\.\d+-\d+\.\d+ s\): .*{n} messages lost",
-                     inspected.stderr)  # fmt: skip
+    assert re.search(
+        rf"error: .*chunk 2 \(bytes {start}-{end}, t=\d+\.\d+-\d+\.\d+ s\): .*{n} messages lost", inspected.stderr
+    )
     replayed = invoke("replay", bad)
     assert_no_traceback(replayed)
     assert replayed.exit_code == 2 and "chunk 2" in replayed.stderr and "DIVERGED" not in replayed.output

@@ -5,9 +5,9 @@ from __future__ import annotations
 import io
 import json
 
-from conftest import M6, fake_mission
-
 from pickfsm.log import make_logger, transition_listener
+
+from conftest import M6, fake_mission
 
 
 def test_one_json_event_per_transition_bound_to_the_mission(run_mission, registry):

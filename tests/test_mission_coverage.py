@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-from conftest import M6, M8, ROOT, fake_mission
-
+from pickfsm.backends.fake.planner import GantryPlanner, GantryPlannerParams
 from pickfsm.config import load_mission, mission_from_data
 from pickfsm.mission import MissionRun
 from pickfsm.protocols import PlanningError
 from pickfsm.registry import load_registry
 
-from pickfsm.backends.fake.planner import GantryPlanner, GantryPlannerParams
+from conftest import M6, M8, ROOT, fake_mission
 
 
 class NoRetreatPlanner(GantryPlanner):
@@ -38,8 +37,10 @@ def _runs(registry):  # type: ignore[no-untyped-def]
     yield go(fake_mission([M6], cell=cell))
     plugins = load_registry(plugins=False)
     plugins.add("motion_planner", "no_retreat", lambda p, b: NoRetreatPlanner(p), GantryPlannerParams)
-    yield go(fake_mission([M6], [{"kind": "squeeze_out", "attempt": 1}],
-                          components={"planner": {"name": "no_retreat"}}), plugins)  # fmt: skip
+    yield go(
+        fake_mission([M6], [{"kind": "squeeze_out", "attempt": 1}], components={"planner": {"name": "no_retreat"}}),
+        plugins,
+    )
 
 
 def test_every_declared_transition_is_taken(registry):

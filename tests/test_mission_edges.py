@@ -6,10 +6,11 @@ import json
 
 import numpy as np
 import pytest
-from conftest import CUBOID, M6, M8, fake_mission
 
 from pickfsm.engine import Machine
 from pickfsm.states import FAILURE_PHASE
+
+from conftest import CUBOID, M6, M8, fake_mission
 
 NOMINAL_EDGES = [
     ("Reset", "arrived", "Survey"),
@@ -41,14 +42,14 @@ def test_nominal_pick_and_place_takes_every_nominal_edge(run_mission):
     assert edges[-1] == ("Select", "none_left", "Done")
     assert out.summary["failures_detected"] == {"phase1": 0, "phase2": 0, "phase3": 0}
     # The two placements record their own cycle times.
-    assert [p["category"] for p in out.summary["per_object"]] == ["M8", "M6"] or \
-        sorted(p["category"] for p in out.summary["per_object"]) == ["M6", "M8"]
+    assert [p["category"] for p in out.summary["per_object"]] == ["M8", "M6"] or sorted(
+        p["category"] for p in out.summary["per_object"]
+    ) == ["M6", "M8"]
     assert all(p["cycle_time_s"] > 0 for p in out.summary["per_object"])
 
 
 def test_phase1_target_moved_relocates_and_approaches_again(run_mission):
-    out = run_mission(fake_mission([M6], [{"kind": "displace", "attempt": 1, "after_s": 0.5,
-                                            "offset_m": [0.03, 0.0]}]))  # fmt: skip
+    out = run_mission(fake_mission([M6], [{"kind": "displace", "attempt": 1, "after_s": 0.5, "offset_m": [0.03, 0.0]}]))
     edges = out.edges()
     assert ("TargetWatch", "moved", "Relocate") in edges
     assert ("Retreat", "arrived", "Redetect") in edges
@@ -63,8 +64,9 @@ def test_phase1_target_moved_relocates_and_approaches_again(run_mission):
 
 
 def test_phase1_target_lost_resets_and_surveys_again(run_mission):
-    out = run_mission(fake_mission([M6], [{"kind": "displace", "attempt": 1, "after_s": 1.6,
-                                            "offset_m": [0.0, -0.12]}]))  # fmt: skip
+    out = run_mission(
+        fake_mission([M6], [{"kind": "displace", "attempt": 1, "after_s": 1.6, "offset_m": [0.0, -0.12]}])
+    )
     edges = out.edges()
     assert ("TargetWatch", "lost", "Reset") in edges
     i = edges.index(("TargetWatch", "lost", "Reset"))
@@ -74,9 +76,13 @@ def test_phase1_target_lost_resets_and_surveys_again(run_mission):
 
 
 def test_relocation_that_finds_nothing_nearby_resets(run_mission):
-    out = run_mission(fake_mission([M6], [{"kind": "displace", "attempt": 1, "after_s": 0.5,
-                                            "offset_m": [-0.10, 0.0]}],
-                                   monitors={"relocate_radius_m": 0.05}))  # fmt: skip
+    out = run_mission(
+        fake_mission(
+            [M6],
+            [{"kind": "displace", "attempt": 1, "after_s": 0.5, "offset_m": [-0.10, 0.0]}],
+            monitors={"relocate_radius_m": 0.05},
+        )
+    )
     edges = out.edges()
     assert ("TargetWatch", "moved", "Relocate") in edges
     assert ("Redetect", "not_found", "Reset") in edges
@@ -93,8 +99,9 @@ def test_phase2_full_closure_without_contact(run_mission):
 
 
 def test_phase2_fused_cue_catches_a_slow_slide_out(run_mission):
-    out = run_mission(fake_mission([M6], [{"kind": "pop_out", "attempt": 1, "after_s": 0.1, "over_s": 0.2,
-                                            "offset_m": [0.06, 0.0]}]))  # fmt: skip
+    out = run_mission(
+        fake_mission([M6], [{"kind": "pop_out", "attempt": 1, "after_s": 0.1, "over_s": 0.2, "offset_m": [0.06, 0.0]}])
+    )
     rec = next(r for r in out.trace if r.event == "grasp_failed")
     assert (rec.source, rec.target) == ("Verify", "Relocate")
     assert "μ*" in rec.reason and "> μ0" in rec.reason
@@ -151,8 +158,9 @@ def test_arm_fault_aborts(run_mission):
 
 
 def test_a_backend_that_raises_gives_a_safe_stop_naming_the_state(run_mission):
-    out = run_mission(fake_mission([M6], [{"kind": "device_error", "at_s": 2.0, "device": "camera",
-                                            "message": "USB reset"}]))  # fmt: skip
+    out = run_mission(
+        fake_mission([M6], [{"kind": "device_error", "at_s": 2.0, "device": "camera", "message": "USB reset"}])
+    )
     assert out.summary["final_state"] == "Aborted"
     last = out.trace[-1]
     assert last.event == "fault"
@@ -192,8 +200,9 @@ def test_camera_without_frames_times_the_survey_out(run_mission):
 
 
 def test_camera_that_never_comes_back_aborts_when_resets_are_spent(run_mission):
-    out = run_mission(fake_mission([M6], [{"kind": "camera_dropout", "start_s": 0.0, "duration_s": 1000.0}],
-                                   retries={"reset": 2}))  # fmt: skip
+    out = run_mission(
+        fake_mission([M6], [{"kind": "camera_dropout", "start_s": 0.0, "duration_s": 1000.0}], retries={"reset": 2})
+    )
     assert out.summary["final_state"] == "Aborted"
     assert "retry budget 'reset' spent" in out.summary["abort_reason"]
 
@@ -205,8 +214,7 @@ def test_nan_pressures_never_produce_a_decision(run_mission):
         seen.append(rec)
 
     # NaN from just before the fingers close until after contact would be made.
-    out = run_mission(fake_mission([M6], [{"kind": "proprio_nan", "start_s": 2.5, "duration_s": 1.5}]),
-                      listeners=[spy])  # fmt: skip
+    out = run_mission(fake_mission([M6], [{"kind": "proprio_nan", "start_s": 2.5, "duration_s": 1.5}]), listeners=[spy])
     contact = out.first("contact")
     assert contact.t >= 4.0  # not decided while the samples were NaN
     assert out.summary["final_state"] == "Done" and out.oracle.correct_bin() == 1
@@ -216,8 +224,7 @@ def test_nan_pressures_never_produce_a_decision(run_mission):
 def test_nan_pressures_at_release_time_out_to_a_safe_stop(run_mission):
     first = run_mission(fake_mission([M6]))
     t_release = next(r.t for r in first.trace if r.source == "Lower")
-    out = run_mission(fake_mission([M6], [{"kind": "proprio_nan", "start_s": t_release - 0.05,
-                                            "duration_s": 10.0}]))  # fmt: skip
+    out = run_mission(fake_mission([M6], [{"kind": "proprio_nan", "start_s": t_release - 0.05, "duration_s": 10.0}]))
     assert out.summary["final_state"] == "Aborted"
     assert out.trace[-1].event == "release_failed"
 
@@ -229,9 +236,15 @@ def test_soft_object_contact(run_mission):
 
 
 def test_failure_counts_follow_the_phase_of_each_event(run_mission):
-    out = run_mission(fake_mission([M6], [{"kind": "displace", "attempt": 1, "after_s": 0.5,
-                                            "offset_m": [0.03, 0.0]},
-                                           {"kind": "squeeze_out", "attempt": 1}]))  # fmt: skip
+    out = run_mission(
+        fake_mission(
+            [M6],
+            [
+                {"kind": "displace", "attempt": 1, "after_s": 0.5, "offset_m": [0.03, 0.0]},
+                {"kind": "squeeze_out", "attempt": 1},
+            ],
+        )
+    )
     counted = {"phase1": 0, "phase2": 0, "phase3": 0}
     for r in out.trace:
         if r.event in FAILURE_PHASE:
@@ -247,10 +260,10 @@ def test_same_seed_same_trace(run_mission):
 
 
 def test_mission_snapshot_restores_into_a_fresh_machine(registry, run_mission):
-    from conftest import ROOT
-
     from pickfsm.config import mission_from_data
     from pickfsm.mission import MissionRun
+
+    from conftest import ROOT
 
     loaded = mission_from_data(fake_mission([M6]), registry, path=ROOT / "tests" / "m.yaml")
     mission = MissionRun(loaded, seed=0)
@@ -270,10 +283,10 @@ def test_mission_snapshot_restores_into_a_fresh_machine(registry, run_mission):
 
 
 def test_a_bin_out_of_reach_is_refused_before_the_mission_starts(registry):
-    from conftest import ROOT
-
     from pickfsm.config import ConfigError, mission_from_data
     from pickfsm.mission import MissionRun
+
+    from conftest import ROOT
 
     data = fake_mission([M6], components={"planner": {"name": "gantry", "workspace_max": [0.5, 0.6, 0.6]}})
     loaded = mission_from_data(data, registry, path=ROOT / "tests" / "m.yaml")

@@ -69,15 +69,27 @@ def step_force(at: float, value: float):  # noqa: ANN201
 def observe(batch: ProprioBatch, observer: MomentumObserver, chunk: int | None = None) -> np.ndarray:
     if chunk is None:
         return observer.update(batch.stamp, batch.p1_kpa, batch.p2_kpa, batch.x_f_m)
-    return np.concatenate([observer.update(batch.stamp[i : i + chunk], batch.p1_kpa[i : i + chunk],
-                                           batch.p2_kpa[i : i + chunk], batch.x_f_m[i : i + chunk])
-                           for i in range(0, len(batch), chunk)])  # fmt: skip
+    return np.concatenate(
+        [
+            observer.update(
+                batch.stamp[i : i + chunk],
+                batch.p1_kpa[i : i + chunk],
+                batch.p2_kpa[i : i + chunk],
+                batch.x_f_m[i : i + chunk],
+            )
+            for i in range(0, len(batch), chunk)
+        ]
+    )
 
 
 def noisy(batch: ProprioBatch, rng: np.random.Generator, sigma_x: float = 2e-5, sigma_p: float = 0.2) -> ProprioBatch:
     n = len(batch)
-    return ProprioBatch(batch.stamp, batch.p1_kpa + rng.normal(0, sigma_p, n), batch.p2_kpa + rng.normal(0, sigma_p, n),
-                        batch.x_f_m + rng.normal(0, sigma_x, n))  # fmt: skip
+    return ProprioBatch(
+        batch.stamp,
+        batch.p1_kpa + rng.normal(0, sigma_p, n),
+        batch.p2_kpa + rng.normal(0, sigma_p, n),
+        batch.x_f_m + rng.normal(0, sigma_x, n),
+    )
 
 
 def sub(batch: ProprioBatch, sl: slice) -> ProprioBatch:
@@ -161,8 +173,10 @@ def reference_observer(batch: ProprioBatch, model: GripperModel, k_o: float, w: 
             p = [model.inertia_kg_m2 * (th[j] - th[j - w]) / (t[j] - t[j - w]) for j in (i - 1, i)]
             tb = [(u[j] - u[j - w]) / (t[j] - t[j - w]) for j in (i - 1, i)]
             dt = t[i] - t[i - 1]
-            c = (p[1] - p[0]) / dt - 0.5 * (tb[0] + tb[1]) + 0.5 * b * model.r_x_m_per_rad**2 / model.inertia_kg_m2 * (
-                p[0] + p[1]
+            c = (
+                (p[1] - p[0]) / dt
+                - 0.5 * (tb[0] + tb[1])
+                + 0.5 * b * model.r_x_m_per_rad**2 / model.inertia_kg_m2 * (p[0] + p[1])
             )
             a = math.exp(-k_o * dt)
             r = a * r + (1 - a) * c
@@ -224,8 +238,9 @@ def estimator(**params) -> MomentumObserverEstimator:  # noqa: ANN003
     return MomentumObserverEstimator(MomentumObserverParams(**params), MODEL)
 
 
-def hold(force: float, n: int, t0: float = 0.0, x: float = 0.02, rng: np.random.Generator | None = None
-         ) -> ProprioBatch:  # fmt: skip
+def hold(
+    force: float, n: int, t0: float = 0.0, x: float = 0.02, rng: np.random.Generator | None = None
+) -> ProprioBatch:
     """A still finger holding `force` (static balance), n samples at 1 kHz after t0."""
     t = t0 + np.arange(1, n + 1) * 1e-3
     xs = np.full(n, x)
@@ -380,9 +395,18 @@ def test_default_params():
     assert p.k_o_per_s == 200.0 and p.velocity_window == 9 and p.damping_n_s_per_m == 0.0
 
 
-@pytest.mark.parametrize("bad", [{"k_o_per_s": 0}, {"k_o_per_s": -5}, {"velocity_window": 0},
-                                 {"max_gap_samples": 1.0}, {"damping_n_s_per_m": -1}, {"sigma_n": 0},
-                                 {"gain": 3}])  # fmt: skip
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"k_o_per_s": 0},
+        {"k_o_per_s": -5},
+        {"velocity_window": 0},
+        {"max_gap_samples": 1.0},
+        {"damping_n_s_per_m": -1},
+        {"sigma_n": 0},
+        {"gain": 3},
+    ],
+)
 def test_bad_params_are_refused(bad):
     with pytest.raises(ValidationError):
         MomentumObserverParams(**bad)

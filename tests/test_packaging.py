@@ -13,8 +13,11 @@ def test_every_package_directory_is_listed_and_has_an_init():
     listed = set(config["packages"])
     mapping = config["package-dir"]
     found = set()
-    for prefix, folder in (("pickfsm", "src/pickfsm"), ("pickfsm.backends", mapping["pickfsm.backends"]),
-                           ("pickfsm.states", mapping["pickfsm.states"])):  # fmt: skip
+    for prefix, folder in (
+        ("pickfsm", "src/pickfsm"),
+        ("pickfsm.backends", mapping["pickfsm.backends"]),
+        ("pickfsm.states", mapping["pickfsm.states"]),
+    ):
         base = ROOT / folder
         for init in base.rglob("*.py"):
             rel = init.parent.relative_to(base)

@@ -92,9 +92,7 @@ def test_ik_round_trips_on_random_reachable_poses(arm: ArmModel, ik: PlacoIK) ->
 
 
 @settings(max_examples=40, deadline=None)
-@given(
-    x=st.floats(-0.9, 0.9), y=st.floats(-0.9, 0.9), z=st.floats(-0.1, 0.9), psi=st.floats(-np.pi, np.pi)
-)
+@given(x=st.floats(-0.9, 0.9), y=st.floats(-0.9, 0.9), z=st.floats(-0.1, 0.9), psi=st.floats(-np.pi, np.pi))
 def test_ik_never_returns_a_wrong_answer(arm: ArmModel, ik: PlacoIK, x: float, y: float, z: float, psi: float) -> None:
     T = grasp_pose(np.array([x, y, z]), psi)
     r = ik.solve(T, READY)

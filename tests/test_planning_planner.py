@@ -26,11 +26,19 @@ CARTESIAN = ("pregrasp_to_grasp", "grasp_to_lift", "bin_to_release")
 JOINT = ("cam_to_pregrasp", "lift_to_bin")
 
 
-def candidate(i: int, x: float, y: float, psi: float = 0.3, z: float = 0.006,
-              size: tuple[float, float] = (0.04, 0.012), score: float = 0.9) -> Candidate:  # fmt: skip
+def candidate(
+    i: int,
+    x: float,
+    y: float,
+    psi: float = 0.3,
+    z: float = 0.006,
+    size: tuple[float, float] = (0.04, 0.012),
+    score: float = 0.9,
+) -> Candidate:
     p = np.array([x, y, z])
-    return Candidate(i, Detection("M6", score, (100.0, 100.0, 30.0, 12.0)), p, psi, grasp_pose(p, psi), "M6",
-                     size_m=size)  # fmt: skip
+    return Candidate(
+        i, Detection("M6", score, (100.0, 100.0, 30.0, 12.0)), p, psi, grasp_pose(p, psi), "M6", size_m=size
+    )
 
 
 @pytest.fixture(scope="module")
@@ -67,8 +75,9 @@ def test_it_is_a_motion_planner(planner: ArmPlanner) -> None:
 
 
 @pytest.mark.parametrize("profile", ["quintic", "ruckig"])
-def test_a_typical_pick_and_place_plan(planners: dict[str, ArmPlanner], plans: dict[str, PickPlacePlan],
-                                       profile: str) -> None:  # fmt: skip
+def test_a_typical_pick_and_place_plan(
+    planners: dict[str, ArmPlanner], plans: dict[str, PickPlacePlan], profile: str
+) -> None:
     planner, plan = planners[profile], plans[profile]
     assert plan.candidate_id == 0 and plan.bin_name == "small_bolts"
     assert tuple(s.label for s in plan.segments) == SEGMENTS
@@ -97,7 +106,7 @@ def test_segments_are_continuous_join_and_respect_the_limits(
     lim, arm = planner.limits, planner.arm
     start = planner.camera_configuration()
     assert np.allclose(plan.segments[0].q[0], start)
-    for a, b in zip(plan.segments, plan.segments[1:]):
+    for a, b in zip(plan.segments, plan.segments[1:], strict=False):
         assert np.allclose(a.q[-1], b.q[0], atol=1e-12), (a.label, b.label)
         assert np.allclose(a.qd[-1], 0.0) and np.allclose(b.qd[0], 0.0)
     for s in plan.segments:
@@ -212,8 +221,9 @@ def test_fingertips_may_touch_the_table_only_at_the_grasp(planner: ArmPlanner) -
         strict.plan_pick_place(strict.camera_configuration(), candidate(0, 0.5, 0.0, z=0.0), BINS[0])
 
 
-def test_retreat_goes_straight_up_and_is_a_no_op_when_higher(planner: ArmPlanner,
-                                                            plans: dict[str, PickPlacePlan]) -> None:  # fmt: skip
+def test_retreat_goes_straight_up_and_is_a_no_op_when_higher(
+    planner: ArmPlanner, plans: dict[str, PickPlacePlan]
+) -> None:
     q_grasp = plans["quintic"].segment("pregrasp_to_grasp").q[-1]
     traj = planner.plan_retreat(q_grasp, 0.2)
     p = planner.arm.tool_poses(traj.q)[:, :3, 3]
@@ -237,8 +247,9 @@ def test_joint_move_back_to_the_camera_pose(planners: dict[str, ArmPlanner], pla
         assert np.all(np.abs(np.diff(traj.q, axis=0)) <= planner.limits.velocity * planner.p.dt_s * (1 + 1e-6))
         # From the grasp, fingertips on the table (closer than d_min), the arm may leave.
         q_grasp = plans[profile].segment("pregrasp_to_grasp").q[-1]
-        assert np.allclose(planner.plan_joint_move(q_grasp, planner.camera_configuration()).q[-1],
-                           planner.camera_configuration())  # fmt: skip
+        assert np.allclose(
+            planner.plan_joint_move(q_grasp, planner.camera_configuration()).q[-1], planner.camera_configuration()
+        )
         # From the camera pose the move is direct.
         direct = planner.plan_joint_move(planner.camera_configuration(), plans[profile].segments[0].q[-1])
         assert np.allclose(direct.q[-1], plans[profile].segments[0].q[-1])
@@ -255,8 +266,11 @@ def test_a_joint_move_into_the_table_is_refused(planner: ArmPlanner) -> None:
 
 def test_costs_from_real_plans_match_a_hand_computation(planner: ArmPlanner) -> None:
     """J_i = λd·D̂ + λt·T̂ + λu·Û + λr·R̂ − λs·ŝ with D_i, T_i from this planner's plans."""
-    cands = [candidate(0, 0.45, 0.05, score=0.9), candidate(1, 0.6, -0.1, score=0.6),
-             candidate(2, 0.35, 0.15, score=0.8)]  # fmt: skip
+    cands = [
+        candidate(0, 0.45, 0.05, score=0.9),
+        candidate(1, 0.6, -0.1, score=0.6),
+        candidate(2, 0.35, 0.15, score=0.8),
+    ]
     plans = [planner.plan_pick_place(planner.camera_configuration(), c, BINS[0]) for c in cands]
     params = OptimizationParams()
     selector = OptimizationSelector(params)
@@ -270,8 +284,9 @@ def test_costs_from_real_plans_match_a_hand_computation(planner: ArmPlanner) -> 
     U = localisation_uncertainty(cands, params.kappa_px2, params.epsilon)
     R = interference_risk(np.array([c.position_base for c in cands]), params.sigma_r_m)
     s = np.array([c.score for c in cands])
-    expected = 0.20 * norm(D) + 0.15 * norm(T) + 0.30 * (U - U.min()) / max(np.ptp(U), 1e-12) \
-        + 0.25 * norm(R) - 0.10 * norm(s)  # fmt: skip
+    expected = (
+        0.20 * norm(D) + 0.15 * norm(T) + 0.30 * (U - U.min()) / max(np.ptp(U), 1e-12) + 0.25 * norm(R) - 0.10 * norm(s)
+    )
     assert np.allclose(J, expected)
     assert selector.select(cands, plans) == int(np.argmin(expected))
 

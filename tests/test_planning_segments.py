@@ -139,8 +139,9 @@ def test_time_line_respects_cartesian_and_joint_limits() -> None:
     length = 0.12
     Q = np.linspace(0.0, length, 25)[:, None] * k
     for v_cart in (0.05, 0.5):
-        traj = time_line(Q, length, LIMITS, cartesian_speed=v_cart, cartesian_acc=0.5, dt=DT,
-                         joint_names=PANDA_JOINTS, label="line")  # fmt: skip
+        traj = time_line(
+            Q, length, LIMITS, cartesian_speed=v_cart, cartesian_acc=0.5, dt=DT, joint_names=PANDA_JOINTS, label="line"
+        )
         assert_rest_to_rest(traj, Q[0], Q[-1])
         assert_within(traj, LIMITS, jerk=False)
         assert_continuous(traj, LIMITS)

@@ -37,16 +37,19 @@ MODEL = GripperModel(inertia_kg_m2=1.6e-4)
 
 
 def fake_backend(registry, seed: int = 0):  # noqa: ANN001, ANN201
-    data = {"version": 1, "name": "cal", "cell": str(FAKE_CELL),
-            "scenario": {"objects": [{"category": "M6", "position_m": [0.45, -0.3]}]},
-            "bins": {"b": {"position_m": [0.15, 0.42, 0.0], "categories": ["M6"]}}}  # fmt: skip
+    data = {
+        "version": 1,
+        "name": "cal",
+        "cell": str(FAKE_CELL),
+        "scenario": {"objects": [{"category": "M6", "position_m": [0.45, -0.3]}]},
+        "bins": {"b": {"position_m": [0.15, 0.42, 0.0], "categories": ["M6"]}},
+    }
     loaded = mission_from_data(data, registry, path=ROOT / "tests" / "cal.yaml")
     build = BuildContext(loaded.config, loaded.cell_dir, loaded.scenario, bins_from_config(loaded.config), seed)
     return loaded, loaded.backend.info.factory(loaded.backend.params, build)
 
 
-def synthetic_free_log(damping: float, *, seconds: float = 3.0, rate: float = 1000.0,
-                       sigma_x: float = 0.0):  # noqa: ANN201 - a ProprioLog
+def synthetic_free_log(damping: float, *, seconds: float = 3.0, rate: float = 1000.0, sigma_x: float = 0.0):  # noqa: ANN201 - a ProprioLog
     """The model gripper driven open and closed by a pressure wave, with viscous drag, no contact."""
     m = MODEL
     c_p, c_th = m.area_m2 * KPA * m.r_y_m_per_rad, m.k_a_n_per_m * m.r_y_m_per_rad**2
@@ -66,8 +69,9 @@ def synthetic_free_log(damping: float, *, seconds: float = 3.0, rate: float = 10
     x = x + rng.normal(0, sigma_x, n)
     rec = ProprioRecorder()
     for i in range(0, n, 10):
-        rec.record_batch(ProprioBatch(stamp[i : i + 10], p1[i : i + 10], np.full(len(stamp[i : i + 10]), 20.0),
-                                      x[i : i + 10]))  # fmt: skip
+        rec.record_batch(
+            ProprioBatch(stamp[i : i + 10], p1[i : i + 10], np.full(len(stamp[i : i + 10]), 20.0), x[i : i + 10])
+        )
     return rec.to_log()
 
 
@@ -150,8 +154,13 @@ def test_estimator_params_keep_only_the_fields_it_takes():
 def test_the_pybullet_cell_calibrates_both_estimators(registry):
     from pickfsm.proprioception.cli import PLACEHOLDER_BIN, PLACEHOLDER_SCENARIOS
 
-    data = {"version": 1, "name": "cal", "cell": str(PYBULLET_CELL), "scenario": PLACEHOLDER_SCENARIOS["pybullet"],
-            "bins": {"calibration": PLACEHOLDER_BIN}}  # fmt: skip
+    data = {
+        "version": 1,
+        "name": "cal",
+        "cell": str(PYBULLET_CELL),
+        "scenario": PLACEHOLDER_SCENARIOS["pybullet"],
+        "bins": {"calibration": PLACEHOLDER_BIN},
+    }
     loaded = mission_from_data(data, registry, path=ROOT / "tests" / "cal.yaml")
     build = BuildContext(loaded.config, loaded.cell_dir, loaded.scenario, bins_from_config(loaded.config), 0)
     backend = loaded.backend.info.factory(loaded.backend.params, build)
@@ -210,8 +219,12 @@ def test_write_keeps_a_block_entry_and_adds_a_missing_key(tmp_path):
     p.write_text(BLOCK)
     assert write_contact_params(p, {"sigma_n": 0.5, "damping_n_s_per_m": 1.97})
     data = yaml.safe_load(p.read_text())
-    assert data["components"]["contact"] == {"name": "momentum_observer", "sigma_n": 0.5, "k": 3,
-                                             "damping_n_s_per_m": 1.97}  # fmt: skip
+    assert data["components"]["contact"] == {
+        "name": "momentum_observer",
+        "sigma_n": 0.5,
+        "k": 3,
+        "damping_n_s_per_m": 1.97,
+    }
     text = p.read_text()
     assert "    sigma_n: 0.5   # paper\n" in text and text.endswith("# end\n")
 
@@ -272,12 +285,18 @@ def test_command_on_a_mission_writes_into_its_cell(tmp_path):
     cell = tmp_path / "fake_cell.yaml"
     shutil.copy(FAKE_CELL, cell)
     mission = tmp_path / "m.yaml"
-    mission.write_text(yaml.safe_dump({
-        "version": 1, "name": "m", "cell": "fake_cell.yaml",
-        "scenario": {"objects": [{"category": "M6", "position_m": [0.42, 0.02]}]},
-        "components": {"contact": {"name": "quasistatic", "sigma_n": 0.9}},
-        "bins": {"b": {"position_m": [0.15, 0.42, 0.0], "categories": ["M6"]}},
-    }))  # fmt: skip
+    mission.write_text(
+        yaml.safe_dump(
+            {
+                "version": 1,
+                "name": "m",
+                "cell": "fake_cell.yaml",
+                "scenario": {"objects": [{"category": "M6", "position_m": [0.42, 0.02]}]},
+                "components": {"contact": {"name": "quasistatic", "sigma_n": 0.9}},
+                "bins": {"b": {"position_m": [0.15, 0.42, 0.0], "categories": ["M6"]}},
+            }
+        )
+    )
     r = CliRunner().invoke(cli(), ["contact", str(mission), "--cycles", "1", "--write"])
     assert r.exit_code == 0, r.output
     assert "overrides the cell's" in r.output
@@ -292,13 +311,16 @@ def test_command_refuses_to_write_another_estimators_sigma(tmp_path):
     assert "uses the 'quasistatic' contact estimator" in r.output
 
 
-@pytest.mark.parametrize("args, message", [
-    (["nope.yaml"], "no such file"),
-    ([str(FAKE_CELL), "--cycles", "0"], "at least 1"),
-    ([str(FAKE_CELL), "--margin-n", "-1"], ">= 0"),
-    ([str(FAKE_CELL), "--from-log", "missing.npz"], "no such file"),
-    ([str(FAKE_CELL), "--from-log", "a.npz", "--save-log", "b.npz"], "give one of the two"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["nope.yaml"], "no such file"),
+        ([str(FAKE_CELL), "--cycles", "0"], "at least 1"),
+        ([str(FAKE_CELL), "--margin-n", "-1"], ">= 0"),
+        ([str(FAKE_CELL), "--from-log", "missing.npz"], "no such file"),
+        ([str(FAKE_CELL), "--from-log", "a.npz", "--save-log", "b.npz"], "give one of the two"),
+    ],
+)
 def test_command_bad_input_is_one_line_and_exit_2(args, message):
     r = CliRunner().invoke(cli(), ["contact", *args])
     assert r.exit_code == 2, r.output

@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-
 import click
 import cv2
 import numpy as np
@@ -174,7 +173,7 @@ def test_plot_data_states_events_and_range():
 def test_opencv_rendering_draws_every_panel():
     img = render_opencv(plot_data(synthetic_log()), (1000, 800))
     assert img.shape == (800, 1000, 3) and img.dtype == np.uint8
-    dark = (img.sum(axis=2) < 200)
+    dark = img.sum(axis=2) < 200
     rows = np.flatnonzero(dark.any(axis=1))
     assert rows.min() < 100 and rows.max() > 650  # from the title down to the time axis
     # something other than white in each third of the height (the three curve panels)
@@ -217,12 +216,15 @@ def test_mission_plot_end_to_end(slip_run, tmp_path):
     assert cv2.imread(str(out)).shape == (900, 1200, 3)
 
 
-@pytest.mark.parametrize("args, message", [
-    (["missing.npz", "--out", "x.png"], "no such file"),
-    (["LOG", "--out", "x.png", "--size", "big"], "expected WxH"),
-    (["LOG", "--out", "x.png", "--t0", "2", "--t1", "1"], "must be after"),
-    (["LOG", "--out", "x.png", "--t0", "100"], "no samples between"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["missing.npz", "--out", "x.png"], "no such file"),
+        (["LOG", "--out", "x.png", "--size", "big"], "expected WxH"),
+        (["LOG", "--out", "x.png", "--t0", "2", "--t1", "1"], "must be after"),
+        (["LOG", "--out", "x.png", "--t0", "100"], "no samples between"),
+    ],
+)
 def test_plot_command_bad_input_is_exit_2(tmp_path, args, message):
     log_path = synthetic_log().save(tmp_path / "log.npz")
     args = [str(log_path) if a == "LOG" else (str(tmp_path / a) if a.endswith(".png") else a) for a in args]

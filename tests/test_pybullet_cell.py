@@ -7,10 +7,11 @@ import copy
 import numpy as np
 import pytest
 import yaml
-from conftest import ROOT
 
 from pickfsm.config import ConfigError, load_mission, mission_from_data
 from pickfsm.mission import MissionRun, preflight
+
+from conftest import ROOT
 
 CELL = ROOT / "configs" / "pybullet_cell.yaml"
 SORTING = yaml.safe_load((ROOT / "examples" / "bolt_sorting.yaml").read_text())
@@ -33,10 +34,12 @@ def run(data, registry, seed=0):  # type: ignore[no-untyped-def]
 
 
 def test_a_short_sorting_mission_puts_each_bolt_in_its_bin(registry):
-    scenario = {"bolts": [
-        {"category": "M8x40", "position_m": [0.46, 0.06], "yaw_rad": 0.4},
-        {"category": "M10x50", "position_m": [0.56, -0.07], "upright": True},
-    ]}  # fmt: skip
+    scenario = {
+        "bolts": [
+            {"category": "M8x40", "position_m": [0.46, 0.06], "yaw_rad": 0.4},
+            {"category": "M10x50", "position_m": [0.56, -0.07], "upright": True},
+        ]
+    }
     mission, summary = run(sorting(scenario=scenario), registry)
     assert summary["final_state"] == "Done"
     assert summary["placed"] == 2 and summary["correct_bin"] == 2
@@ -66,8 +69,9 @@ def test_a_spent_retry_budget_aborts_with_the_arm_stopped(registry):
         "bolts": [{"category": "M10x50", "position_m": [0.50, 0.0], "yaw_rad": 0.2}],
         "failures": [{"kind": "squeeze_out", "attempt": n} for n in (1, 2, 3)],
     }
-    mission, summary = run(sorting(scenario=scenario, retries={"relocate": 3, "grasp": 1, "pick": 3, "reset": 3}),
-                           registry)  # fmt: skip
+    mission, summary = run(
+        sorting(scenario=scenario, retries={"relocate": 3, "grasp": 1, "pick": 3, "reset": 3}), registry
+    )
     assert summary["final_state"] == "Aborted"
     assert "retry budget 'grasp' spent" in summary["abort_reason"]
     assert summary["failures_detected"]["phase2"] == 2
@@ -132,8 +136,10 @@ def test_a_pop_out_is_caught_in_phase_2_and_a_drop_in_phase_3(registry):
             {"kind": "drop", "category": "M8x40", "attempt": 1, "after_s": 0.8},
         ],
     }
-    bins = {"m8": {"position_m": [0.40, 0.45, 0.0], "categories": ["M8x40"]},
-            "m10": {"position_m": [0.15, -0.45, 0.0], "categories": ["M10x50"]}}  # fmt: skip
+    bins = {
+        "m8": {"position_m": [0.40, 0.45, 0.0], "categories": ["M8x40"]},
+        "m10": {"position_m": [0.15, -0.45, 0.0], "categories": ["M10x50"]},
+    }
     mission, summary = run(sorting(scenario=scenario, bins=bins), registry)
     assert summary["final_state"] == "Done" and summary["correct_bin"] == 2
     by_phase = {f["phase"]: f for f in summary["failures"]}

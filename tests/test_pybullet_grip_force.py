@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import ROOT
 
 from pickfsm.build import BuildContext, bins_from_config
 from pickfsm.config import mission_from_data
@@ -19,6 +18,8 @@ from pickfsm.perception.table_plane import grasp_pose
 from pickfsm.planning import ArmPlannerParams, make_arm_planner
 from pickfsm.proprioception.observer import MomentumObserverEstimator, MomentumObserverParams
 from pickfsm.types import Candidate, Detection
+
+from conftest import ROOT
 
 pytestmark = pytest.mark.slow
 
@@ -30,10 +31,21 @@ FORCE_N = 4.0
 def test_the_observer_follows_the_true_grip_force_through_a_grasp_lift_and_move(registry):
     from pickfsm.backends.pybullet.quiet import pb
 
-    part = {"category": "block", "shape": "cuboid", "size_m": [0.05, 0.03, 0.03], "position_m": list(HOME[:2]),
-            "mass_kg": 0.2, "friction": 0.6}  # fmt: skip
-    data = {"version": 1, "name": "grip-force", "cell": str(CELL), "scenario": {"parts": [part]},
-            "bins": {"all": {"position_m": [0.35, 0.42, 0.0], "categories": ["block"]}}}  # fmt: skip
+    part = {
+        "category": "block",
+        "shape": "cuboid",
+        "size_m": [0.05, 0.03, 0.03],
+        "position_m": list(HOME[:2]),
+        "mass_kg": 0.2,
+        "friction": 0.6,
+    }
+    data = {
+        "version": 1,
+        "name": "grip-force",
+        "cell": str(CELL),
+        "scenario": {"parts": [part]},
+        "bins": {"all": {"position_m": [0.35, 0.42, 0.0], "categories": ["block"]}},
+    }
     loaded = mission_from_data(data, registry, path=ROOT / "tests" / "grip_force.yaml")
     build = BuildContext(loaded.config, loaded.cell_dir, loaded.scenario, bins_from_config(loaded.config), 0)
     planner = make_arm_planner(ArmPlannerParams(), build)
@@ -60,7 +72,7 @@ def test_the_observer_follows_the_true_grip_force_through_a_grasp_lift_and_move(
             tick(1, keep)
 
     try:
-        for j, v in zip(world.arm_joints, plan.segment("cam_to_pregrasp").q[-1]):
+        for j, v in zip(world.arm_joints, plan.segment("cam_to_pregrasp").q[-1], strict=False):
             pb.resetJointState(world.robot, j, float(v), 0.0, physicsClientId=world.cid)
         backend.arm.stop()
         tick(20, keep=False)

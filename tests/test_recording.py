@@ -6,7 +6,6 @@ import json
 import shutil
 
 import pytest
-from conftest import CUBOID, M6, ROOT, fake_mission
 from mcap.writer import Writer
 
 from pickfsm.config import mission_from_data
@@ -14,6 +13,8 @@ from pickfsm.mission import MissionRun
 from pickfsm.recording.log import LogError, inspect_log, read_log
 from pickfsm.recording.recorder import McapRecorder
 from pickfsm.recording.replay import assert_log_replays, replay_log, replay_proprio
+
+from conftest import CUBOID, M6, ROOT, fake_mission
 
 LOGS = ROOT / "tests" / "data" / "logs"
 
@@ -140,10 +141,12 @@ def test_log_files_carry_the_mission_config(registry):
 @pytest.mark.slow
 def test_record_and_replay_a_short_pybullet_mission(registry, tmp_path):
     data = {
-        "version": 1, "name": "short-pybullet", "cell": str(ROOT / "configs" / "pybullet_cell.yaml"),
+        "version": 1,
+        "name": "short-pybullet",
+        "cell": str(ROOT / "configs" / "pybullet_cell.yaml"),
         "scenario": {"bolts": [{"category": "M10x50", "position_m": [0.52, 0.0], "upright": True}]},
         "bins": {"m10": {"position_m": [0.15, -0.45, 0.0], "categories": ["M10x50"]}},
-    }  # fmt: skip
+    }
     path = tmp_path / "pb.mcap"
     _, summary = record(data, registry, path)
     assert summary["final_state"] == "Done" and summary["correct_bin"] == 1

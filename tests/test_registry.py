@@ -27,8 +27,12 @@ def test_add_get_names():
     r.add("tracker", "kcf", factory)
     info = r.get("contact_estimator", "b_est")
     assert (info.kind, info.name, info.params, info.summary, info.source) == (
-        "contact_estimator", "b_est", ThresholdParams, "second", "pickfsm"
-    )  # fmt: skip
+        "contact_estimator",
+        "b_est",
+        ThresholdParams,
+        "second",
+        "pickfsm",
+    )
     assert info.factory(None, None) == "built"
     assert r.get("contact_estimator", "a_est").params is NoParams
     assert r.names("contact_estimator") == ["a_est", "b_est"]  # sorted
@@ -36,8 +40,10 @@ def test_add_get_names():
     assert r.names("detector") == []
     assert ("tracker", "kcf") in r and ("tracker", "csrt") not in r
     assert [(c.kind, c.name) for c in r] == [
-        ("contact_estimator", "a_est"), ("contact_estimator", "b_est"), ("tracker", "kcf")
-    ]  # fmt: skip
+        ("contact_estimator", "a_est"),
+        ("contact_estimator", "b_est"),
+        ("tracker", "kcf"),
+    ]
 
 
 def test_duplicate_registration_is_refused():
@@ -63,12 +69,13 @@ def test_unknown_component_lists_known_names_with_did_you_mean():
         r.get("contact_estimator", "quasistatik")
     msg = str(exc.value)
     assert msg == (
-        "unknown contact estimator 'quasistatik' (did you mean 'quasistatic'?); "
-        "known: learned, momentum, quasistatic"
+        "unknown contact estimator 'quasistatik' (did you mean 'quasistatic'?); known: learned, momentum, quasistatic"
     )
     assert (exc.value.kind, exc.value.name, exc.value.known) == (
-        "contact_estimator", "quasistatik", ["learned", "momentum", "quasistatic"]
-    )  # fmt: skip
+        "contact_estimator",
+        "quasistatik",
+        ["learned", "momentum", "quasistatic"],
+    )
     assert isinstance(exc.value, LookupError)
 
 

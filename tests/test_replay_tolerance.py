@@ -12,13 +12,14 @@ import numpy as np
 import pytest
 import test_log_integrity as integrity
 import yaml
-from conftest import FAKE_CELL, M6, fake_mission
 
 from pickfsm.backends.replay import ReplayBackend
 from pickfsm.recording import codec
 from pickfsm.recording.log import ENVIRONMENT_KEYS, read_log
 from pickfsm.recording.recorder import cpu_model
 from pickfsm.recording.replay import assert_log_replays, replay_log, same_reason, same_transition
+
+from conftest import FAKE_CELL, M6, fake_mission
 
 LOGS = Path(__file__).resolve().parent / "data" / "logs"
 
@@ -34,8 +35,14 @@ def fresh(registry, tmp_path_factory) -> Path:  # type: ignore[no-untyped-def]
     return path
 
 
-def shifted(topic: str, field: str, delta: float, *,  # type: ignore[no-untyped-def]
-            number: int | None = None, at: Any = None):
+def shifted(
+    topic: str,
+    field: str,
+    delta: float,
+    *,  # type: ignore[no-untyped-def]
+    number: int | None = None,
+    at: Any = None,
+):
     """An edit for `integrity.rewrite_log`: `field` of the commands on `topic` (only the `number`th one if
     given; only the element `at` if given) moved by `delta`."""
 
@@ -86,12 +93,15 @@ def test_commands_a_hair_off_replay_within_tolerance_and_diverge_exactly(registr
     assert result.exit_code == 1 and "DIVERGED, commands compared bit for bit" in result.stdout
 
 
-@pytest.mark.parametrize(("topic", "field", "at", "unit", "where"), [
-    ("/arm/command", "q", (10, 2), "rad", "q (sample 10, joint z)"),
-    ("/arm/command", "qd", (40, 0), "rad/s", "qd (sample 40, joint x)"),
-    ("/arm/command", "t", (-1,), "s", "t (sample "),
-    ("/gripper/command", "force_n", None, "N", "force_n differs"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("topic", "field", "at", "unit", "where"),
+    [
+        ("/arm/command", "q", (10, 2), "rad", "q (sample 10, joint z)"),
+        ("/arm/command", "qd", (40, 0), "rad/s", "qd (sample 40, joint x)"),
+        ("/arm/command", "t", (-1,), "s", "t (sample "),
+        ("/gripper/command", "force_n", None, "N", "force_n differs"),
+    ],
+)
 def test_a_change_that_matters_diverges_at_that_command(registry, fresh, tmp_path, topic, field, at, unit, where):
     number = 3 if topic == "/arm/command" else 1
     path = perturbed(fresh, tmp_path, shifted(topic, field, 1e-3, number=number, at=at))
@@ -104,8 +114,14 @@ def test_a_change_that_matters_diverges_at_that_command(registry, fresh, tmp_pat
 
 
 def test_compare_command_field_by_field():
-    traj = {"kind": "execute", "label": "a", "joint_names": ["x", "y"], "t": [0.0, 0.1],
-            "q": [[0.0, 1.0], [0.5, float("nan")]], "qd": [[0.0, 0.0], [1.0, 0.0]]}  # fmt: skip
+    traj = {
+        "kind": "execute",
+        "label": "a",
+        "joint_names": ["x", "y"],
+        "t": [0.0, 0.1],
+        "q": [[0.0, 1.0], [0.5, float("nan")]],
+        "qd": [[0.0, 0.0], [1.0, 0.0]],
+    }
     assert codec.compare_command(traj, dict(traj), exact=True) == (None, None)  # NaN is the NaN it was
     problem, _ = codec.compare_command(traj, dict(traj, label="b"))
     assert problem == "label: expected 'a', got 'b'"
@@ -147,6 +163,7 @@ def test_inspect_shows_the_recording_machine(registry, fresh, tmp_path):
     assert {"platform", "python", "lib.numpy", "lib.pin"} <= set(info["environment"])
     text = integrity.invoke("inspect", fresh).stdout
     assert f"recorded on: {cpu_model()}, " in text and "numpy " in text
+
     # A log from before the machine was recorded (as the first shipped logs were).
     def unsaid(meta: dict[str, str]) -> dict[str, str]:
         return {k: v for k, v in meta.items() if k not in ENVIRONMENT_KEYS and not k.startswith("lib.")}
@@ -234,7 +251,7 @@ def test_a_truncated_log_is_identical_up_to_where_it_ends(fresh, tmp_path):
     first = result.stdout.splitlines()[0]
     assert "identical up to the end of the truncated log (t=" in first
     n = int(first.split("transitions replayed (")[1].split(" recorded")[0])
-    assert f"the log is truncated at t=" in result.stdout and f"{n} of its {n} transitions up to there" in result.stdout
+    assert "the log is truncated at t=" in result.stdout and f"{n} of its {n} transitions up to there" in result.stdout
     info = json.loads(integrity.invoke("replay", cut, "--json").stdout)
     assert info["truncated"] and 0 < info["truncated_at_s"] < read_log(fresh).duration_s
 

@@ -40,9 +40,7 @@ def segment(duration: float) -> Trajectory:
 def plan(i: int, x: float, durations) -> PickPlacePlan:
     """Key poses cam (0,0,.4) -> pre (x,0,.4) -> grasp (x,0,0) -> lift (x,0,.4) -> bin (x,.5,.4)
     -> release (x,.5,.1): path length x + 0.4 + 0.4 + 0.5 + 0.3 = x + 1.6."""
-    keys = np.array(
-        [[0, 0, 0.4], [x, 0, 0.4], [x, 0, 0.0], [x, 0, 0.4], [x, 0.5, 0.4], [x, 0.5, 0.1]], dtype=float
-    )
+    keys = np.array([[0, 0, 0.4], [x, 0, 0.4], [x, 0, 0.0], [x, 0, 0.4], [x, 0.5, 0.4], [x, 0.5, 0.1]], dtype=float)
     return PickPlacePlan(i, "bin", tuple(segment(d) for d in durations), keys)
 
 
@@ -113,8 +111,7 @@ def test_j_by_hand_with_the_papers_weights():
     R_hat = [(R[0] - R[2]) / (R[1] - R[2]), 1.0, 0.0]  # [0.595422/0.606195 = 0.982228, 1, 0]
     S_hat = [(0.9 - 0.6) / (0.9 - 0.6), 0.0, (0.8 - 0.6) / (0.9 - 0.6)]  # [1, 0, 2/3]
     expected = [
-        0.20 * D_hat[i] + 0.15 * T_hat[i] + 0.30 * U_hat[i] + 0.25 * R_hat[i] - 0.10 * S_hat[i]
-        for i in range(3)
+        0.20 * D_hat[i] + 0.15 * T_hat[i] + 0.30 * U_hat[i] + 0.25 * R_hat[i] - 0.10 * S_hat[i] for i in range(3)
     ]
     # J_A = 0.08 + 0.05 + 0.070588 + 0.245557 − 0.1      = 0.346145
     # J_B = 0    + 0    + 0.3      + 0.25     − 0        = 0.55

@@ -35,7 +35,10 @@ class Services:
 
 
 candidate = st.tuples(
-    st.floats(0.3, 0.8), st.floats(-0.2, 0.2), st.floats(0.0, 1.0), st.sampled_from(["M6", "M6", "M8"]),
+    st.floats(0.3, 0.8),
+    st.floats(-0.2, 0.2),
+    st.floats(0.0, 1.0),
+    st.sampled_from(["M6", "M6", "M8"]),
     st.floats(5, 80),
 )
 

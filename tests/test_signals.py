@@ -17,16 +17,18 @@ from pathlib import Path
 
 import pytest
 import yaml
-from conftest import CUBOID, M6, M8, ROOT, fake_mission
 
 from pickfsm.recording.log import read_log
+
+from conftest import CUBOID, M6, M8, ROOT, fake_mission
 
 SIGNALS = [signal.SIGTERM, signal.SIGHUP, signal.SIGINT]
 
 
 def _start(args: list[str]) -> subprocess.Popen[str]:
-    return subprocess.Popen([sys.executable, "-m", "pickfsm", *args], cwd=ROOT, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
+    return subprocess.Popen(
+        [sys.executable, "-m", "pickfsm", *args], cwd=ROOT, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
 
 
 def _long_mission(tmp_path: Path) -> Path:
@@ -68,8 +70,20 @@ def test_a_signal_during_start_up_exits_quietly(tmp_path, signum, delay_s):
 @pytest.mark.parametrize("signum", SIGNALS, ids=lambda s: signal.Signals(s).name)
 def test_a_signal_mid_run_stops_the_arm_and_writes_every_output(tmp_path, signum):
     record, trace, summary = tmp_path / "run.mcap", tmp_path / "t.jsonl", tmp_path / "s.json"
-    p = _start(["run", str(_long_mission(tmp_path)), "--log-format", "json", "--record", str(record),
-                "--trace", str(trace), "--summary", str(summary)])  # fmt: skip
+    p = _start(
+        [
+            "run",
+            str(_long_mission(tmp_path)),
+            "--log-format",
+            "json",
+            "--record",
+            str(record),
+            "--trace",
+            str(trace),
+            "--summary",
+            str(summary),
+        ]
+    )
     assert p.stderr is not None
     while "Survey" not in p.stderr.readline():  # the run is under way
         assert p.poll() is None, "the mission ended before it could be stopped"
@@ -109,9 +123,11 @@ def test_a_second_signal_while_stopping_still_writes_the_outputs(tmp_path):
 def test_once_the_command_is_done_a_late_signal_cannot_kill_the_interpreter():
     # Python puts the default handlers back while it tears down, and a library's thread
     # may take a signal: a late one would turn a safe stop into a death by signal.
-    code = ("import signal, sys\nfrom pickfsm.entry import main\nsys.argv = ['pickfsm', '--version']\n"
-            "try:\n    main()\nexcept SystemExit:\n    pass\n"
-            "print([signal.getsignal(s) == signal.SIG_IGN for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)])")
+    code = (
+        "import signal, sys\nfrom pickfsm.entry import main\nsys.argv = ['pickfsm', '--version']\n"
+        "try:\n    main()\nexcept SystemExit:\n    pass\n"
+        "print([signal.getsignal(s) == signal.SIG_IGN for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)])"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert out.stdout.strip().splitlines()[-1] == "[True, True, True]", out.stderr
 

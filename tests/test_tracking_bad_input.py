@@ -33,8 +33,12 @@ W, H = 64, 48
 GOOD = (21, 15, 16, 16)  # OTB 1-based x, y, w, h, well inside a 64x48 frame
 
 
-def make_sequence(folder: Path, rows: list[tuple[float, ...]] | None = None, n: int = 5,
-                  sizes: dict[int, tuple[int, int]] | None = None) -> Path:  # fmt: skip
+def make_sequence(
+    folder: Path,
+    rows: list[tuple[float, ...]] | None = None,
+    n: int = 5,
+    sizes: dict[int, tuple[int, int]] | None = None,
+) -> Path:
     """An OTB folder of n PNG frames (a textured square drifting right) and its ground truth;
     `rows` replaces the ground truth, `sizes` gives frame i (0-based) another (width, height)."""
     (folder / "img").mkdir(parents=True)
@@ -67,8 +71,13 @@ def assert_one_error(code: int, output: str, message: str) -> None:
 
 def run_subprocess(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
     """The CLI in its own process: a tracker that hangs fails the test instead of hanging it."""
-    return subprocess.run([sys.executable, "-m", "pickfsm.cli", "eval-tracking", *args], capture_output=True,
-                          text=True, timeout=timeout, stdin=subprocess.DEVNULL)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "pickfsm.cli", "eval-tracking", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        stdin=subprocess.DEVNULL,
+    )
 
 
 # ----------------------------------------------------------------------- the first box
@@ -215,11 +224,16 @@ def test_out_in_a_read_only_folder_is_refused(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(
     "error, reason",
-    [(OSError(errno.ENOSPC, "No space left on device"), "no space left on the device"),
-     (PermissionError(errno.EACCES, "Permission denied"), "Permission denied")],  # fmt: skip
+    [
+        (OSError(errno.ENOSPC, "No space left on device"), "no space left on the device"),
+        (PermissionError(errno.EACCES, "Permission denied"), "Permission denied"),
+    ],
 )
 def test_a_report_that_cannot_be_written_says_what_was_written_already(
-    tmp_path: Path, monkeypatch, error: OSError, reason: str  # type: ignore[no-untyped-def]
+    tmp_path: Path,
+    monkeypatch,
+    error: OSError,
+    reason: str,  # type: ignore[no-untyped-def]
 ) -> None:
     make_sequence(tmp_path / "data" / "seq")
     real_write = evaluation.write_atomic
@@ -231,8 +245,9 @@ def test_a_report_that_cannot_be_written_says_what_was_written_already(
 
     monkeypatch.setattr(evaluation, "write_atomic", write_until_results_md)
     out_dir = tmp_path / "o"
-    res = CliRunner().invoke(main, ["eval-tracking", str(tmp_path / "data"), "--trackers", "template",
-                                    "--out", str(out_dir)])  # fmt: skip
+    res = CliRunner().invoke(
+        main, ["eval-tracking", str(tmp_path / "data"), "--trackers", "template", "--out", str(out_dir)]
+    )
     assert res.exit_code == 2 and "Traceback" not in res.output
     errors = [ln for ln in res.stderr.splitlines() if ln.strip()]
     assert len(errors) == 1, res.output
@@ -276,10 +291,12 @@ class NonFiniteBoxes(Follower):
 class BadShapesAndSizes(Follower):
     def update(self, rgb: np.ndarray) -> TrackResult | tuple[float, ...]:
         super().update(rgb)
-        return {1: TrackResult((1.0, 2.0, 3.0), 1.0),  # type: ignore[arg-type]
-                2: TrackResult((20.0, 14.0, -16.0, 16.0), 1.0),
-                3: TrackResult((1e9, 14.0, 16.0, 16.0), 1.0),
-                4: (20.0, 14.0, 16.0, 16.0)}[self.frame]  # fmt: skip
+        return {
+            1: TrackResult((1.0, 2.0, 3.0), 1.0),  # type: ignore[arg-type]
+            2: TrackResult((20.0, 14.0, -16.0, 16.0), 1.0),
+            3: TrackResult((1e9, 14.0, 16.0, 16.0), 1.0),
+            4: (20.0, 14.0, 16.0, 16.0),
+        }[self.frame]
 
 
 class InitRaises(Follower):
@@ -347,8 +364,10 @@ def test_the_cli_reports_failed_updates(tmp_path: Path, monkeypatch) -> None:  #
     monkeypatch.setattr(pickfsm.tracking, "make_tracker_factory", lambda name: lambda: RaisesOnFrame3(seq))
     code, out = run_cli(str(data), "--trackers", "raiser", "--out", str(tmp_path / "o"))
     assert code == 0, out
-    assert "raiser: failed updates: 1, failed inits: 0 (seq: 1 failed update(s), the first at frame 3: " \
-           "RuntimeError: boom)" in out  # fmt: skip
+    assert (
+        "raiser: failed updates: 1, failed inits: 0 (seq: 1 failed update(s), the first at frame 3: "
+        "RuntimeError: boom)" in out
+    )
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())["trackers"]["raiser"]
     assert summary["failed_updates"] == 1 and summary["failed_inits"] == 0
     assert "- raiser: failed updates: 1, failed inits: 0" in (tmp_path / "o" / "results.md").read_text()
@@ -447,7 +466,7 @@ import numpy as np
 from pathlib import Path
 from pickfsm.tracking import make_tracker_factory
 from pickfsm.tracking.evaluation import OTBSequence, evaluate
-frames = sorted(Path({str(make_sequence(tmp_path / 's') / 'img')!r}).iterdir())
+frames = sorted(Path({str(make_sequence(tmp_path / "s") / "img")!r}).iterdir())
 seq = OTBSequence("s", frames, np.array([[21, 15, 1, 1]] + [[21, 15, 16, 16]] * 4, float), (64, 48))
 tr = evaluate([seq], {{"mil": make_tracker_factory("mil")}}).trackers["mil"]
 print(tr.failed_inits, tr.notes[0])

@@ -16,6 +16,8 @@ from pickfsm.tracking.evaluation import (
     OVERLAP_THRESHOLDS,
     EvaluationError,
     evaluate,
+    mean_cle,
+    precision_curve,
     read_dataset,
     read_groundtruth,
     read_sequence,
@@ -23,8 +25,6 @@ from pickfsm.tracking.evaluation import (
     repair_results,
     sequence_errors,
     success_curve,
-    precision_curve,
-    mean_cle,
 )
 from pickfsm.types import TrackResult
 
@@ -41,20 +41,26 @@ def test_overlap_is_otbs_pixel_count_iou() -> None:
 
 
 def test_metrics_match_hand_computed_values_on_a_tiny_sequence() -> None:
-    gt = np.array([
-        [1, 1, 10, 10],     # frame 1: the tracker is set to it
-        [1, 1, 10, 10],     # exact: IoU 1, error 0
-        [6, 1, 10, 10],     # the target moved 5 px, the tracker did not: IoU 50/150, error 5
-        [1, 1, 10, 10],     # tracker gives nothing: takes its frame-3 box (x 1): IoU 1, error 0
-        [0, 0, 0, 0],       # invalid ground truth: overlap -1, error -1
-    ], dtype=float)  # fmt: skip
-    res = np.array([
-        [100, 100, 5, 5],   # ignored: OTB puts the ground truth in frame 1
-        [1, 1, 10, 10],
-        [1, 1, 10, 10],
-        [np.nan] * 4,
-        [30, 30, 10, 10],
-    ], dtype=float)  # fmt: skip
+    gt = np.array(
+        [
+            [1, 1, 10, 10],  # frame 1: the tracker is set to it
+            [1, 1, 10, 10],  # exact: IoU 1, error 0
+            [6, 1, 10, 10],  # the target moved 5 px, the tracker did not: IoU 50/150, error 5
+            [1, 1, 10, 10],  # tracker gives nothing: takes its frame-3 box (x 1): IoU 1, error 0
+            [0, 0, 0, 0],  # invalid ground truth: overlap -1, error -1
+        ],
+        dtype=float,
+    )
+    res = np.array(
+        [
+            [100, 100, 5, 5],  # ignored: OTB puts the ground truth in frame 1
+            [1, 1, 10, 10],
+            [1, 1, 10, 10],
+            [np.nan] * 4,
+            [30, 30, 10, 10],
+        ],
+        dtype=float,
+    )
     e = sequence_errors(res, gt)
     third = 50 / 150
     assert e.overlap == pytest.approx([1.0, 1.0, third, 1.0, -1.0])
@@ -108,8 +114,9 @@ def test_boundary_boxes_are_valid_in_otb_coordinates(tmp_path: Path) -> None:
     assert m.op50 == 1.0 and m.cle == 0.0
 
 
-def write_sequence(folder: Path, boxes: list[tuple[float, ...]], size: tuple[int, int] = (64, 48),
-                   sep: str = ",") -> Path:  # fmt: skip
+def write_sequence(
+    folder: Path, boxes: list[tuple[float, ...]], size: tuple[int, int] = (64, 48), sep: str = ","
+) -> Path:
     (folder / "img").mkdir(parents=True)
     rng = np.random.default_rng(0)
     for i in range(len(boxes)):
@@ -184,8 +191,17 @@ def test_cli_writes_summary_table_and_plots(tmp_path: Path) -> None:
     assert set(summary) == {"trackers"}
     for name in ("dcf", "partcf"):
         entry = summary["trackers"][name]
-        assert set(entry) == {"op50", "cle", "precision20", "auc", "fps", "sequences",
-                              "failed_updates", "failed_inits", "notes"}  # fmt: skip
+        assert set(entry) == {
+            "op50",
+            "cle",
+            "precision20",
+            "auc",
+            "fps",
+            "sequences",
+            "failed_updates",
+            "failed_inits",
+            "notes",
+        }
         assert entry["failed_updates"] == 0 and entry["failed_inits"] == 0 and entry["notes"] == []
         assert set(entry["sequences"]) == {"square", "square2"}
         assert set(entry["sequences"]["square"]) == {"op50", "cle", "precision20", "auc", "fps"}
@@ -211,8 +227,12 @@ def test_cli_bad_input_is_one_error_line_and_exit_2(tmp_path: Path, args: list[s
     data = _moving_square_sequence(tmp_path / "data" / "sq", n=3).parent
     bad = write_sequence(tmp_path / "bad" / "s", [(1, 1, 5, 5)] * 2)
     (bad / "groundtruth_rect.txt").unlink()
-    subst = {"DATA": str(data), "BAD": str(bad.parent), "o": str(tmp_path / "o"),
-             "missing_dir": str(tmp_path / "missing")}  # fmt: skip
+    subst = {
+        "DATA": str(data),
+        "BAD": str(bad.parent),
+        "o": str(tmp_path / "o"),
+        "missing_dir": str(tmp_path / "missing"),
+    }
     res = CliRunner().invoke(eval_tracking, [subst.get(a, a) for a in args])
     assert res.exit_code == 2
     lines = [ln for ln in res.output.splitlines() if ln.strip()]
@@ -223,8 +243,9 @@ def test_cli_bad_input_is_one_error_line_and_exit_2(tmp_path: Path, args: list[s
 def test_dataset_cli_bad_cell_is_one_error_line(tmp_path: Path) -> None:
     from pickfsm.tracking.cli import dataset
 
-    res = CliRunner().invoke(dataset, ["tracking", "--out", str(tmp_path / "d"), "--sequences", "1",
-                                       "--cell", str(tmp_path / "nope.yaml")])  # fmt: skip
+    res = CliRunner().invoke(
+        dataset, ["tracking", "--out", str(tmp_path / "d"), "--sequences", "1", "--cell", str(tmp_path / "nope.yaml")]
+    )
     assert res.exit_code == 2
     assert res.output.strip().startswith("error: --cell: no such file")
     (tmp_path / "f").write_text("x")
@@ -246,6 +267,7 @@ def test_repeated_runs_give_a_seeded_tracker_another_seed_each_run(tmp_path: Pat
 
     evaluate([s], {"partcf": recording}, runs=3)
     assert seeds == [5, 6, 7]
+
     # A factory that takes no run index (a tracker class) is still called as before.
     class Still:
         def init(self, rgb, box):  # type: ignore[no-untyped-def]

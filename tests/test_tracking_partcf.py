@@ -171,8 +171,9 @@ def test_outline_is_re_measured_as_perspective_changes_the_targets_shape() -> No
     assert np.mean(ours[-5:]) > np.mean(frozen[-5:]) + 0.1, (ours, frozen)
 
 
-def _squeezed_out(params: PartCFParams, run_off: float = 1.0, forget_seen: bool = False, turn_deg: float = 0.0,
-                  frames: int = 5) -> list[float]:  # fmt: skip
+def _squeezed_out(
+    params: PartCFParams, run_off: float = 1.0, forget_seen: bool = False, turn_deg: float = 0.0, frames: int = 5
+) -> list[float]:
     """The target is hidden under an object for 15 frames, then shows up 200 px away at 0.6 of its
     size (squeezed out of the fingers while the arm lifts), turned by `turn_deg` (clockwise on the
     screen); the old place stays covered. The centre errors of the `frames` frames after it shows
@@ -182,9 +183,9 @@ def _squeezed_out(params: PartCFParams, run_off: float = 1.0, forget_seen: bool 
     x0, y0 = 160.0, 160.0
     t.init(scene(x0, y0), (x0, y0, 80.0, 80.0))
     covered = scene(x0, y0, cover=1.6)
-    for i in range(1, 4):
+    for _i in range(1, 4):
         t.update(scene(x0, y0))
-    for i in range(15):
+    for _i in range(15):
         t.update(covered)
     t._axes = t._axes * run_off
     if forget_seen:

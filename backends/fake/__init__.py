@@ -63,10 +63,23 @@ def _planner(params: GantryPlannerParams, build: Any) -> GantryPlanner:
 
 
 def register(registry: Registry) -> None:
-    registry.add("backend", "fake", make_backend, FakeBackendParams,
-                 "scripted world for tests and examples, no simulator", scenario=FakeScenario)  # fmt: skip
+    registry.add(
+        "backend",
+        "fake",
+        make_backend,
+        FakeBackendParams,
+        "scripted world for tests and examples, no simulator",
+        scenario=FakeScenario,
+    )
     registry.add("detector", "fake", _detector, summary="reads the fake world (fake backend only)", backends=("fake",))
-    registry.add("tracker", "fake", _tracker, FakeTrackerParams,
-                 "follows the fake world's object (fake backend only)", backends=("fake",))  # fmt: skip
-    registry.add("motion_planner", "gantry", _planner, GantryPlannerParams,
-                 "five-segment planner for the fake Cartesian gantry")  # fmt: skip
+    registry.add(
+        "tracker",
+        "fake",
+        _tracker,
+        FakeTrackerParams,
+        "follows the fake world's object (fake backend only)",
+        backends=("fake",),
+    )
+    registry.add(
+        "motion_planner", "gantry", _planner, GantryPlannerParams, "five-segment planner for the fake Cartesian gantry"
+    )

@@ -62,9 +62,7 @@ class FakeDetector:
 class FakeTracker:
     """Locks on the object under the initial box and follows its projection."""
 
-    def __init__(
-        self, world: FakeWorld, K: np.ndarray, params: FakeTrackerParams, rng: np.random.Generator
-    ) -> None:
+    def __init__(self, world: FakeWorld, K: np.ndarray, params: FakeTrackerParams, rng: np.random.Generator) -> None:
         self._w = world
         self._K = np.asarray(K, dtype=float)
         self._p = params
@@ -99,5 +97,6 @@ class FakeTracker:
         n = self._rng.normal(0.0, self._p.noise_px, 2)
         tool = self._w.q
         covered = bool(float(np.linalg.norm(obj.xy - tool[:2])) < 0.03 and tool[2] < 0.12)
-        return TrackResult((box[0] + n[0], box[1] + n[1], box[2], box[3]), 5.0 if covered else 12.0,
-                           occluded=covered, lost=False)  # fmt: skip
+        return TrackResult(
+            (box[0] + n[0], box[1] + n[1], box[2], box[3]), 5.0 if covered else 12.0, occluded=covered, lost=False
+        )

@@ -66,9 +66,7 @@ class FakeArm:
     def execute(self, trajectory: Trajectory) -> None:
         self._w.raise_if_due("arm")
         if trajectory.joint_names != GANTRY_JOINTS:
-            raise ValueError(
-                f"trajectory for joints {trajectory.joint_names}, this arm has {GANTRY_JOINTS}"
-            )
+            raise ValueError(f"trajectory for joints {trajectory.joint_names}, this arm has {GANTRY_JOINTS}")
         self._w.execute(trajectory)
 
     def is_moving(self) -> bool:

@@ -40,7 +40,7 @@ class GantryPlannerParams(Params):
 
     @model_validator(mode="after")
     def _workspace_is_a_box(self) -> GantryPlannerParams:
-        if any(lo >= hi for lo, hi in zip(self.workspace_min, self.workspace_max)):
+        if any(lo >= hi for lo, hi in zip(self.workspace_min, self.workspace_max, strict=False)):
             raise ValueError("workspace_min must be below workspace_max on every axis")
         return self
 
@@ -74,8 +74,9 @@ class GantryPlanner:
 
     def _line(self, q0: np.ndarray, q1: np.ndarray, label: str) -> Trajectory:
         d = float(np.linalg.norm(q1[:3] - q0[:3]))
-        T = quintic_duration(np.array([d]), np.array([self.p.cartesian_speed_m_s]),
-                             np.array([self.p.cartesian_acc_m_s2]))  # fmt: skip
+        T = quintic_duration(
+            np.array([d]), np.array([self.p.cartesian_speed_m_s]), np.array([self.p.cartesian_acc_m_s2])
+        )
         return quintic_trajectory(q0, q1, T, GANTRY_JOINTS, dt=self.p.dt_s, label=label)
 
     def plan_pick_place(

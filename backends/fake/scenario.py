@@ -5,9 +5,9 @@ The failure vocabulary is shared with the other simulated backends (`backends/fa
 
 from __future__ import annotations
 
-from pickfsm.backends.failures import MAX_FAILURES, Failure, ObjectSize
 from pydantic import Field, StrictFloat
 
+from pickfsm.backends.failures import MAX_FAILURES, Failure, ObjectSize
 from pickfsm.params import MAX_ANGLE_RAD, MAX_FORCE_N, MAX_GAIN, Coordinate, Params
 from pickfsm.registry import NoParams
 
@@ -37,17 +37,14 @@ UNSUPPORTED = ("disturbance",)
 class FakeScenario(_Strict):
     objects: list[FakeObject] = Field(min_length=1, max_length=MAX_OBJECTS)
     failures: list[Failure] = Field(default_factory=list, max_length=MAX_FAILURES)
-    gripper_mismatch: StrictFloat = Field(
-        0.03, ge=0, lt=0.5, description="relative error of the nominal gripper model"
-    )
+    gripper_mismatch: StrictFloat = Field(0.03, ge=0, lt=0.5, description="relative error of the nominal gripper model")
     detection_noise_px: StrictFloat = Field(0.5, ge=0, le=100)
 
     def problems(self, mission: object) -> list[str]:
         bins = getattr(mission, "bins", {})
         sorted_into = {c for b in bins.values() for c in b.categories}
         out = [
-            f"scenario.objects[{i}].category: {o.category!r} has no bin "
-            f"(bins take: {', '.join(sorted(sorted_into))})"
+            f"scenario.objects[{i}].category: {o.category!r} has no bin (bins take: {', '.join(sorted(sorted_into))})"
             for i, o in enumerate(self.objects)
             if o.category not in sorted_into
         ]
@@ -55,8 +52,7 @@ class FakeScenario(_Strict):
         if camera_q is not None and len(camera_q) != 4:
             out.append(f"cell.robot.camera_q: the fake gantry has 4 joints (x, y, z, yaw), got {len(camera_q)}")
         out += [
-            f"scenario.failures[{i}].kind: {f.kind!r} is not simulated by the fake backend "
-            "(use drop or displace)"
+            f"scenario.failures[{i}].kind: {f.kind!r} is not simulated by the fake backend (use drop or displace)"
             for i, f in enumerate(self.failures)
             if f.kind in UNSUPPORTED
         ]

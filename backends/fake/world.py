@@ -19,9 +19,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pickfsm.proprioception.gripper_model import GripperModel
-from pickfsm.types import BinSpec, Trajectory
-
 from pickfsm.backends.failures import (
     ArmFault,
     CameraDropout,
@@ -33,6 +30,8 @@ from pickfsm.backends.failures import (
     ProprioNaN,
     SqueezeOut,
 )
+from pickfsm.proprioception.gripper_model import GripperModel
+from pickfsm.types import BinSpec, Trajectory
 
 from .scenario import FakeBackendParams, FakeObject, FakeScenario
 
@@ -160,9 +159,7 @@ class FakeWorld:
         self._next_sample_t = 0.0
         self._slip_at = -1.0
         self._squeeze_offset: tuple[float, float] = (0.0, 0.03)
-        self.pending_errors = {
-            i: f for i, f in enumerate(self.failures) if isinstance(f, DeviceError)
-        }
+        self.pending_errors = {i: f for i, f in enumerate(self.failures) if isinstance(f, DeviceError)}
 
     # ------------------------------------------------------------------ queries
 
@@ -297,8 +294,9 @@ class FakeWorld:
             return False
         if g.mode in (OPEN, CLOSED):
             return True
-        return (g.mode == HOLDING and g.slide is None and g.obj is not None
-                and not g.obj.spec.soft and g.force == g.f_cmd)  # fmt: skip
+        return (
+            g.mode == HOLDING and g.slide is None and g.obj is not None and not g.obj.spec.soft and g.force == g.f_cmd
+        )
 
     def _move_arm(self, t: float) -> None:
         if self.traj is None:
@@ -324,8 +322,13 @@ class FakeWorld:
                         s.approach_obj.xy = s.approach_obj.xy + np.array(f.offset_m)
                         s.fired.add(i)
             elif isinstance(f, PopOut):
-                if (s.is_attempt("grasp", f) and g.mode == HOLDING and g.obj is not None
-                        and g.t_contact >= 0 and self.t - g.t_contact >= f.after_s):  # fmt: skip
+                if (
+                    s.is_attempt("grasp", f)
+                    and g.mode == HOLDING
+                    and g.obj is not None
+                    and g.t_contact >= 0
+                    and self.t - g.t_contact >= f.after_s
+                ):
                     s.fired.add(i)
                     if f.over_s > 0:
                         g.slide = (self.t, f.over_s, g.obj.xy.copy(), np.array(f.offset_m), g.force)
@@ -493,10 +496,7 @@ class FakeOracle:
         self._w = world
 
     def objects(self) -> list[ObjectTruth]:
-        return [
-            ObjectTruth(o.id, o.spec.category, o.state, (float(o.xy[0]), float(o.xy[1])))
-            for o in self._w.objects
-        ]
+        return [ObjectTruth(o.id, o.spec.category, o.state, (float(o.xy[0]), float(o.xy[1]))) for o in self._w.objects]
 
     def correct_bin(self) -> int:
         """Objects that lie in a bin that takes their category."""

@@ -40,6 +40,12 @@ def preflight(params: PybulletBackendParams, build: Any, planner: Any) -> list[s
 
 
 def register(registry: Registry) -> None:
-    registry.add("backend", "pybullet", make_backend, PybulletBackendParams,
-                 "simulated Panda cell with soft gripper, RGB-D camera, bolts (headless)",
-                 scenario=PybulletScenario, preflight=preflight)  # fmt: skip
+    registry.add(
+        "backend",
+        "pybullet",
+        make_backend,
+        PybulletBackendParams,
+        "simulated Panda cell with soft gripper, RGB-D camera, bolts (headless)",
+        scenario=PybulletScenario,
+        preflight=preflight,
+    )

@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-from .quiet import pb
 
+from .quiet import pb
 from .scenario import DepthNoise
 
 NEAR_M = 0.02
@@ -63,10 +63,16 @@ def render(
 ) -> RenderedView:
     w, h = size
     _, _, rgba, depth, seg = pb.getCameraImage(
-        w, h, view_matrix(T_base_cam), projection_matrix(K, w, h),
-        renderer=renderer, flags=pb.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
-        lightDirection=[0.3, -0.4, 1.0], shadow=int(shadows), physicsClientId=client,
-    )  # fmt: skip
+        w,
+        h,
+        view_matrix(T_base_cam),
+        projection_matrix(K, w, h),
+        renderer=renderer,
+        flags=pb.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
+        lightDirection=[0.3, -0.4, 1.0],
+        shadow=int(shadows),
+        physicsClientId=client,
+    )
     rgba = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)
     depth = linear_depth(np.asarray(depth, dtype=np.float32).reshape(h, w))
     return RenderedView(np.ascontiguousarray(rgba[:, :, :3]), depth, np.asarray(seg).reshape(h, w))

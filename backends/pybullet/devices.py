@@ -51,8 +51,16 @@ class SimCamera:
         rgb, depth = decode_rgb(rgb_bytes), decode_depth(depth_png, p.depth_unit_m)
         self._seq += 1
         # The pose a real system would report: arm kinematics times the (calibrated) mount.
-        self._last = Frame(rgb, depth, w.K.copy(), w.camera_pose(), w.t, self._seq,
-                           T_base_tool=w.tool_pose(), gripper_opening_m=w.finger_state()[0])  # fmt: skip
+        self._last = Frame(
+            rgb,
+            depth,
+            w.K.copy(),
+            w.camera_pose(),
+            w.t,
+            self._seq,
+            T_base_tool=w.tool_pose(),
+            gripper_opening_m=w.finger_state()[0],
+        )
         return self._last
 
 

@@ -75,9 +75,7 @@ class BellowsActuator:
         y = self.displacement(x_f)
         self.p2 = self.passive_pressure(y)
         if self.closing:
-            target = self.p2 + (m.k_a_n_per_m * y + self.f_cmd * m.r_x_m_per_rad / m.r_y_m_per_rad) / (
-                m.area_m2 * KPA
-            )
+            target = self.p2 + (m.k_a_n_per_m * y + self.f_cmd * m.r_x_m_per_rad / m.r_y_m_per_rad) / (m.area_m2 * KPA)
             rate = self.fill_rate
         else:
             target, rate = 0.0, self.exhaust_rate

@@ -34,8 +34,9 @@ class PybulletOracle:
         out = []
         for i, o in enumerate(w.objects):
             b = w.bin_of(o)
-            out.append(ObjectTruth(i, o.category, o.kind, o.upright, w.object_pose(o), w.grasp_point(o),
-                                   b.name if b else None))  # fmt: skip
+            out.append(
+                ObjectTruth(i, o.category, o.kind, o.upright, w.object_pose(o), w.grasp_point(o), b.name if b else None)
+            )
         return out
 
     def correct_bin(self) -> int:
@@ -71,7 +72,12 @@ class PybulletOracle:
         for i, m in self.masks().items():
             if m.any():
                 ys, xs = np.nonzero(m)
-                out[i] = (float(xs.min()), float(ys.min()), float(xs.max() - xs.min() + 1), float(ys.max() - ys.min() + 1))
+                out[i] = (
+                    float(xs.min()),
+                    float(ys.min()),
+                    float(xs.max() - xs.min() + 1),
+                    float(ys.max() - ys.min() + 1),
+                )
         return out
 
     def full_silhouette(self, index: int) -> np.ndarray:

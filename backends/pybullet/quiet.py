@@ -21,7 +21,7 @@ def _import_quietly():  # type: ignore[no-untyped-def]
         os.dup2(devnull, 2)
         import pybullet  # Python errors still propagate; only the C banner is dropped
     finally:
-        for fd, copy in zip((1, 2), saved):
+        for fd, copy in zip((1, 2), saved, strict=False):
             os.dup2(copy, fd)
             os.close(copy)
         os.close(devnull)

@@ -5,9 +5,9 @@ from __future__ import annotations
 import math
 from typing import Any, Literal
 
-from pickfsm.backends.failures import MAX_FAILURES, Failure, ObjectSize
 from pydantic import Field, StrictFloat, StrictInt, field_validator, model_validator
 
+from pickfsm.backends.failures import MAX_FAILURES, Failure, ObjectSize
 from pickfsm.params import MAX_ANGLE_RAD, MAX_GAIN, MAX_PRESSURE_KPA, Coordinate, Params
 
 from .bolts import CATEGORIES
@@ -21,6 +21,7 @@ RANDOM_COVER = 0.35
 
 def _on_table(xy: tuple[float, float]) -> bool:
     return TABLE_X_M[0] <= xy[0] <= TABLE_X_M[1] and TABLE_Y_M[0] <= xy[1] <= TABLE_Y_M[1]
+
 
 _Strict = Params
 
@@ -84,8 +85,10 @@ class RandomBolts(_Strict):
         d = self.min_spacing_m
         if self.count * math.pi * d * d / 4 > RANDOM_COVER * (x1 - x0 + d) * (y1 - y0 + d):
             region = [list(r) for r in self.region_m]
-            out.append(f"scenario.random_bolts: {self.count} bolts {d} m apart do not fit in region_m {region}; "
-                       "lower count or min_spacing_m, or widen the region")  # fmt: skip
+            out.append(
+                f"scenario.random_bolts: {self.count} bolts {d} m apart do not fit in region_m {region}; "
+                "lower count or min_spacing_m, or widen the region"
+            )
         return out
 
     @field_validator("categories")
@@ -120,8 +123,11 @@ class PybulletScenario(_Strict):
             out.append("scenario: nothing to pick (give bolts, random_bolts or parts)")
         placed = [(f"scenario.bolts[{i}]", b.position_m) for i, b in enumerate(self.bolts)]
         placed += [(f"scenario.parts[{i}]", p.position_m) for i, p in enumerate(self.parts)]
-        out += [f"{where}.position_m: {list(xy)} is off the table (x {TABLE_X_M}, y {TABLE_Y_M})"
-                for where, xy in placed if not _on_table(xy)]  # fmt: skip
+        out += [
+            f"{where}.position_m: {list(xy)} is off the table (x {TABLE_X_M}, y {TABLE_Y_M})"
+            for where, xy in placed
+            if not _on_table(xy)
+        ]
         if self.random_bolts is not None:
             out += self.random_bolts.problems()
         return out

@@ -16,7 +16,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from .quiet import pb
 import pybullet_data
 
 from pickfsm.backends.failures import (
@@ -37,14 +36,21 @@ from pickfsm.types import BinSpec, Trajectory
 from .bolts import CATEGORIES, BoltCategory, grasp_point_local, resting_height, visual_mesh
 from .camera import RenderedView, render
 from .gripper import BellowsActuator, mismatched
+from .quiet import pb
 from .scenario import PartSpec, PybulletBackendParams, PybulletScenario
 
 DEFAULT_URDF = str(Path(pybullet_data.getDataPath()) / "franka_panda" / "panda.urdf")
 DEFAULT_FLANGE = "panda_link8"
 DEFAULT_TOOL = "panda_grasptarget"
 METAL_RGBA = (0.63, 0.64, 0.67, 1.0)
-BIN_COLOURS = [(0.85, 0.35, 0.25, 1), (0.25, 0.55, 0.85, 1), (0.3, 0.7, 0.35, 1), (0.85, 0.7, 0.2, 1),
-               (0.6, 0.35, 0.75, 1), (0.45, 0.45, 0.45, 1)]  # fmt: skip
+BIN_COLOURS = [
+    (0.85, 0.35, 0.25, 1),
+    (0.25, 0.55, 0.85, 1),
+    (0.3, 0.7, 0.35, 1),
+    (0.85, 0.7, 0.2, 1),
+    (0.6, 0.35, 0.75, 1),
+    (0.45, 0.45, 0.45, 1),
+]
 
 
 def pose_matrix(pos: Any, quat: Any) -> np.ndarray:
@@ -68,13 +74,17 @@ def camera_view_problem(T_base_cam: np.ndarray, max_range_m: float) -> str | Non
     """Why the camera at the survey pose cannot see the work area on the table (None: it can)."""
     axis, origin = T_base_cam[:3, 2], T_base_cam[:3, 3]
     if axis[2] > -0.2:  # less than ~12° below the horizon: it never sees the work area
-        return (f"camera: at the survey pose (robot.camera_q) the camera looks along {np.round(axis, 2).tolist()} "
-                "and does not see the table; check camera.T_flange_cam and robot.camera_q")  # fmt: skip
+        return (
+            f"camera: at the survey pose (robot.camera_q) the camera looks along {np.round(axis, 2).tolist()} "
+            "and does not see the table; check camera.T_flange_cam and robot.camera_q"
+        )
     reach = -origin[2] / axis[2]
     hit = origin + reach * axis
     if reach > max_range_m or np.hypot(hit[0], hit[1]) > 1.2:
-        return (f"camera: at the survey pose it looks at the table at {np.round(hit[:2], 2).tolist()}, "
-                f"{reach:.2f} m away, outside the work area; check camera.T_flange_cam and robot.camera_q")  # fmt: skip
+        return (
+            f"camera: at the survey pose it looks at the table at {np.round(hit[:2], 2).tolist()}, "
+            f"{reach:.2f} m away, outside the work area; check camera.T_flange_cam and robot.camera_q"
+        )
     return None
 
 
@@ -121,8 +131,9 @@ class PybulletWorld:
             self._renderer = pb.ER_BULLET_HARDWARE_OPENGL
         # Table: top at z = 0.
         table = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[0.6, 0.75, 0.02], physicsClientId=c)
-        table_vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[0.6, 0.75, 0.02],
-                                         rgbaColor=[0.36, 0.37, 0.40, 1], physicsClientId=c)  # fmt: skip
+        table_vis = pb.createVisualShape(
+            pb.GEOM_BOX, halfExtents=[0.6, 0.75, 0.02], rgbaColor=[0.36, 0.37, 0.40, 1], physicsClientId=c
+        )
         self.table = pb.createMultiBody(0, table, table_vis, [0.35, 0.0, -0.02], physicsClientId=c)
         pb.changeDynamics(self.table, -1, lateralFriction=0.6, physicsClientId=c)
         # Arm and gripper.
@@ -143,21 +154,23 @@ class PybulletWorld:
                 f"cell.robot.camera_q: give the survey pose as {len(self.arm_joints)} joint values "
                 f"({', '.join(self.joint_names)})"
             )
-        for j, v in zip(self.arm_joints, q0):
+        for j, v in zip(self.arm_joints, q0, strict=False):
             pb.resetJointState(self.robot, j, float(v), physicsClientId=c)
         for j in self.finger_joints:
             pb.resetJointState(self.robot, j, cell.gripper.x_open_m, physicsClientId=c)
             pb.setJointMotorControl2(self.robot, j, pb.VELOCITY_CONTROL, force=0, physicsClientId=c)
-            pb.changeDynamics(self.robot, j, lateralFriction=p.finger_friction, spinningFriction=0.01,
-                              physicsClientId=c)  # fmt: skip
+            pb.changeDynamics(
+                self.robot, j, lateralFriction=p.finger_friction, spinningFriction=0.01, physicsClientId=c
+            )
         # Opening axis of each finger joint, in its link frame (the oracle projects contact forces on it).
         self._finger_axes = [
             np.array(pb.getJointInfo(self.robot, j, physicsClientId=c)[13], dtype=float) for j in self.finger_joints
         ]
         # The gripper's linkage drives both fingers together (one coordinate θ).
         j1, j2 = self.finger_joints
-        self.finger_gear = pb.createConstraint(self.robot, j1, self.robot, j2, pb.JOINT_GEAR, [1, 0, 0],
-                                               [0, 0, 0], [0, 0, 0], physicsClientId=c)  # fmt: skip
+        self.finger_gear = pb.createConstraint(
+            self.robot, j1, self.robot, j2, pb.JOINT_GEAR, [1, 0, 0], [0, 0, 0], [0, 0, 0], physicsClientId=c
+        )
         pb.changeConstraint(self.finger_gear, gearRatio=-1, erp=0.1, maxForce=50, physicsClientId=c)
         self.q_hold = q0.copy()
         self.traj: Trajectory | None = None
@@ -231,9 +244,7 @@ class PybulletWorld:
                 raise ValueError(f"cell.robot.{what}: no link {link!r} in the URDF (links: {', '.join(links)})")
         self.arm_joints, self.joint_names, self.finger_joints = arm, tuple(names), fingers
         self.flange_link, self.tool_link = links[flange], links[tool]
-        self.max_forces = [
-            pb.getJointInfo(self.robot, j, physicsClientId=c)[10] or 87.0 for j in arm
-        ]
+        self.max_forces = [pb.getJointInfo(self.robot, j, physicsClientId=c)[10] or 87.0 for j in arm]
 
     def _build_bins(self) -> None:
         c = self.cid
@@ -244,27 +255,49 @@ class PybulletWorld:
             colour = BIN_COLOURS[i % len(BIN_COLOURS)]
             # A floor and four walls, inside the outer size.
             wx, wy = sx / 2 - t / 2, sy / 2 - t / 2
-            parts = [((0, 0, t / 2), (sx / 2, sy / 2, t / 2)),
-                     ((wx, 0, sz / 2), (t / 2, sy / 2, sz / 2)), ((-wx, 0, sz / 2), (t / 2, sy / 2, sz / 2)),
-                     ((0, wy, sz / 2), (sx / 2, t / 2, sz / 2)), ((0, -wy, sz / 2), (sx / 2, t / 2, sz / 2))]  # fmt: skip
-            col = pb.createCollisionShapeArray([pb.GEOM_BOX] * 5, halfExtents=[e for _, e in parts],
-                                               collisionFramePositions=[o for o, _ in parts], physicsClientId=c)
-            vis = pb.createVisualShapeArray([pb.GEOM_BOX] * 5, halfExtents=[e for _, e in parts],
-                                            visualFramePositions=[o for o, _ in parts],
-                                            rgbaColors=[colour] * 5, physicsClientId=c)  # fmt: skip
+            parts = [
+                ((0, 0, t / 2), (sx / 2, sy / 2, t / 2)),
+                ((wx, 0, sz / 2), (t / 2, sy / 2, sz / 2)),
+                ((-wx, 0, sz / 2), (t / 2, sy / 2, sz / 2)),
+                ((0, wy, sz / 2), (sx / 2, t / 2, sz / 2)),
+                ((0, -wy, sz / 2), (sx / 2, t / 2, sz / 2)),
+            ]
+            col = pb.createCollisionShapeArray(
+                [pb.GEOM_BOX] * 5,
+                halfExtents=[e for _, e in parts],
+                collisionFramePositions=[o for o, _ in parts],
+                physicsClientId=c,
+            )
+            vis = pb.createVisualShapeArray(
+                [pb.GEOM_BOX] * 5,
+                halfExtents=[e for _, e in parts],
+                visualFramePositions=[o for o, _ in parts],
+                rgbaColors=[colour] * 5,
+                physicsClientId=c,
+            )
             pos = [float(b.position_base[0]), float(b.position_base[1]), float(b.position_base[2])]
             self.bin_bodies.append(pb.createMultiBody(0, col, vis, pos, physicsClientId=c))
 
     def _add_bolt(self, cat: BoltCategory, xy: tuple[float, float], yaw: float, upright: bool) -> SimObject:
         c = self.cid
         verts, idx = visual_mesh(cat)
-        vis = pb.createVisualShape(pb.GEOM_MESH, vertices=verts.tolist(), indices=idx,
-                                   rgbaColor=METAL_RGBA, specularColor=[0.9, 0.9, 0.9], physicsClientId=c)  # fmt: skip
-        hexagon = [[cat.head_ac_m / 2 * math.cos(a), cat.head_ac_m / 2 * math.sin(a), z]
-                   for a in np.pi / 6 + np.arange(6) * np.pi / 3 for z in (-cat.head_height_m, 0.0)]  # fmt: skip
+        vis = pb.createVisualShape(
+            pb.GEOM_MESH,
+            vertices=verts.tolist(),
+            indices=idx,
+            rgbaColor=METAL_RGBA,
+            specularColor=[0.9, 0.9, 0.9],
+            physicsClientId=c,
+        )
+        hexagon = [
+            [cat.head_ac_m / 2 * math.cos(a), cat.head_ac_m / 2 * math.sin(a), z]
+            for a in np.pi / 6 + np.arange(6) * np.pi / 3
+            for z in (-cat.head_height_m, 0.0)
+        ]
         head = pb.createCollisionShape(pb.GEOM_MESH, vertices=hexagon, physicsClientId=c)
-        shank = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=cat.diameter_m / 2, height=cat.length_m,
-                                        physicsClientId=c)  # fmt: skip
+        shank = pb.createCollisionShape(
+            pb.GEOM_CYLINDER, radius=cat.diameter_m / 2, height=cat.length_m, physicsClientId=c
+        )
         head_mass = cat.mass_kg * 0.35
         if upright:
             orn = pb.getQuaternionFromEuler([0, 0, yaw])
@@ -272,22 +305,36 @@ class PybulletWorld:
             orn = pb.getQuaternionFromEuler([0, math.pi / 2, yaw])
         # Horizontal: rotate so the axis lies along yaw (Rz(yaw)·Ry(π/2)).
         if not upright:
-            orn = pb.multiplyTransforms([0, 0, 0], pb.getQuaternionFromEuler([0, 0, yaw]), [0, 0, 0],
-                                        pb.getQuaternionFromEuler([0, math.pi / 2, 0]))[1]  # fmt: skip
+            orn = pb.multiplyTransforms(
+                [0, 0, 0],
+                pb.getQuaternionFromEuler([0, 0, yaw]),
+                [0, 0, 0],
+                pb.getQuaternionFromEuler([0, math.pi / 2, 0]),
+            )[1]
         z = resting_height(cat, upright) + 0.002
         body = pb.createMultiBody(
-            baseMass=head_mass, baseCollisionShapeIndex=head, baseVisualShapeIndex=vis,
-            basePosition=[xy[0], xy[1], z], baseOrientation=orn,
+            baseMass=head_mass,
+            baseCollisionShapeIndex=head,
+            baseVisualShapeIndex=vis,
+            basePosition=[xy[0], xy[1], z],
+            baseOrientation=orn,
             baseInertialFramePosition=[0, 0, -cat.head_height_m / 2],
-            linkMasses=[cat.mass_kg - head_mass], linkCollisionShapeIndices=[shank], linkVisualShapeIndices=[-1],
-            linkPositions=[[0, 0, cat.length_m / 2]], linkOrientations=[[0, 0, 0, 1]],
-            linkInertialFramePositions=[[0, 0, 0]], linkInertialFrameOrientations=[[0, 0, 0, 1]],
-            linkParentIndices=[0], linkJointTypes=[pb.JOINT_FIXED], linkJointAxis=[[0, 0, 1]],
+            linkMasses=[cat.mass_kg - head_mass],
+            linkCollisionShapeIndices=[shank],
+            linkVisualShapeIndices=[-1],
+            linkPositions=[[0, 0, cat.length_m / 2]],
+            linkOrientations=[[0, 0, 0, 1]],
+            linkInertialFramePositions=[[0, 0, 0]],
+            linkInertialFrameOrientations=[[0, 0, 0, 1]],
+            linkParentIndices=[0],
+            linkJointTypes=[pb.JOINT_FIXED],
+            linkJointAxis=[[0, 0, 1]],
             physicsClientId=c,
-        )  # fmt: skip
+        )
         for link in (-1, 0):
-            pb.changeDynamics(body, link, lateralFriction=0.7, rollingFriction=0.0005, spinningFriction=0.001,
-                              physicsClientId=c)  # fmt: skip
+            pb.changeDynamics(
+                body, link, lateralFriction=0.7, rollingFriction=0.0005, spinningFriction=0.001, physicsClientId=c
+            )
         obj = SimObject(body, cat.name, "bolt", cat, upright, (cat.total_length_m, cat.diameter_m, cat.diameter_m))
         self.objects.append(obj)
         return obj
@@ -313,17 +360,25 @@ class PybulletWorld:
     def _add_part(self, part: PartSpec) -> SimObject:
         c = self.cid
         sx, sy, sz = part.size_m
-        colour = {"cuboid": (0.75, 0.45, 0.2, 1), "cylinder": (0.2, 0.5, 0.7, 1), "soft": (0.9, 0.8, 0.3, 1)}[part.shape]
+        colour = {"cuboid": (0.75, 0.45, 0.2, 1), "cylinder": (0.2, 0.5, 0.7, 1), "soft": (0.9, 0.8, 0.3, 1)}[
+            part.shape
+        ]
         if part.shape == "cylinder":
             col = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=sx / 2, height=sz, physicsClientId=c)
-            vis = pb.createVisualShape(pb.GEOM_CYLINDER, radius=sx / 2, length=sz, rgbaColor=colour,
-                                       physicsClientId=c)  # fmt: skip
+            vis = pb.createVisualShape(pb.GEOM_CYLINDER, radius=sx / 2, length=sz, rgbaColor=colour, physicsClientId=c)
         else:
             col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[sx / 2, sy / 2, sz / 2], physicsClientId=c)
-            vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[sx / 2, sy / 2, sz / 2], rgbaColor=colour,
-                                       physicsClientId=c)  # fmt: skip
-        body = pb.createMultiBody(part.mass_kg, col, vis, [part.position_m[0], part.position_m[1], sz / 2 + 0.001],
-                                  pb.getQuaternionFromEuler([0, 0, part.yaw_rad]), physicsClientId=c)  # fmt: skip
+            vis = pb.createVisualShape(
+                pb.GEOM_BOX, halfExtents=[sx / 2, sy / 2, sz / 2], rgbaColor=colour, physicsClientId=c
+            )
+        body = pb.createMultiBody(
+            part.mass_kg,
+            col,
+            vis,
+            [part.position_m[0], part.position_m[1], sz / 2 + 0.001],
+            pb.getQuaternionFromEuler([0, 0, part.yaw_rad]),
+            physicsClientId=c,
+        )
         dyn: dict[str, Any] = {"lateralFriction": part.friction}
         if part.shape == "soft":
             dyn.update(contactStiffness=part.stiffness_n_per_m, contactDamping=part.damping_n_s_per_m)
@@ -354,7 +409,7 @@ class PybulletWorld:
 
     def tool_pose_at(self, q: np.ndarray) -> np.ndarray:
         """FK of a configuration (on the kinematic copy, not the simulated arm)."""
-        for j, v in zip(self.arm_joints, q):
+        for j, v in zip(self.arm_joints, q, strict=False):
             pb.resetJointState(self._fk_robot, j, float(v), physicsClientId=self._fk)
         ls = pb.getLinkState(self._fk_robot, self.tool_link, computeForwardKinematics=True, physicsClientId=self._fk)
         return pose_matrix(ls[4], ls[5])
@@ -386,7 +441,7 @@ class PybulletWorld:
         friction there carries some of the grip.
         """
         forces = []
-        for j, axis_local in zip(self.finger_joints, self._finger_axes):
+        for j, axis_local in zip(self.finger_joints, self._finger_axes, strict=False):
             orn = pb.getLinkState(self.robot, j, physicsClientId=self.cid)[5]
             axis = np.array(pb.getMatrixFromQuaternion(orn)).reshape(3, 3) @ axis_local
             total = np.zeros(3)
@@ -519,8 +574,9 @@ class PybulletWorld:
         x_f, v_f = self.finger_state()
         force = self.actuator.step(self.h, x_f)
         b = self.params.finger_damping_n_s_per_m
-        pb.setJointMotorControlArray(self.robot, self.finger_joints, pb.TORQUE_CONTROL,
-                                     forces=[-force - b * v_f] * 2, physicsClientId=c)  # fmt: skip
+        pb.setJointMotorControlArray(
+            self.robot, self.finger_joints, pb.TORQUE_CONTROL, forces=[-force - b * v_f] * 2, physicsClientId=c
+        )
         for t0, t1, body, f in self._pushes:
             if t0 <= t < t1:
                 at = pb.getBasePositionAndOrientation(body, physicsClientId=c)[0]
@@ -534,11 +590,16 @@ class PybulletWorld:
 
     def _command_arm(self, q: np.ndarray, qd: np.ndarray) -> None:
         pb.setJointMotorControlArray(
-            self.robot, self.arm_joints, pb.POSITION_CONTROL,
-            targetPositions=q.tolist(), targetVelocities=qd.tolist(), forces=self.max_forces,
+            self.robot,
+            self.arm_joints,
+            pb.POSITION_CONTROL,
+            targetPositions=q.tolist(),
+            targetVelocities=qd.tolist(),
+            forces=self.max_forces,
             positionGains=[self.params.arm_position_gain] * len(q),
-            velocityGains=[self.params.arm_velocity_gain] * len(q), physicsClientId=self.cid,
-        )  # fmt: skip
+            velocityGains=[self.params.arm_velocity_gain] * len(q),
+            physicsClientId=self.cid,
+        )
 
     def _apply_failures(self) -> None:
         w = self.watch
@@ -558,8 +619,12 @@ class PybulletWorld:
                     w.fired.add(i)
                     self._slide(obj, np.array([f.offset_m[0], f.offset_m[1], 0.0]))
             elif isinstance(f, PopOut):
-                if (w.is_attempt("grasp", f) and self.held is not None and self._contact_t >= 0
-                        and t - self._contact_t >= f.after_s):  # fmt: skip
+                if (
+                    w.is_attempt("grasp", f)
+                    and self.held is not None
+                    and self._contact_t >= 0
+                    and t - self._contact_t >= f.after_s
+                ):
                     w.fired.add(i)
                     obj = self.held
                     # An unstable pinch lets go (seed 000 Fig. 10B): the contact turns
@@ -584,7 +649,7 @@ class PybulletWorld:
                     w.fired.add(i)
                     self.arm_fault = f.message
                     self.stop()
-        for k, (t0, t1, cons, start, offset) in enumerate(list(self._constraints)):
+        for _k, (t0, t1, cons, start, offset) in enumerate(list(self._constraints)):
             a = min(1.0, (t - t0) / (t1 - t0))
             pb.changeConstraint(cons, (start + a * offset).tolist(), maxForce=50, physicsClientId=self.cid)
             if a >= 1.0:
@@ -596,8 +661,9 @@ class PybulletWorld:
         if obj is None:
             return
         pos, orn = pb.getBasePositionAndOrientation(obj.body, physicsClientId=self.cid)
-        cons = pb.createConstraint(obj.body, -1, -1, -1, pb.JOINT_FIXED, [0, 0, 0], [0, 0, 0], pos, [0, 0, 0, 1], orn,
-                                   physicsClientId=self.cid)  # fmt: skip
+        cons = pb.createConstraint(
+            obj.body, -1, -1, -1, pb.JOINT_FIXED, [0, 0, 0], [0, 0, 0], pos, [0, 0, 0, 1], orn, physicsClientId=self.cid
+        )
         self._constraints.append((self.t, self.t + duration, cons, np.array(pos), offset))
 
     # ------------------------------------------------------------------ sensors

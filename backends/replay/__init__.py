@@ -78,7 +78,7 @@ class ReplayCamera:
         depths = log.messages("/camera/depth")
         frames = log.messages("/camera/frame")
         # Messages of one frame share its stamp; pair them by order.
-        self._image = {info["seq"]: img for (_, info), (_, img) in zip(frames, images)}
+        self._image = {info["seq"]: img for (_, info), (_, img) in zip(frames, images, strict=False)}
         self._number = {info["seq"]: k + 1 for k, (_, info) in enumerate(frames)}  # for problem reports
         by_stamp = {t: d for t, d in depths}
         self._depth = {info["seq"]: by_stamp.get(t) for t, info in frames}
@@ -192,8 +192,10 @@ class ReplayBackend:
         self.proprio = ReplayProprioception(self, log)
         self.arm = ReplayArm(self, log)
         self.gripper = ReplayGripper(self)
-        self._expected = {topic: [(t, m) for t, m in log.messages(topic) if t <= self.end_t + 1e-6]
-                          for topic in ("/arm/command", "/gripper/command")}  # fmt: skip
+        self._expected = {
+            topic: [(t, m) for t, m in log.messages(topic) if t <= self.end_t + 1e-6]
+            for topic in ("/arm/command", "/gripper/command")
+        }
         self._next = {topic: 0 for topic in self._expected}
         self.commands_checked = 0
         self.divergence: Divergence | None = None
@@ -231,14 +233,15 @@ class ReplayBackend:
 
     def _diverged(self, which: str, what: str, expected: Any, got: Any) -> None:
         if self.divergence is None:
-            self.divergence = Divergence(self.t, self.state_of(), what, codec.describe_command(expected),
-                                         codec.describe_command(got), which)  # fmt: skip
+            self.divergence = Divergence(
+                self.t, self.state_of(), what, codec.describe_command(expected), codec.describe_command(got), which
+            )
 
     def missing_commands(self) -> list[str]:
         """Recorded commands the replay never sent."""
         out = []
         for topic, msgs in self._expected.items():
-            for t, cmd in msgs[self._next[topic]:]:
+            for t, cmd in msgs[self._next[topic] :]:
                 out.append(f"t={t:.3f} s {topic}: {codec.describe_command(cmd)}")
         return out
 
@@ -256,7 +259,9 @@ class ReplayedComponent:
     def __init__(self, slot: str, log: Log, reason: str) -> None:
         self.slot = slot
         self.reason = reason
-        topic = {"detector": "/estimates/detector", "pose": "/estimates/pose", "tracker": "/estimates/tracker"}.get(slot)
+        topic = {"detector": "/estimates/detector", "pose": "/estimates/pose", "tracker": "/estimates/tracker"}.get(
+            slot
+        )
         if topic is None:
             raise ValueError(f"components.{slot}: cannot be replayed from the log ({reason})")
         self._calls = [m for _, m in log.messages(topic)]
@@ -280,5 +285,3 @@ class ReplayedComponent:
 
     def update(self, rgb: np.ndarray) -> Any:
         return codec.TRACK.validate_python(self._next("update")["result"])
-
-

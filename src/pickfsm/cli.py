@@ -149,17 +149,44 @@ def validate(files: tuple[str, ...]) -> None:
 @click.option("--seed", type=int, default=0, show_default=True, help="seed of every random stream")
 @click.option("--trace", "trace_path", type=click.Path(dir_okay=False), help="write one JSON line per transition")
 @click.option("--summary", "summary_path", type=click.Path(dir_okay=False), help="write the summary as JSON")
-@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
-              help="override a mission value, e.g. --set components.contact.sigma_n=0.9")
-@click.option("--log-format", type=click.Choice(["auto", "json", "console", "off"]), default="auto",
-              show_default=True, help="one log event per transition on stderr (auto: JSON unless a terminal)")
-@click.option("--record", "record_path", type=click.Path(dir_okay=False),
-              help="record everything the machine saw and did to an MCAP file")
-@click.option("--proprio-log", "proprio_path", type=click.Path(dir_okay=False),
-              help="save P1, P2, x_f, F_g, the decisions and the states as .npz (for `pickfsm plot proprio`)")
+@click.option(
+    "--set",
+    "sets",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="override a mission value, e.g. --set components.contact.sigma_n=0.9",
+)
+@click.option(
+    "--log-format",
+    type=click.Choice(["auto", "json", "console", "off"]),
+    default="auto",
+    show_default=True,
+    help="one log event per transition on stderr (auto: JSON unless a terminal)",
+)
+@click.option(
+    "--record",
+    "record_path",
+    type=click.Path(dir_okay=False),
+    help="record everything the machine saw and did to an MCAP file",
+)
+@click.option(
+    "--proprio-log",
+    "proprio_path",
+    type=click.Path(dir_okay=False),
+    help="save P1, P2, x_f, F_g, the decisions and the states as .npz (for `pickfsm plot proprio`)",
+)
 @click.option("--quiet", "-q", is_flag=True, help="print neither the summary nor the log")
-def run(file: str, seed: int, trace_path: str | None, summary_path: str | None, sets: tuple[str, ...],
-        log_format: str, record_path: str | None, proprio_path: str | None, quiet: bool) -> None:  # fmt: skip
+def run(
+    file: str,
+    seed: int,
+    trace_path: str | None,
+    summary_path: str | None,
+    sets: tuple[str, ...],
+    log_format: str,
+    record_path: str | None,
+    proprio_path: str | None,
+    quiet: bool,
+) -> None:
     """Run a mission to its end and print what happened.
 
     Exits 0 when it ends Done with every object placed, 3 when it ends Done with
@@ -170,9 +197,15 @@ def run(file: str, seed: int, trace_path: str | None, summary_path: str | None, 
     ours = not StopSignals.is_installed()  # `pickfsm` installs them first; a caller of main() may not
     signals = StopSignals.install().reset()
     try:
-        code = _run(file, seed, sets, log_format, quiet, signals,
-                    {"--trace": trace_path, "--summary": summary_path, "--record": record_path,
-                     "--proprio-log": proprio_path})  # fmt: skip
+        code = _run(
+            file,
+            seed,
+            sets,
+            log_format,
+            quiet,
+            signals,
+            {"--trace": trace_path, "--summary": summary_path, "--record": record_path, "--proprio-log": proprio_path},
+        )
     except Interrupted as exc:
         click.echo(f"interrupted: {exc} while starting up; nothing was moved", err=True)
         code = exc.exit_code
@@ -190,8 +223,15 @@ def run(file: str, seed: int, trace_path: str | None, summary_path: str | None, 
     sys.exit(code)
 
 
-def _run(file: str, seed: int, sets: tuple[str, ...], log_format: str, quiet: bool, signals: StopSignals,
-         outputs: dict[str, str | None]) -> int:  # fmt: skip
+def _run(
+    file: str,
+    seed: int,
+    sets: tuple[str, ...],
+    log_format: str,
+    quiet: bool,
+    signals: StopSignals,
+    outputs: dict[str, str | None],
+) -> int:
     from pickfsm.log import make_logger, transition_listener
     from pickfsm.mission import MissionRun
 
@@ -219,8 +259,10 @@ def _run(file: str, seed: int, sets: tuple[str, ...], log_format: str, quiet: bo
             progress.close()
     problems = _write_outputs(mission, summary, outputs)
     if signals.received is not None:
-        click.echo(f"interrupted: stopped by {NAMES.get(signals.received, signals.received)}; "
-                   "the arm was stopped safely", err=True)  # fmt: skip
+        click.echo(
+            f"interrupted: stopped by {NAMES.get(signals.received, signals.received)}; the arm was stopped safely",
+            err=True,
+        )
     if not quiet:
         _print_summary(summary)
     return _exit_code(summary, problems, signals)
@@ -340,8 +382,9 @@ class _Progress:
     def __init__(self, total_s: float) -> None:
         from rich.progress import BarColumn, Progress, TextColumn
 
-        self._p = Progress(TextColumn("[bold]{task.description}"), BarColumn(),
-                           TextColumn("{task.fields[info]}"), transient=True)  # fmt: skip
+        self._p = Progress(
+            TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"), transient=True
+        )
         self._task = self._p.add_task("mission", total=total_s, info="")
         self._p.start()
 
@@ -349,8 +392,11 @@ class _Progress:
         if mission.ticks % 50:
             return
         m = mission.machine
-        self._p.update(self._task, completed=m.now,
-                       info=f"t={m.now:6.1f} s  placed {len(m.context['placed'])}  {m.active_leaves[-1]}")  # fmt: skip
+        self._p.update(
+            self._task,
+            completed=m.now,
+            info=f"t={m.now:6.1f} s  placed {len(m.context['placed'])}  {m.active_leaves[-1]}",
+        )
 
     def close(self) -> None:
         self._p.stop()
@@ -376,25 +422,34 @@ def _print_summary(s: dict[str, Any]) -> None:
 
     console = Console(highlight=False)
     f = s["failures_detected"]
-    console.print(f"[bold]{_shown(s['mission'])}[/bold] ended [bold]{s['final_state']}[/bold] after "
-                  f"{s['sim_time_s']:.1f} s sim time ({s['transitions']} transitions)")  # fmt: skip
+    console.print(
+        f"[bold]{_shown(s['mission'])}[/bold] ended [bold]{s['final_state']}[/bold] after "
+        f"{s['sim_time_s']:.1f} s sim time ({s['transitions']} transitions)"
+    )
     objects = s.get("objects")
-    console.print(f"placed {s['placed']} of {objects if objects is not None else '?'} objects"
-                  + (f", {s['correct_bin']} in the correct bin" if "correct_bin" in s else ""))
+    console.print(
+        f"placed {s['placed']} of {objects if objects is not None else '?'} objects"
+        + (f", {s['correct_bin']} in the correct bin" if "correct_bin" in s else "")
+    )
     if s["final_state"] == "Done" and s.get("objects_left"):
         why = f": {_shown(s['incomplete_reason'])}" if s.get("incomplete_reason") else ""
         console.print(f"[yellow]incomplete:[/yellow] {s['objects_left']} object(s) left in the cell{why}")
-    console.print(f"failures detected: phase 1 (approach) {f['phase1']}, phase 2 (grasp) {f['phase2']}, "
-                  f"phase 3 (pick-up) {f['phase3']}; recovered from {s['recoveries']}")  # fmt: skip
+    console.print(
+        f"failures detected: phase 1 (approach) {f['phase1']}, phase 2 (grasp) {f['phase2']}, "
+        f"phase 3 (pick-up) {f['phase3']}; recovered from {s['recoveries']}"
+    )
     names = {1: "approach", 2: "grasp", 3: "pick-up"}
     for f_ in s.get("failures", []):
-        console.print(f"  t={f_['t']:7.2f} s  phase {f_['phase']} ({names[f_['phase']]}) in {f_['state']}: "
-                      f"{f_['event']} -> {f_['to']}: {_shown(f_['reason'])}")  # fmt: skip
+        console.print(
+            f"  t={f_['t']:7.2f} s  phase {f_['phase']} ({names[f_['phase']]}) in {f_['state']}: "
+            f"{f_['event']} -> {f_['to']}: {_shown(f_['reason'])}"
+        )
     if s["per_object"]:
         table = Table("#", "object", "bin", "sim time (s)", "attempts")
         for i, p in enumerate(s["per_object"], 1):
-            table.add_row(str(i), _shown(p["category"]), _shown(p["bin"]), f"{p['cycle_time_s']:.2f}",
-                          str(p["attempts"]))  # fmt: skip
+            table.add_row(
+                str(i), _shown(p["category"]), _shown(p["bin"]), f"{p['cycle_time_s']:.2f}", str(p["attempts"])
+            )
         console.print(table)
     if "abort_reason" in s:
         console.print(f"[red]aborted:[/red] {_shown(s['abort_reason'])}")

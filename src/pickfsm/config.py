@@ -323,9 +323,7 @@ def mission_from_data(
         for dotted, value in overrides.items():
             _set_dotted(data, dotted, value)
     if isinstance(data.get("cell"), dict):
-        data["components"] = _merge_components(
-            data["cell"].get("components") or {}, data.get("components") or {}
-        )
+        data["components"] = _merge_components(data["cell"].get("components") or {}, data.get("components") or {})
     try:
         config = MissionConfig.model_validate(data)
     except ValidationError as exc:
@@ -358,8 +356,10 @@ def mission_from_data(
                 continue
         r = _resolve(registry, kind, f"components.{slot}", spec, problems)
         if r is not None and backend is not None and r.info.backends and backend.info.name not in r.info.backends:
-            problems.append(f"components.{slot}: {r.info.name!r} runs on backend {' or '.join(r.info.backends)} "
-                            f"only, not {backend.info.name!r}")  # fmt: skip
+            problems.append(
+                f"components.{slot}: {r.info.name!r} runs on backend {' or '.join(r.info.backends)} "
+                f"only, not {backend.info.name!r}"
+            )
         elif r is not None:
             components[slot] = r
     if scenario is not None and hasattr(scenario, "problems"):

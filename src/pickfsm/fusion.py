@@ -66,9 +66,7 @@ class PaperFusion:
         self.blend = params.blend
         self.mu0 = params.mu0
 
-    def probability(
-        self, f_g_n: float, f_max_n: float, displacement_px: float, box_wh: tuple[float, float]
-    ) -> float:
+    def probability(self, f_g_n: float, f_max_n: float, displacement_px: float, box_wh: tuple[float, float]) -> float:
         """μ* of eq. 15."""
         mu_p = proprioceptive_failure_probability(f_g_n, f_max_n, self.alpha)
         mu_v = visual_failure_probability(displacement_px, box_wh[0], box_wh[1], self.beta)

@@ -38,8 +38,19 @@ class _Unavailable:
 
 def chart_for_inspection(config: MissionConfig) -> Chart:
     """The mission's chart, with no backend started (for `validate` and `graph`)."""
-    names = ("camera", "proprio", "arm", "gripper", "detector", "pose", "tracker", "contact",
-             "fusion", "selector", "planner")  # fmt: skip
+    names = (
+        "camera",
+        "proprio",
+        "arm",
+        "gripper",
+        "detector",
+        "pose",
+        "tracker",
+        "contact",
+        "fusion",
+        "selector",
+        "planner",
+    )
     services = CellServices(
         **{n: _Unavailable(n) for n in names},  # type: ignore[arg-type]
         bins=bins_from_config(config),
@@ -218,10 +229,15 @@ class MissionRun:
             "recoveries": tally.recoveries,
             "sim_time_s": round(m.now, 6),
             "per_object": [
-                {"category": p.category, "bin": p.bin_name, "cycle_time_s": round(p.cycle_time_s, 3),
-                 "attempts": p.attempts, "t": round(p.t, 3)}
+                {
+                    "category": p.category,
+                    "bin": p.bin_name,
+                    "cycle_time_s": round(p.cycle_time_s, 3),
+                    "attempts": p.attempts,
+                    "t": round(p.t, 3),
+                }
                 for p in placed
-            ],  # fmt: skip
+            ],
             "transitions": m.transitions_taken,
         }
         if len(trace) < m.transitions_taken:
@@ -252,8 +268,16 @@ class FailureTally:
         phase = FAILURE_PHASE.get(rec.event)
         if phase is not None:
             self.phases[f"phase{phase}"] += 1
-            self.failures.append({"t": round(rec.t, 3), "phase": phase, "event": rec.event, "state": rec.source,
-                                  "reason": rec.reason, "to": rec.target})  # fmt: skip
+            self.failures.append(
+                {
+                    "t": round(rec.t, 3),
+                    "phase": phase,
+                    "event": rec.event,
+                    "state": rec.source,
+                    "reason": rec.reason,
+                    "to": rec.target,
+                }
+            )
             self._pending += 1
         elif rec.event == "released":
             self.recoveries += self._pending

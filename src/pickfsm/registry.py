@@ -66,9 +66,7 @@ class UnknownComponent(LookupError):
         close = difflib.get_close_matches(name, known, n=1)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
         label = kind.replace("_", " ")
-        super().__init__(
-            f"unknown {label} {name!r}{hint}; known: {', '.join(known) or '(none)'}"
-        )
+        super().__init__(f"unknown {label} {name!r}{hint}; known: {', '.join(known) or '(none)'}")
 
 
 class Registry:

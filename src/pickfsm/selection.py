@@ -67,9 +67,7 @@ def interference_risk(positions: np.ndarray, sigma_r_m: float) -> np.ndarray:
     return k.sum(axis=1)
 
 
-def localisation_uncertainty(
-    candidates: Sequence[Candidate], kappa_px2: float, epsilon: float
-) -> np.ndarray:
+def localisation_uncertainty(candidates: Sequence[Candidate], kappa_px2: float, epsilon: float) -> np.ndarray:
     scores = np.array([c.score for c in candidates])
     areas = np.array([c.detection.box[2] * c.detection.box[3] for c in candidates])
     return (1.0 - scores) + kappa_px2 / (areas + epsilon)
@@ -99,9 +97,12 @@ class OptimizationSelector:
         U = localisation_uncertainty(candidates, p.kappa_px2, p.epsilon)
         S = np.array([c.score for c in candidates])
         return (
-            p.lambda_d * minmax(D) + p.lambda_t * minmax(T) + p.lambda_u * minmax(U)
-            + p.lambda_r * minmax(risk) - p.lambda_s * minmax(S)
-        )  # fmt: skip
+            p.lambda_d * minmax(D)
+            + p.lambda_t * minmax(T)
+            + p.lambda_u * minmax(U)
+            + p.lambda_r * minmax(risk)
+            - p.lambda_s * minmax(S)
+        )
 
     def select(
         self,

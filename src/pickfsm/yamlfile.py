@@ -83,8 +83,9 @@ def _construct_mapping(loader: Any, node: yaml.MappingNode) -> Any:
             raise ConstructorError(None, None, "a mapping key must be a plain value", key_node.start_mark) from None
         if first is not None:
             line = first.start_mark.line + 1
-            raise ConstructorError(None, None, f"duplicate key {key!r} (first given on line {line})",
-                                   key_node.start_mark)  # fmt: skip
+            raise ConstructorError(
+                None, None, f"duplicate key {key!r} (first given on line {line})", key_node.start_mark
+            )
         seen[key] = key_node
     return loader.construct_yaml_map(node)
 

@@ -36,9 +36,7 @@ def test_unknown_target_suggests_the_closest_name():
     b = ChartBuilder("Root")
     b.state("Grasp", Raises("contact"), on={"contact": "Vrify"})
     b.state("Verify")
-    assert "state 'Grasp': event 'contact' -> 'Vrify': no such state (did you mean 'Verify'?)" in (
-        problems(b)
-    )
+    assert "state 'Grasp': event 'contact' -> 'Vrify': no such state (did you mean 'Verify'?)" in (problems(b))
 
 
 def test_unknown_target_with_nothing_close():
@@ -52,9 +50,7 @@ def test_duplicate_names():
     b.state("Lift")
     with b.composite("Transport") as t:
         t.state("Lift")
-    assert problems(b) == [
-        "state 'Lift': name used twice (under 'Root' and 'Transport'); state names must be unique"
-    ]
+    assert problems(b) == ["state 'Lift': name used twice (under 'Root' and 'Transport'); state names must be unique"]
 
 
 def test_names_with_dots_are_refused():
@@ -68,9 +64,7 @@ def test_raised_event_that_nobody_handles():
     with b.composite("Grasp", on={"contact": "Lift"}) as g:
         g.state("Close", Raises("contact", "slipped"))
     b.state("Lift")
-    assert problems(b) == [
-        "state 'Close' raises 'slipped' but neither it nor an enclosing state handles it"
-    ]
+    assert problems(b) == ["state 'Close' raises 'slipped' but neither it nor an enclosing state handles it"]
 
 
 def test_unhandled_timeout_and_unhandled_done():
@@ -81,8 +75,7 @@ def test_unhandled_timeout_and_unhandled_done():
     ps = problems(b)
     assert "state 'Wait' raises 'timeout' but neither it nor an enclosing state handles it" in ps
     assert (
-        "state 'Job' raises 'done.Job' when it completes, but no state handles it "
-        "(give 'Job' on={'done': ...})"
+        "state 'Job' raises 'done.Job' when it completes, but no state handles it (give 'Job' on={'done': ...})"
     ) in ps
 
 
@@ -101,8 +94,7 @@ def test_event_raised_by_a_sibling_does_not_bubble_sideways():
     b.state("A", Raises("go"), on={"go": "B"})
     b.state("B", on={"go": "A"})
     assert problems(b) == [
-        "state 'B': transition on 'go' can never fire: no state inside it raises 'go' "
-        "and it is not an external event"
+        "state 'B': transition on 'go' can never fire: no state inside it raises 'go' and it is not an external event"
     ]
 
 
@@ -112,8 +104,7 @@ def test_unreachable_state():
     b.state("B")
     b.state("Orphan")
     assert problems(b) == [
-        "state 'Orphan' is unreachable: no transition from a reachable state enters it "
-        "and it is not an initial state"
+        "state 'Orphan' is unreachable: no transition from a reachable state enters it and it is not an initial state"
     ]
 
 
@@ -139,9 +130,7 @@ def test_undeclared_keys_of_guards_and_actions():
     b.state("B")
     ps = problems(b)
     assert "A --go--> B guard 'ready' reads undeclared key 'cnt' (did you mean 'count'?)" in ps
-    assert (
-        "A --go--> B action 'name_it' writes undeclared key 'lable' (did you mean 'label'?)" in ps
-    )
+    assert "A --go--> B action 'name_it' writes undeclared key 'lable' (did you mean 'label'?)" in ps
 
 
 def test_declared_key_type_must_match_the_schema():
@@ -175,20 +164,15 @@ def test_bad_initial():
     with b.composite("Grasp", initial="Clsoe") as g:
         g.state("Close", on={"go": "Verify"})
         g.state("Verify")
-    assert "state 'Grasp': initial -> 'Clsoe': no such state (did you mean 'Close'?)" in (
-        problems(b)
-    )
+    assert "state 'Grasp': initial -> 'Clsoe': no such state (did you mean 'Close'?)" in (problems(b))
 
 
 def test_undeclared_budget():
     b = ChartBuilder("Root", events=("fail", "ok"))
     b.budget("regrasp", 3)
-    b.state("A", on={"fail": Transition("A", consumes="regrsp"),
-                     "ok": Transition("A", resets=("x",))})  # fmt: skip
+    b.state("A", on={"fail": Transition("A", consumes="regrsp"), "ok": Transition("A", resets=("x",))})
     ps = problems(b)
-    assert (
-        "state 'A': event 'fail': retry budget 'regrsp' is not declared (ChartBuilder.budget)" in ps
-    )
+    assert "state 'A': event 'fail': retry budget 'regrsp' is not declared (ChartBuilder.budget)" in ps
     assert "state 'A': event 'ok': retry budget 'x' is not declared (ChartBuilder.budget)" in ps
 
 

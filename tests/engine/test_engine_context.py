@@ -58,8 +58,7 @@ def test_declared_keys_read_and_write_through_the_view():
         ctx.label = "bolt"
         ctx.samples.append(ctx.now)
 
-    m = run_probe(fn, reads=keys("samples"), writes=keys("count", "force_n", "label"),
-                  initial={"count": 41})  # fmt: skip
+    m = run_probe(fn, reads=keys("samples"), writes=keys("count", "force_n", "label"), initial={"count": 41})
     assert m.context["count"] == 42
     assert m.context["force_n"] == 2.5
     assert m.context["label"] == "bolt"
@@ -71,9 +70,7 @@ def test_undeclared_read_names_the_state_and_the_key():
     assert m.final_state == "Aborted"
     assert len(m.faults) == 1
     msg = m.faults[0]
-    assert msg.startswith(
-        "ContextError in Probe.on_entry: Probe: context key 'secret' is not declared"
-    )
+    assert msg.startswith("ContextError in Probe.on_entry: Probe: context key 'secret' is not declared")
     assert "add it to the reads/writes of Probe" in msg
 
 
@@ -132,7 +129,7 @@ def test_write_of_an_undeclared_key_is_refused():
 def test_action_view_has_only_its_declared_keys():
     @action(reads=["count"])
     def peek(ctx):
-        ctx.secret
+        _ = ctx.secret
 
     b = ChartBuilder("Root", context=Ctx, events=("go",))
     b.state("A", on={"go": Transition("B", action=peek)})

@@ -63,7 +63,7 @@ def test_mermaid_nests_composites_and_regions_like_the_chart():
     text = chart.to_mermaid()
     assert text.startswith("stateDiagram-v2\n")
     assert mermaid_parents(text, "Cell") == chart_parents(chart)
-    grip = text[text.index("state Grip {"):]
+    grip = text[text.index("state Grip {") :]
     assert re.search(r"state Close \{.*?\}\n\s+--\n\s+state Watch \{", grip, re.S), grip
     assert "    [*] --> Survey\n" in text
     assert "        [*] --> ToPreGrasp\n" in text  # initial child, inside its block

@@ -8,7 +8,6 @@ from typing import Any
 
 import pytest
 
-from enginekit import Recorder, check_configuration
 from pickfsm.engine import (
     ALWAYS,
     ChartBuilder,
@@ -20,6 +19,8 @@ from pickfsm.engine import (
     Transition,
     UnknownEventError,
 )
+
+from enginekit import Recorder, check_configuration
 
 MAX_STEPS = 50
 
@@ -140,10 +141,18 @@ def cell_chart(rec: Recorder, fail: dict[str, tuple[str, ...]]):
 
 
 ABORT_EXITS = [
-    ("halt", "Look"), ("exit", "Look"), ("halt", "Watch"), ("exit", "Watch"),
-    ("halt", "Move"), ("exit", "Move"), ("halt", "Arm"), ("exit", "Arm"),
-    ("halt", "Cell"), ("exit", "Cell"), ("entry", "Aborted"),
-]  # fmt: skip
+    ("halt", "Look"),
+    ("exit", "Look"),
+    ("halt", "Watch"),
+    ("exit", "Watch"),
+    ("halt", "Move"),
+    ("exit", "Move"),
+    ("halt", "Arm"),
+    ("exit", "Arm"),
+    ("halt", "Cell"),
+    ("exit", "Cell"),
+    ("entry", "Aborted"),
+]
 
 
 def test_exit_raising_during_an_abort_from_a_raising_tick():
@@ -152,7 +161,10 @@ def test_exit_raising_during_an_abort_from_a_raising_tick():
     rec.take()
     m.tick()
     assert m.final_state == "Aborted" and m.configuration == ("Root", "Aborted")
-    assert m.faults == ["RuntimeError in Look.on_tick: Look tick failed", "RuntimeError in Move.on_exit: Move exit failed"]
+    assert m.faults == [
+        "RuntimeError in Look.on_tick: Look tick failed",
+        "RuntimeError in Move.on_exit: Move exit failed",
+    ]
     assert rec.take() == ABORT_EXITS  # Move's failing exit did not stop the others
     assert (m.trace[-1].source, m.trace[-1].target, m.trace[-1].event) == ("Look", "Aborted", "fault")
 

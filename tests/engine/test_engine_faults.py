@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from enginekit import Recorder
 from pickfsm.engine import ChartBuilder, Machine, MachineFault, ManualClock, Transition
+
+from enginekit import Recorder
 
 
 def faulty_chart(rec: Recorder, *, fail_in: dict[str, tuple[str, ...]], abort: bool = True):
@@ -27,11 +28,14 @@ def test_raising_tick_action_aborts_and_exits_every_active_state():
     assert m.final_state == "Aborted"
     assert m.faults == ["RuntimeError in Move.on_tick: Move tick failed"]
     assert rec.take() == [
-        ("halt", "Move"), ("exit", "Move"),
-        ("halt", "Arm"), ("exit", "Arm"),
-        ("halt", "Cell"), ("exit", "Cell"),
+        ("halt", "Move"),
+        ("exit", "Move"),
+        ("halt", "Arm"),
+        ("exit", "Arm"),
+        ("halt", "Cell"),
+        ("exit", "Cell"),
         ("entry", "Aborted"),
-    ]  # fmt: skip
+    ]
     last = m.trace[-1]
     assert (last.source, last.target, last.event) == ("Move", "Aborted", "fault")
     assert "Move.on_tick" in last.reason
@@ -47,10 +51,17 @@ def test_raising_entry_action_names_state_and_hook():
     assert m.faults == ["RuntimeError in Next.on_entry: Next entry failed"]
     # Next was entered (its entry ran), so its exit runs too.
     assert rec.take() == [
-        ("halt", "Move"), ("exit", "Move"), ("entry", "Next"),
-        ("halt", "Next"), ("exit", "Next"), ("halt", "Arm"), ("exit", "Arm"),
-        ("halt", "Cell"), ("exit", "Cell"), ("entry", "Aborted"),
-    ]  # fmt: skip
+        ("halt", "Move"),
+        ("exit", "Move"),
+        ("entry", "Next"),
+        ("halt", "Next"),
+        ("exit", "Next"),
+        ("halt", "Arm"),
+        ("exit", "Arm"),
+        ("halt", "Cell"),
+        ("exit", "Cell"),
+        ("entry", "Aborted"),
+    ]
 
 
 def test_raising_exit_action_during_abort_is_recorded_and_the_abort_completes():
@@ -66,9 +77,14 @@ def test_raising_exit_action_during_abort_is_recorded_and_the_abort_completes():
         "RuntimeError in Cell.on_halt: Cell halt failed",
     ]
     assert rec.take() == [
-        ("halt", "Move"), ("exit", "Move"), ("halt", "Arm"), ("exit", "Arm"),
-        ("halt", "Cell"), ("exit", "Cell"), ("entry", "Aborted"),
-    ]  # fmt: skip
+        ("halt", "Move"),
+        ("exit", "Move"),
+        ("halt", "Arm"),
+        ("exit", "Arm"),
+        ("halt", "Cell"),
+        ("exit", "Cell"),
+        ("entry", "Aborted"),
+    ]
 
 
 def test_raising_exit_action_in_a_transition_is_not_run_twice_by_the_abort():
@@ -79,10 +95,14 @@ def test_raising_exit_action_in_a_transition_is_not_run_twice_by_the_abort():
     assert m.final_state == "Aborted"
     assert m.faults == ["RuntimeError in Move.on_exit: Move exit failed"]
     assert rec.take() == [
-        ("halt", "Move"), ("exit", "Move"),
-        ("halt", "Arm"), ("exit", "Arm"), ("halt", "Cell"), ("exit", "Cell"),
+        ("halt", "Move"),
+        ("exit", "Move"),
+        ("halt", "Arm"),
+        ("exit", "Arm"),
+        ("halt", "Cell"),
+        ("exit", "Cell"),
         ("entry", "Aborted"),
-    ]  # fmt: skip
+    ]
 
 
 def test_raising_transition_action_aborts_cleanly():
@@ -146,12 +166,15 @@ def test_abort_from_outside_stops_everything():
     assert m.final_state == "Aborted"
     assert m.faults == ["operator pressed stop"]
     assert rec.take() == [
-        ("halt", "Move"), ("exit", "Move"), ("halt", "Arm"), ("exit", "Arm"),
-        ("halt", "Cell"), ("exit", "Cell"), ("entry", "Aborted"),
-    ]  # fmt: skip
-    assert [(r.t, r.target, r.event, r.reason) for r in seen] == [
-        (4.0, "Aborted", "abort", "operator pressed stop")
+        ("halt", "Move"),
+        ("exit", "Move"),
+        ("halt", "Arm"),
+        ("exit", "Arm"),
+        ("halt", "Cell"),
+        ("exit", "Cell"),
+        ("entry", "Aborted"),
     ]
+    assert [(r.t, r.target, r.event, r.reason) for r in seen] == [(4.0, "Aborted", "abort", "operator pressed stop")]
     m.abort("again")  # finished: nothing more happens
     assert m.faults == ["operator pressed stop"]
 

@@ -6,8 +6,9 @@ from dataclasses import dataclass
 
 import pytest
 
-from enginekit import Recorder, check_configuration
 from pickfsm.engine import ChartBuilder, ChartError, Machine, ManualClock, Transition, action
+
+from enginekit import Recorder, check_configuration
 
 
 @dataclass
@@ -35,9 +36,11 @@ def producer_consumer(join: str, rec: Recorder):
             r.state("Produce", producer, on={"stop": "PEnd"})
             r.final("PEnd", rec("PEnd"))
         with p.region("Consumer") as r:
-            r.state("Consume", rec("Consume", outcomes=("enough",), tick=consume,
-                                   reads=["produced"], writes=["consumed_at"]),
-                    on={"enough": "CEnd"})  # fmt: skip
+            r.state(
+                "Consume",
+                rec("Consume", outcomes=("enough",), tick=consume, reads=["produced"], writes=["consumed_at"]),
+                on={"enough": "CEnd"},
+            )
             r.final("CEnd", rec("CEnd"))
     b.state("After", rec("After"))
     return b.build()
@@ -59,8 +62,10 @@ def test_regions_share_the_context_and_join_all_waits_for_every_region():
     m.send("stop")
     assert m.active_leaves == ("After",)
     assert [(r.event, r.source, r.target) for r in m.trace] == [
-        ("enough", "Consume", "CEnd"), ("stop", "Produce", "PEnd"), ("done.P", "P", "After"),
-    ]  # fmt: skip
+        ("enough", "Consume", "CEnd"),
+        ("stop", "Produce", "PEnd"),
+        ("done.P", "P", "After"),
+    ]
 
 
 def test_join_any_completes_on_the_first_final_region_and_cancels_the_others():
@@ -74,12 +79,15 @@ def test_join_any_completes_on_the_first_final_region_and_cancels_the_others():
     assert [r.event for r in m.trace] == ["enough", "done.P"]
     # The producer region was still working: it is halted, then exited.
     assert rec.take() == [
-        ("exit", "Consume"), ("entry", "CEnd"),
-        ("halt", "CEnd"), ("exit", "CEnd"),  # regions leave in reverse order
-        ("halt", "Produce"), ("exit", "Produce"),
+        ("exit", "Consume"),
+        ("entry", "CEnd"),
+        ("halt", "CEnd"),
+        ("exit", "CEnd"),  # regions leave in reverse order
+        ("halt", "Produce"),
+        ("exit", "Produce"),
         ("exit", "P"),
         ("entry", "After"),
-    ]  # fmt: skip
+    ]
 
 
 def monitored_chart(rec: Recorder):
@@ -100,9 +108,12 @@ def test_monitor_cancels_the_other_region_innermost_first_and_reentry_is_clean()
     rec = Recorder()
     m = Machine(monitored_chart(rec), clock=ManualClock()).start()
     entry = [
-        ("entry", "Approach"), ("entry", "Watch"),
-        ("entry", "Motion"), ("entry", "Segment"), ("entry", "Step"),
-    ]  # fmt: skip
+        ("entry", "Approach"),
+        ("entry", "Watch"),
+        ("entry", "Motion"),
+        ("entry", "Segment"),
+        ("entry", "Step"),
+    ]
     assert rec.take() == entry
     cycles = []
     for _ in range(2):
@@ -114,13 +125,16 @@ def test_monitor_cancels_the_other_region_innermost_first_and_reentry_is_clean()
         assert rec.take() == [("halt", "Relocate"), ("exit", "Relocate"), *entry]
         check_configuration(m)
     expected_exit = [
-        ("halt", "Step"), ("exit", "Step"),
-        ("halt", "Segment"), ("exit", "Segment"),
-        ("halt", "Motion"), ("exit", "Motion"),
+        ("halt", "Step"),
+        ("exit", "Step"),
+        ("halt", "Segment"),
+        ("exit", "Segment"),
+        ("halt", "Motion"),
+        ("exit", "Motion"),
         ("exit", "Watch"),  # it raised the event: no halt
         ("exit", "Approach"),  # an ancestor of the raiser: no halt
         ("entry", "Relocate"),
-    ]  # fmt: skip
+    ]
     assert cycles == [expected_exit, expected_exit]
     assert [r.event for r in m.trace] == ["moved", "found", "moved", "found"]
 
@@ -140,9 +154,16 @@ def test_transition_from_one_region_into_another_reenters_the_parallel():
     m.send("cross")
     # The least common ancestor of two regions is outside the parallel state.
     assert rec.take() == [
-        ("halt", "B1"), ("exit", "B1"), ("halt", "A"), ("exit", "A"), ("halt", "P"), ("exit", "P"),
-        ("entry", "P"), ("entry", "A"), ("entry", "B2"),
-    ]  # fmt: skip
+        ("halt", "B1"),
+        ("exit", "B1"),
+        ("halt", "A"),
+        ("exit", "A"),
+        ("halt", "P"),
+        ("exit", "P"),
+        ("entry", "P"),
+        ("entry", "A"),
+        ("entry", "B2"),
+    ]
     assert m.active_leaves == ("A", "B2")
     check_configuration(m)
 

@@ -6,8 +6,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from enginekit import Recorder, check_configuration
 from pickfsm.engine import ChartBuilder, Machine, ManualClock
+
+from enginekit import Recorder, check_configuration
 
 EVENTS = ("a", "b", "c", "d", "r", "x")
 rec = Recorder()
@@ -15,8 +16,7 @@ rec = Recorder()
 
 def build():
     b = ChartBuilder("Root", events=EVENTS)
-    b.state("Idle", rec("Idle"),
-            on={"a": "Work", "b": "Par", "c": "Idle", "x": "Bounce", "d": "End"})  # fmt: skip
+    b.state("Idle", rec("Idle"), on={"a": "Work", "b": "Par", "c": "Idle", "x": "Bounce", "d": "End"})
     # Bounce raises on entry: entered and left within one step.
     b.state("Bounce", rec("Bounce", outcomes=("hop",), entry="hop"), on={"hop": "Deep"})
     with b.composite("Work", rec("Work"), on={"r": "Idle", "x": "Par", "done": "Idle"}) as w:
@@ -26,8 +26,7 @@ def build():
             d.state("D1", rec("D1"), on={"a": "D2"})
             d.state("D2", rec("D2"), on={"a": "D1", "d": "W1", "b": "WEnd"})
         w.final("WEnd", rec("WEnd"))
-    with b.parallel("Par", rec("Par"), timeout=3.0,
-                    on={"r": "Idle", "done": "Idle", "timeout": "Idle"}) as p:  # fmt: skip
+    with b.parallel("Par", rec("Par"), timeout=3.0, on={"r": "Idle", "done": "Idle", "timeout": "Idle"}) as p:
         with p.region("R1") as r1:
             r1.state("P1", rec("P1"), on={"a": "P2"})
             r1.state("P2", rec("P2"), on={"a": "P1", "d": "PEnd"})

@@ -117,7 +117,7 @@ def test_local_and_elapsed_are_refused_where_they_mean_nothing():
     assert m.final_state == "Aborted"
     assert "declares no scratch dataclass" in m.faults[0]
     with pytest.raises(ContextError):
-        type(m._views[0])(m._values, m._get_now, "guard").elapsed
+        _ = type(m._views[0])(m._values, m._get_now, "guard").elapsed
 
 
 def test_a_scratch_that_is_not_a_dataclass_with_defaults_is_a_chart_error():

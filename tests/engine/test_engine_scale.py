@@ -8,9 +8,10 @@ from typing import Any
 
 import pytest
 
-from enginekit import Recorder, check_configuration
 from pickfsm.engine import ChartBuilder, ChartError, Event, Machine, ManualClock, TransitionRecord
 from pickfsm.engine.chart import MAX_DEPTH
+
+from enginekit import Recorder, check_configuration
 
 
 def deep_chart(depth: int, rec: Recorder | None = None):
@@ -105,8 +106,11 @@ def test_ten_thousand_state_chart_with_backward_transitions_builds_and_runs():
         m2.send(event)
     assert m2.configuration == ("Root", f"s{N_WIDE - 2}")
     assert [(r.source, r.target, r.event) for r in m2.trace] == [
-        ("s0", last, "back"), (last, "s0", "first"), ("s0", last, "back"), (last, f"s{N_WIDE - 2}", "back"),
-    ]  # fmt: skip
+        ("s0", last, "back"),
+        (last, "s0", "first"),
+        ("s0", last, "back"),
+        (last, f"s{N_WIDE - 2}", "back"),
+    ]
     assert m.transitions_taken == 4 and m2.transitions_taken == 4
     assert m.active_leaves == (f"s{N_WIDE - 4}",)  # the runs share nothing
 

@@ -7,9 +7,7 @@ from dataclasses import dataclass
 
 import pytest
 
-from enginekit import Recorder, check_configuration
 from pickfsm.engine import (
-    UnknownEventError,
     Action,
     ChartBuilder,
     Event,
@@ -17,9 +15,12 @@ from pickfsm.engine import (
     Machine,
     ManualClock,
     Transition,
+    UnknownEventError,
     action,
     guard,
 )
+
+from enginekit import Recorder, check_configuration
 
 
 def nested_chart(rec: Recorder):
@@ -50,10 +51,16 @@ def test_exit_innermost_first_up_to_lca_then_entry_outermost_first():
     m.send("go")
     # An external event comes from no state: every state it leaves is halted.
     assert rec.take() == [
-        ("halt", "L1"), ("exit", "L1"), ("halt", "C1a"), ("exit", "C1a"),
-        ("halt", "C1"), ("exit", "C1"),
-        ("entry", "C2"), ("entry", "C2a"), ("entry", "L2"),
-    ]  # fmt: skip
+        ("halt", "L1"),
+        ("exit", "L1"),
+        ("halt", "C1a"),
+        ("exit", "C1a"),
+        ("halt", "C1"),
+        ("exit", "C1"),
+        ("entry", "C2"),
+        ("entry", "C2a"),
+        ("entry", "L2"),
+    ]
     assert m.configuration == ("Root", "C2", "C2a", "L2")
     check_configuration(m)
 
@@ -64,8 +71,7 @@ def test_raiser_and_its_ancestors_are_not_halted_but_an_external_event_halts_all
     b = ChartBuilder("Root", events=("estop",), on={"estop": "Stopped"})
     with b.composite("Motion", rec("Motion"), on={"arrived": "Idle"}) as mo:
         with mo.composite("Segment", rec("Segment")) as seg:
-            seg.state("Move", rec("Move", outcomes=("arrived",),
-                                  tick=lambda ctx: pending.pop() if pending else None))
+            seg.state("Move", rec("Move", outcomes=("arrived",), tick=lambda ctx: pending.pop() if pending else None))
     b.state("Idle", rec("Idle"), on={"estop": "Motion"})
     b.final("Stopped")
     chart = b.build()
@@ -74,16 +80,28 @@ def test_raiser_and_its_ancestors_are_not_halted_but_an_external_event_halts_all
     pending.append("arrived")
     m.tick()  # Move finished its own work: nothing is halted
     assert rec.take() == [
-        ("exit", "Move"), ("exit", "Segment"), ("exit", "Motion"), ("entry", "Idle"),
-    ]  # fmt: skip
+        ("exit", "Move"),
+        ("exit", "Segment"),
+        ("exit", "Motion"),
+        ("entry", "Idle"),
+    ]
     m.send("estop")  # Idle's own handler for it; still, no state raised it
-    assert rec.take() == [("halt", "Idle"), ("exit", "Idle"),
-                          ("entry", "Motion"), ("entry", "Segment"), ("entry", "Move")]  # fmt: skip
+    assert rec.take() == [
+        ("halt", "Idle"),
+        ("exit", "Idle"),
+        ("entry", "Motion"),
+        ("entry", "Segment"),
+        ("entry", "Move"),
+    ]
     m.send("estop")  # the root's transition: the arm must be stopped
     assert rec.take() == [
-        ("halt", "Move"), ("exit", "Move"), ("halt", "Segment"), ("exit", "Segment"),
-        ("halt", "Motion"), ("exit", "Motion"),
-    ]  # fmt: skip
+        ("halt", "Move"),
+        ("exit", "Move"),
+        ("halt", "Segment"),
+        ("exit", "Segment"),
+        ("halt", "Motion"),
+        ("exit", "Motion"),
+    ]
     assert m.final_state == "Stopped"
 
 
@@ -159,8 +177,13 @@ def test_self_transition_exits_and_reenters():
     # A composite's self-transition leaves it and enters its *initial* child again.
     m.send("restart")
     assert rec.take() == [
-        ("halt", "B"), ("exit", "B"), ("halt", "C"), ("exit", "C"), ("entry", "C"), ("entry", "A"),
-    ]  # fmt: skip
+        ("halt", "B"),
+        ("exit", "B"),
+        ("halt", "C"),
+        ("exit", "C"),
+        ("entry", "C"),
+        ("entry", "A"),
+    ]
     assert m.active_leaves == ("A",)
 
 
@@ -279,8 +302,10 @@ def test_entry_events_chain_within_one_step():
     m.send("kick")
     assert m.active_leaves == ("C",)
     assert [(r.t, r.source, r.target, r.reason) for r in m.trace] == [
-        (3.0, "Idle", "A", ""), (3.0, "A", "B", ""), (3.0, "B", "C", "B is quick"),
-    ]  # fmt: skip
+        (3.0, "Idle", "A", ""),
+        (3.0, "A", "B", ""),
+        (3.0, "B", "C", "B is quick"),
+    ]
 
 
 def test_start_runs_to_completion():
@@ -301,10 +326,8 @@ def test_event_from_a_state_left_earlier_in_the_tick_is_stale():
     b = ChartBuilder("Root")
     # Monitor (the composite) and its child both raise in the same tick; the
     # composite ticks first (outermost first), so the child's event is stale.
-    with b.composite("Approach", rec("Approach", outcomes=("moved",), tick="moved"),
-                     on={"moved": "Relocate"}) as a:
-        a.state("Descend", rec("Descend", outcomes=("arrived",), tick="arrived"),
-                on={"arrived": "Grasp"})
+    with b.composite("Approach", rec("Approach", outcomes=("moved",), tick="moved"), on={"moved": "Relocate"}) as a:
+        a.state("Descend", rec("Descend", outcomes=("arrived",), tick="arrived"), on={"arrived": "Grasp"})
     b.state("Relocate")
     b.state("Grasp")
     m = Machine(b.build(), clock=ManualClock()).start()
@@ -371,8 +394,9 @@ def test_final_child_completes_its_composite():
     m.send("fin")
     assert m.active_leaves == ("After",)
     assert [(r.event, r.source, r.via) for r in m.trace] == [
-        ("fin", "Run", "Run"), ("done.Job", "Job", "Job"),
-    ]  # fmt: skip
+        ("fin", "Run", "Run"),
+        ("done.Job", "Job", "Job"),
+    ]
     assert not m.finished
 
 

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 from pydantic import PlainSerializer, PlainValidator
 
-from enginekit import Recorder, check_configuration
 from pickfsm.engine import (
     ChartBuilder,
     Machine,
@@ -20,6 +19,8 @@ from pickfsm.engine import (
     action,
     transient,
 )
+
+from enginekit import Recorder, check_configuration
 
 Vector = Annotated[
     np.ndarray,
@@ -103,8 +104,11 @@ def test_restore_with_reentry_runs_entry_actions_and_restarts_timers():
     assert r.configuration == m.configuration
     check_configuration(r)
     assert rec.take() == [
-        ("entry", "Approach"), ("entry", "Watch"), ("entry", "Move"), ("entry", "Descend"),
-    ]  # fmt: skip
+        ("entry", "Approach"),
+        ("entry", "Watch"),
+        ("entry", "Move"),
+        ("entry", "Descend"),
+    ]
     target = r.context["target"]
     assert isinstance(target, Target) and target.label == "bolt" and target.score == 0.9
     assert isinstance(target.position, np.ndarray)

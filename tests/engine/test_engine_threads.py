@@ -9,8 +9,9 @@ from typing import Any
 
 import pytest
 
-from enginekit import Recorder, check_configuration
 from pickfsm.engine import ChartBuilder, Event, Machine, ManualClock, State, Transition, UnknownEventError
+
+from enginekit import Recorder, check_configuration
 
 POSTERS = 3
 TOTAL = 100_000
@@ -198,8 +199,12 @@ def test_posted_events_are_taken_in_arrival_order_one_macrostep_each():
     assert m.transitions_taken == 0
     m.tick()
     assert [(r.source, r.target, r.reason) for r in m.trace] == [
-        ("A", "B", "#0"), ("B", "A", "#1"), ("A", "B", "#2"), ("B", "A", "#3"), ("A", "B", "#4"),
-    ]  # fmt: skip
+        ("A", "B", "#0"),
+        ("B", "A", "#1"),
+        ("A", "B", "#2"),
+        ("B", "A", "#3"),
+        ("A", "B", "#4"),
+    ]
     assert m.configuration == ("Root", "B")
 
 
@@ -238,14 +243,20 @@ def test_send_from_inside_on_entry_is_queued_until_the_microstep_is_done():
     assert rec.take() == [("entry", "Idle")]
     m.send("go")
     assert rec.take() == [
-        ("halt", "Idle"), ("exit", "Idle"),
-        ("entry", "Outer"), ("entry done", "Outer"),  # send() returned at once
-        ("entry", "Mid"), ("entry", "Inner1"),  # the microstep finished entering
-        ("halt", "Inner1"), ("exit", "Inner1"), ("entry", "Inner2"),  # then `next` ran
-    ]  # fmt: skip
+        ("halt", "Idle"),
+        ("exit", "Idle"),
+        ("entry", "Outer"),
+        ("entry done", "Outer"),  # send() returned at once
+        ("entry", "Mid"),
+        ("entry", "Inner1"),  # the microstep finished entering
+        ("halt", "Inner1"),
+        ("exit", "Inner1"),
+        ("entry", "Inner2"),  # then `next` ran
+    ]
     assert [(r.source, r.target, r.event) for r in m.trace] == [
-        ("Idle", "Outer", "go"), ("Inner1", "Inner2", "next"),
-    ]  # fmt: skip
+        ("Idle", "Outer", "go"),
+        ("Inner1", "Inner2", "next"),
+    ]
     assert m.configuration == ("Root", "Outer", "Mid", "Inner2")
     assert m.dropped_events == 0 and m.faults == []
 
@@ -260,9 +271,13 @@ def test_send_from_inside_on_entry_at_start_is_taken_before_start_returns():
     holder["m"] = m
     m.start()
     assert rec.take() == [
-        ("entry", "Outer"), ("entry done", "Outer"), ("entry", "Inner1"),
-        ("halt", "Inner1"), ("exit", "Inner1"), ("entry", "Inner2"),
-    ]  # fmt: skip
+        ("entry", "Outer"),
+        ("entry done", "Outer"),
+        ("entry", "Inner1"),
+        ("halt", "Inner1"),
+        ("exit", "Inner1"),
+        ("entry", "Inner2"),
+    ]
     assert m.configuration == ("Root", "Outer", "Inner2")
 
 

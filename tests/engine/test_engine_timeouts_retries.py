@@ -6,7 +6,6 @@ from dataclasses import dataclass
 
 import pytest
 
-from enginekit import Recorder
 from pickfsm.engine import (
     TIMEOUT,
     ChartBuilder,
@@ -17,6 +16,8 @@ from pickfsm.engine import (
     action,
     guard,
 )
+
+from enginekit import Recorder
 
 
 @dataclass
@@ -111,8 +112,11 @@ def test_composite_timeout_halts_its_children():
     clock.advance(0.4)
     m.tick()
     assert rec.take() == [
-        ("halt", "Verify"), ("exit", "Verify"), ("exit", "Grasp"), ("entry", "Failed"),
-    ]  # fmt: skip
+        ("halt", "Verify"),
+        ("exit", "Verify"),
+        ("exit", "Grasp"),
+        ("entry", "Failed"),
+    ]
     assert m.trace[-1].source == "Grasp"
 
 

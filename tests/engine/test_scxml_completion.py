@@ -10,9 +10,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from scxmlkit import TRUE, Irp, drops, eq, finals, go, otherwise, setv, trace
-
 from pickfsm.engine import ALWAYS, DONE, ChartBuilder, Guard, Transition, done_event, keys
+
+from scxmlkit import TRUE, Irp, drops, eq, finals, go, otherwise, setv, trace
 
 
 @dataclass
@@ -37,8 +37,12 @@ def test_irp_372_done_event_comes_after_the_final_states_onentry():
     assert m.context["Var1"] == 3
     assert trace(m) == [("done.s0", "s0", "Pass")]
     assert irp.take() == [
-        ("entry", "s0"), ("entry", "s0final"), ("exit", "s0final"), ("exit", "s0"), ("entry", "Pass"),
-    ]  # fmt: skip
+        ("entry", "s0"),
+        ("entry", "s0final"),
+        ("exit", "s0final"),
+        ("exit", "s0"),
+        ("entry", "Pass"),
+    ]
 
 
 def test_irp_416_done_event_of_a_compound_state():
@@ -55,9 +59,16 @@ def test_irp_416_done_event_of_a_compound_state():
     assert m.final_state == "Pass"
     assert trace(m) == [("", "s111", "s11final"), ("done.s11", "s11", "Pass")]
     assert irp.take() == [
-        ("entry", "s1"), ("entry", "s11"), ("entry", "s111"), ("exit", "s111"), ("entry", "s11final"),
-        ("exit", "s11final"), ("exit", "s11"), ("exit", "s1"), ("entry", "Pass"),
-    ]  # fmt: skip
+        ("entry", "s1"),
+        ("entry", "s11"),
+        ("entry", "s111"),
+        ("exit", "s111"),
+        ("entry", "s11final"),
+        ("exit", "s11final"),
+        ("exit", "s11"),
+        ("exit", "s1"),
+        ("entry", "Pass"),
+    ]
     assert drops(m) == []
 
 
@@ -80,10 +91,18 @@ def test_irp_417_done_event_of_a_parallel_state_when_all_regions_are_final():
     assert trace(m) == [("", "s1p111", "s1p11final"), ("", "s1p121", "s1p12final"), ("done.s1p1", "s1p1", "Pass")]
     assert drops(m) == ["done.s1p11", "done.s1p12"]
     assert irp.take() == [
-        ("entry", "s1p1"), ("entry", "s1p111"), ("entry", "s1p121"),
-        ("exit", "s1p121"), ("exit", "s1p111"), ("entry", "s1p11final"), ("entry", "s1p12final"),
-        ("exit", "s1p12final"), ("exit", "s1p11final"), ("exit", "s1p1"), ("entry", "Pass"),
-    ]  # fmt: skip
+        ("entry", "s1p1"),
+        ("entry", "s1p111"),
+        ("entry", "s1p121"),
+        ("exit", "s1p121"),
+        ("exit", "s1p111"),
+        ("entry", "s1p11final"),
+        ("entry", "s1p12final"),
+        ("exit", "s1p12final"),
+        ("exit", "s1p11final"),
+        ("exit", "s1p1"),
+        ("entry", "Pass"),
+    ]
 
 
 def test_irp_417_no_done_event_while_one_region_is_not_final():
@@ -127,8 +146,12 @@ def test_irp_570_region_done_events_come_before_the_parallels():
     finals(b, irp)
     m = irp.start(b.build(), initial={"Var1": 0})
     assert [(e, via) for e, via, _ in trace(m)] == [
-        ("e1", "p0s11"), ("e2", "p0s21"), ("done.p0s1", "p0"), ("done.p0s2", "p0"), ("done.p0", "s1"),
-    ]  # fmt: skip
+        ("e1", "p0s11"),
+        ("e2", "p0s21"),
+        ("done.p0s1", "p0"),
+        ("done.p0s2", "p0"),
+        ("done.p0", "s1"),
+    ]
     assert m.final_state == "Pass"
     assert m.context["Var1"] == 1
     assert drops(m) == []

@@ -9,9 +9,9 @@ order, unmatched ones skipped).
 
 from __future__ import annotations
 
-from scxmlkit import TRUE, Irp, drops, finals, go, otherwise, trace
-
 from pickfsm.engine import ALWAYS, ChartBuilder, Transition
+
+from scxmlkit import TRUE, Irp, drops, finals, go, otherwise, trace
 
 
 def test_irp_144_raised_events_are_queued_in_the_order_raised():
@@ -28,9 +28,14 @@ def test_irp_144_raised_events_are_queued_in_the_order_raised():
     m = irp.start(b.build())
     assert m.final_state == "Pass"
     assert irp.take() == [
-        ("entry", "s0"), ("raise", "foo"), ("raise", "bar"), ("exit", "s0"),
-        ("entry", "s1"), ("exit", "s1"), ("entry", "Pass"),
-    ]  # fmt: skip
+        ("entry", "s0"),
+        ("raise", "foo"),
+        ("raise", "bar"),
+        ("exit", "s0"),
+        ("entry", "s1"),
+        ("exit", "s1"),
+        ("entry", "Pass"),
+    ]
     assert trace(m) == [("foo", "s0", "s1"), ("bar", "s1", "Pass")]
     assert drops(m) == []
 
@@ -76,9 +81,12 @@ def test_irp_419_eventless_transitions_before_event_driven_ones():
     m = irp.start(b.build())
     assert m.final_state == "Pass"
     assert irp.take() == [
-        ("entry", "s1"), ("raise", "internalEvent"), ("post", "externalEvent"),
-        ("exit", "s1"), ("entry", "Pass"),
-    ]  # fmt: skip
+        ("entry", "s1"),
+        ("raise", "internalEvent"),
+        ("post", "externalEvent"),
+        ("exit", "s1"),
+        ("entry", "Pass"),
+    ]
     assert trace(m) == [("", "s1", "Pass")]
     assert drops(m) == ["internalEvent"]
     m.tick()
@@ -104,11 +112,19 @@ def test_irp_421_internal_events_before_external_and_unmatched_ones_skipped():
     m = irp.start(b.build())
     assert m.final_state == "Pass"
     assert irp.take() == [
-        ("entry", "s1"), ("post", "externalEvent"), ("raise", "internalEvent1"),
-        ("raise", "internalEvent2"), ("raise", "internalEvent3"), ("raise", "internalEvent4"),
-        ("entry", "s11"), ("exit", "s11"), ("entry", "s12"), ("exit", "s12"), ("exit", "s1"),
+        ("entry", "s1"),
+        ("post", "externalEvent"),
+        ("raise", "internalEvent1"),
+        ("raise", "internalEvent2"),
+        ("raise", "internalEvent3"),
+        ("raise", "internalEvent4"),
+        ("entry", "s11"),
+        ("exit", "s11"),
+        ("entry", "s12"),
+        ("exit", "s12"),
+        ("exit", "s1"),
         ("entry", "Pass"),
-    ]  # fmt: skip
+    ]
     assert trace(m) == [("internalEvent3", "s11", "s12"), ("internalEvent4", "s12", "Pass")]
     assert drops(m) == ["internalEvent1", "internalEvent2"]
     m.tick()
@@ -133,9 +149,15 @@ def test_irp_421_internal_events_of_one_external_event_come_before_the_next():
     assert m.final_state == "Pass"
     assert trace(m) == [("ext1", "a", "b"), ("int1", "b", "c"), ("ext2", "c", "Pass")]
     assert irp.take() == [
-        ("entry", "a"), ("exit", "a"), ("raise", "int1"), ("entry", "b"), ("exit", "b"),
-        ("entry", "c"), ("exit", "c"), ("entry", "Pass"),
-    ]  # fmt: skip
+        ("entry", "a"),
+        ("exit", "a"),
+        ("raise", "int1"),
+        ("entry", "b"),
+        ("exit", "b"),
+        ("entry", "c"),
+        ("exit", "c"),
+        ("entry", "Pass"),
+    ]
 
 
 def test_irp_423_external_events_taken_in_order_skipping_unmatched_ones():
@@ -159,6 +181,12 @@ def test_irp_423_external_events_taken_in_order_skipping_unmatched_ones():
     assert trace(m) == [("internalEvent", "s0", "s1"), ("externalEvent2", "s1", "Pass")]
     assert drops(m) == ["externalEvent1"]
     assert irp.take() == [
-        ("entry", "s0"), ("post", "externalEvent1"), ("post", "externalEvent2"),
-        ("raise", "internalEvent"), ("exit", "s0"), ("entry", "s1"), ("exit", "s1"), ("entry", "Pass"),
-    ]  # fmt: skip
+        ("entry", "s0"),
+        ("post", "externalEvent1"),
+        ("post", "externalEvent2"),
+        ("raise", "internalEvent"),
+        ("exit", "s0"),
+        ("entry", "s1"),
+        ("exit", "s1"),
+        ("entry", "Pass"),
+    ]

@@ -14,9 +14,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import pytest
-from scxmlkit import TRUE, UNREACHED, Irp, eq, finals, go, inc, otherwise, reach, trace
 
 from pickfsm.engine import ALWAYS, ChartBuilder, ChartError, Transition
+
+from scxmlkit import TRUE, UNREACHED, Irp, eq, finals, go, inc, otherwise, reach, trace
 
 
 @dataclass
@@ -65,8 +66,11 @@ def test_irp_364_initial_attribute_initial_element_and_first_child():
     preempts s3's eventless one to fail. pickfsm: `initial=(a, b)` and
     `initial=Transition((a, b))`."""
     irp = Irp()
-    b = ChartBuilder("Root", events=("In_s11p112", "In_s21p112", UNREACHED),
-                     on=reach("s111", "s11p1", "s211", "s21p1", "s3112", "s312", "s32"))  # fmt: skip
+    b = ChartBuilder(
+        "Root",
+        events=("In_s11p112", "In_s21p112", UNREACHED),
+        on=reach("s111", "s11p1", "s211", "s21p1", "s3112", "s312", "s32"),
+    )
     with b.composite("s1", irp.state("s1"), initial=("s11p112", "s11p122")) as s1:
         nested_parallel(s1, irp, "1", "s2")
     with b.composite("s2", irp.state("s2"), initial=Transition(("s21p112", "s21p122"))) as s2:
@@ -82,10 +86,26 @@ def test_irp_364_initial_attribute_initial_element_and_first_child():
     m = irp.start(b.build())
     assert m.final_state == "Pass"
     assert entries(irp.take()) == [
-        "s1", "s11", "s11p1", "s11p11", "s11p112", "s11p12", "s11p122",
-        "s2", "s21", "s21p1", "s21p11", "s21p112", "s21p12", "s21p122",
-        "s3", "s31", "s311", "s3111", "Pass",
-    ]  # fmt: skip
+        "s1",
+        "s11",
+        "s11p1",
+        "s11p11",
+        "s11p112",
+        "s11p12",
+        "s11p122",
+        "s2",
+        "s21",
+        "s21p1",
+        "s21p11",
+        "s21p112",
+        "s21p12",
+        "s21p122",
+        "s3",
+        "s31",
+        "s311",
+        "s3111",
+        "Pass",
+    ]
     assert trace(m) == [("In_s11p112", "s11p122", "s2"), ("In_s21p112", "s21p122", "s3"), ("", "s3111", "Pass")]
 
 
@@ -96,8 +116,9 @@ def test_irp_576_root_initial_names_two_deep_parallel_states():
     s11p122 takes it to pass. s0 (eventless -> fail), the document's first
     child, must not be entered. pickfsm: `ChartBuilder(initial=(a, b))`."""
     irp = Irp()
-    b = ChartBuilder("Root", initial=("s11p112", "s11p122"), events=("In_s11p112", UNREACHED),
-                     on=reach("s0", "s111", "s11p1"))  # fmt: skip
+    b = ChartBuilder(
+        "Root", initial=("s11p112", "s11p122"), events=("In_s11p112", UNREACHED), on=reach("s0", "s111", "s11p1")
+    )
     b.state("s0", irp.state("s0"), on={ALWAYS: go("Fail", TRUE)})
     with b.composite("s1", irp.state("s1")) as s1:
         nested_parallel(s1, irp, "1", "Pass")
@@ -105,11 +126,23 @@ def test_irp_576_root_initial_names_two_deep_parallel_states():
     m = irp.start(b.build())
     assert m.final_state == "Pass"
     assert irp.take() == [
-        ("entry", "s1"), ("entry", "s11"), ("entry", "s11p1"), ("entry", "s11p11"), ("entry", "s11p112"),
-        ("raise", "In_s11p112"), ("entry", "s11p12"), ("entry", "s11p122"),
-        ("exit", "s11p122"), ("exit", "s11p12"), ("exit", "s11p112"), ("exit", "s11p11"),
-        ("exit", "s11p1"), ("exit", "s11"), ("exit", "s1"), ("entry", "Pass"),
-    ]  # fmt: skip
+        ("entry", "s1"),
+        ("entry", "s11"),
+        ("entry", "s11p1"),
+        ("entry", "s11p11"),
+        ("entry", "s11p112"),
+        ("raise", "In_s11p112"),
+        ("entry", "s11p12"),
+        ("entry", "s11p122"),
+        ("exit", "s11p122"),
+        ("exit", "s11p12"),
+        ("exit", "s11p112"),
+        ("exit", "s11p11"),
+        ("exit", "s11p1"),
+        ("exit", "s11"),
+        ("exit", "s1"),
+        ("entry", "Pass"),
+    ]
 
 
 def history_pair(scope, irp: Irp, k: str, shallow_default: str, deep_default: str, event_of) -> None:
@@ -131,8 +164,9 @@ def test_irp_387_history_defaults_shallow_and_deep():
     whose default s122 is entered, raising enteringS122 (s1: -> pass)."""
     irp = Irp()
     ev = tuple(f"enteringS{k}{a}{b}" for k in "01" for a in "12" for b in "12")
-    b = ChartBuilder("Root", initial="s3", events=(*ev, UNREACHED),
-                     on=reach("s012", "s02", "s022", "s11", "s112", "s121"))  # fmt: skip
+    b = ChartBuilder(
+        "Root", initial="s3", events=(*ev, UNREACHED), on=reach("s012", "s02", "s022", "s11", "s112", "s121")
+    )
     with b.composite("s0", irp.state("s0"), on=otherwise(ev, {"enteringS011": "s4"})) as s0:
         history_pair(s0, irp, "0", "s01", "s022", lambda name: f"enteringS{name[1:]}")
     with b.composite("s1", irp.state("s1"), on=otherwise(ev, {"enteringS122": "Pass"})) as s1:
@@ -143,11 +177,26 @@ def test_irp_387_history_defaults_shallow_and_deep():
     m = irp.start(b.build())
     assert m.final_state == "Pass"
     assert irp.take() == [
-        ("entry", "s3"), ("exit", "s3"), ("entry", "s0"), ("entry", "s01"), ("entry", "s011"),
-        ("raise", "enteringS011"), ("exit", "s011"), ("exit", "s01"), ("exit", "s0"),
-        ("entry", "s4"), ("exit", "s4"), ("entry", "s1"), ("entry", "s12"), ("entry", "s122"),
-        ("raise", "enteringS122"), ("exit", "s122"), ("exit", "s12"), ("exit", "s1"), ("entry", "Pass"),
-    ]  # fmt: skip
+        ("entry", "s3"),
+        ("exit", "s3"),
+        ("entry", "s0"),
+        ("entry", "s01"),
+        ("entry", "s011"),
+        ("raise", "enteringS011"),
+        ("exit", "s011"),
+        ("exit", "s01"),
+        ("exit", "s0"),
+        ("entry", "s4"),
+        ("exit", "s4"),
+        ("entry", "s1"),
+        ("entry", "s12"),
+        ("entry", "s122"),
+        ("raise", "enteringS122"),
+        ("exit", "s122"),
+        ("exit", "s12"),
+        ("exit", "s1"),
+        ("entry", "Pass"),
+    ]
     assert (m.history("s0HistShallow"), m.history("s1HistShallow")) == (("s01",), ("s12",))
     assert (m.history("s0HistDeep"), m.history("s1HistDeep")) == (("s011",), ("s122",))
 
@@ -179,17 +228,30 @@ def test_irp_388_history_restores_deep_and_shallow():
 
     def visit(leaf: str, then: str) -> list:
         return [
-            ("entry", "s0"), ("entry", "s01"), ("entry", leaf), ("raise", f"entering.{leaf}"),
-            ("exit", leaf), ("exit", "s01"), ("exit", "s0"), ("entry", then),
-        ]  # fmt: skip
+            ("entry", "s0"),
+            ("entry", "s01"),
+            ("entry", leaf),
+            ("raise", f"entering.{leaf}"),
+            ("exit", leaf),
+            ("exit", "s01"),
+            ("exit", "s0"),
+            ("entry", then),
+        ]
 
     assert irp.take() == [
-        *visit("s012", "s1"), ("exit", "s1"), *visit("s012", "s2"), ("exit", "s2"), *visit("s011", "Pass"),
-    ]  # fmt: skip
+        *visit("s012", "s1"),
+        ("exit", "s1"),
+        *visit("s012", "s2"),
+        ("exit", "s2"),
+        *visit("s011", "Pass"),
+    ]
     assert trace(m) == [
-        ("entering.s012", "s0", "s1"), ("", "s1", "s0HistDeep"), ("entering.s012", "s0", "s2"),
-        ("", "s2", "s0HistShallow"), ("entering.s011", "s0", "Pass"),
-    ]  # fmt: skip
+        ("entering.s012", "s0", "s1"),
+        ("", "s1", "s0HistDeep"),
+        ("entering.s012", "s0", "s2"),
+        ("", "s2", "s0HistShallow"),
+        ("entering.s011", "s0", "Pass"),
+    ]
 
 
 def test_irp_579_history_default_content_after_parent_entry_and_only_without_history():
@@ -210,11 +272,15 @@ def test_irp_579_history_default_content_after_parent_entry_and_only_without_his
         s0.history("sh1", default=Transition("s01", action=irp.raises("event3")))
         s0.state("s01", irp.state("s01"), on=otherwise(ev, {"event2": "s02"}))
         s0.state("s02", irp.state("s02"), on=otherwise(ev, {"event1": "s03"}))
-        s0.state("s03", irp.state("s03"), on={
-            "event3": [go("s1", eq("var1", 0)), go("Fail")],
-            "event1": [go("s3", eq("var1", 1)), go("Fail")],
-            "event2": "Fail",
-        })  # fmt: skip
+        s0.state(
+            "s03",
+            irp.state("s03"),
+            on={
+                "event3": [go("s1", eq("var1", 0)), go("Fail")],
+                "event1": [go("s3", eq("var1", 1)), go("Fail")],
+                "event2": "Fail",
+            },
+        )
     b.state("s1", irp.state("s1"), on={ALWAYS: go("sh1", TRUE)})
     b.state("s3", irp.state("s3"), on={"event3": "Fail", "timeout": "Pass"}, timeout=1.0)
     finals(b, irp)
@@ -225,12 +291,30 @@ def test_irp_579_history_default_content_after_parent_entry_and_only_without_his
     assert m.final_state == "Pass"
     assert m.context["var1"] == 2
     assert irp.take() == [
-        ("entry", "start"), ("exit", "start"), ("raise", "event2"), ("entry", "s0"), ("raise", "event1"),
-        ("raise", "event3"), ("entry", "s01"), ("exit", "s01"), ("entry", "s02"), ("exit", "s02"),
-        ("entry", "s03"), ("exit", "s03"), ("exit", "s0"), ("entry", "s1"), ("exit", "s1"),
-        ("entry", "s0"), ("raise", "event1"), ("entry", "s03"), ("exit", "s03"), ("exit", "s0"),
-        ("entry", "s3"), ("exit", "s3"), ("entry", "Pass"),
-    ]  # fmt: skip
+        ("entry", "start"),
+        ("exit", "start"),
+        ("raise", "event2"),
+        ("entry", "s0"),
+        ("raise", "event1"),
+        ("raise", "event3"),
+        ("entry", "s01"),
+        ("exit", "s01"),
+        ("entry", "s02"),
+        ("exit", "s02"),
+        ("entry", "s03"),
+        ("exit", "s03"),
+        ("exit", "s0"),
+        ("entry", "s1"),
+        ("exit", "s1"),
+        ("entry", "s0"),
+        ("raise", "event1"),
+        ("entry", "s03"),
+        ("exit", "s03"),
+        ("exit", "s0"),
+        ("entry", "s3"),
+        ("exit", "s3"),
+        ("entry", "Pass"),
+    ]
 
 
 def test_irp_579_an_initial_transition_to_a_history_state_is_refused():
@@ -277,9 +361,16 @@ def test_irp_580_a_history_state_is_never_in_the_configuration():
     p1_in = [("entry", "p1"), ("entry", "s0"), ("entry", "s0a"), ("entry", "s1")]
     p1_out = [("exit", "s12"), ("exit", "s1"), ("exit", "s0a"), ("exit", "s0"), ("exit", "p1")]
     assert irp.take() == [
-        *p1_in, ("entry", "s11"), ("exit", "s11"), ("entry", "s12"), *p1_out,
-        *p1_in, ("entry", "s12"), *p1_out, ("entry", "Pass"),
-    ]  # fmt: skip
+        *p1_in,
+        ("entry", "s11"),
+        ("exit", "s11"),
+        ("entry", "s12"),
+        *p1_out,
+        *p1_in,
+        ("entry", "s12"),
+        *p1_out,
+        ("entry", "Pass"),
+    ]
     assert trace(m) == [("", "s11", "s12"), ("", "s1", "sh1"), ("", "s1", "Pass")]
     assert len(configs) == 5 and not any("sh1" in c for c in configs)
     assert configs[-1] == ("Root", "p1", "s0", "s0a", "s1", "s12")

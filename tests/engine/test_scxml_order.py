@@ -14,10 +14,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from pickfsm.engine import ALWAYS, ChartBuilder, Machine, ManualClock
+
 from enginekit import Recorder
 from scxmlkit import TRUE, Irp, chain, drops, eq, finals, go, inc, otherwise, trace
-
-from pickfsm.engine import ALWAYS, ChartBuilder, Machine, ManualClock
 
 
 @dataclass
@@ -38,9 +38,14 @@ def test_irp_375_onentry_content_runs_in_document_order():
     m = irp.start(b.build())
     assert m.final_state == "Pass"
     assert irp.take() == [
-        ("entry", "s0"), ("raise", "event1"), ("raise", "event2"), ("exit", "s0"),
-        ("entry", "s1"), ("exit", "s1"), ("entry", "Pass"),
-    ]  # fmt: skip
+        ("entry", "s0"),
+        ("raise", "event1"),
+        ("raise", "event2"),
+        ("exit", "s0"),
+        ("entry", "s1"),
+        ("exit", "s1"),
+        ("entry", "Pass"),
+    ]
 
 
 def illegal_send(ctx):
@@ -69,9 +74,14 @@ def test_irp_376_error_in_on_entry_is_a_fault_that_ends_in_the_abort_state():
     assert m.final_state == "Aborted"
     assert m.configuration == ("Root", "Aborted")
     assert irp.take() == [
-        ("entry", "s0"), ("entry", "s01"), ("raise", "event1"),
-        ("exit", "s01"), ("halt", "s0"), ("exit", "s0"), ("entry", "Aborted"),
-    ]  # fmt: skip
+        ("entry", "s0"),
+        ("entry", "s01"),
+        ("raise", "event1"),
+        ("exit", "s01"),
+        ("halt", "s0"),
+        ("exit", "s0"),
+        ("entry", "Aborted"),
+    ]
     assert m.context["var1"] == 0
     assert len(m.faults) == 1 and "RuntimeError" in m.faults[0] and "s01" in m.faults[0]
     assert drops(m) == ["event1"]
@@ -90,8 +100,12 @@ def test_irp_376_a_failing_exit_hook_does_not_stop_the_next_one():
     rec.take()
     m.abort("operator stop")
     assert rec.take() == [
-        ("halt", "s01"), ("exit", "s01"), ("halt", "s0"), ("exit", "s0"), ("entry", "Aborted"),
-    ]  # fmt: skip
+        ("halt", "s01"),
+        ("exit", "s01"),
+        ("halt", "s0"),
+        ("exit", "s0"),
+        ("entry", "Aborted"),
+    ]
     assert m.final_state == "Aborted"
     assert m.faults[0] == "operator stop"
     assert len(m.faults) == 2 and "s01" in m.faults[1] and "on_exit" in m.faults[1]
@@ -111,9 +125,16 @@ def test_irp_377_onexit_content_runs_in_document_order():
     m = irp.start(b.build())
     assert m.final_state == "Pass"
     assert irp.take() == [
-        ("entry", "s0"), ("exit", "s0"), ("raise", "event1"), ("raise", "event2"),
-        ("entry", "s1"), ("exit", "s1"), ("entry", "s2"), ("exit", "s2"), ("entry", "Pass"),
-    ]  # fmt: skip
+        ("entry", "s0"),
+        ("exit", "s0"),
+        ("raise", "event1"),
+        ("raise", "event2"),
+        ("entry", "s1"),
+        ("exit", "s1"),
+        ("entry", "s2"),
+        ("exit", "s2"),
+        ("entry", "Pass"),
+    ]
 
 
 def test_irp_404_exit_order_then_transition_content_then_entry():
@@ -139,9 +160,17 @@ def test_irp_404_exit_order_then_transition_content_then_entry():
     log = irp.take()
     assert log[:5] == [("entry", "s01p"), ("entry", "s01p1"), ("entry", "a1"), ("entry", "s01p2"), ("entry", "a2")]
     assert log[5:15] == [
-        ("exit", "a2"), ("exit", "s01p2"), ("raise", "event1"), ("exit", "a1"), ("exit", "s01p1"),
-        ("raise", "event2"), ("exit", "s01p"), ("raise", "event3"), ("raise", "event4"), ("entry", "s02"),
-    ]  # fmt: skip
+        ("exit", "a2"),
+        ("exit", "s01p2"),
+        ("raise", "event1"),
+        ("exit", "a1"),
+        ("exit", "s01p1"),
+        ("raise", "event2"),
+        ("exit", "s01p"),
+        ("raise", "event3"),
+        ("raise", "event4"),
+        ("entry", "s02"),
+    ]
     assert [e for e, _, _ in trace(m)] == ["", *ev]
 
 
@@ -169,15 +198,27 @@ def test_irp_405_transition_content_in_document_order_after_all_exits():
     m = irp.start(b.build())
     assert m.final_state == "Pass"
     assert irp.take()[:12] == [
-        ("entry", "s01p11"), ("entry", "s01p21"),
-        ("exit", "s01p21"), ("raise", "event1"), ("exit", "s01p11"), ("raise", "event2"),
-        ("raise", "event3"), ("raise", "event4"), ("entry", "s01p12"), ("entry", "s01p22"),
-        ("exit", "s01p22"), ("exit", "s01p12"),
-    ]  # fmt: skip
+        ("entry", "s01p11"),
+        ("entry", "s01p21"),
+        ("exit", "s01p21"),
+        ("raise", "event1"),
+        ("exit", "s01p11"),
+        ("raise", "event2"),
+        ("raise", "event3"),
+        ("raise", "event4"),
+        ("entry", "s01p12"),
+        ("entry", "s01p22"),
+        ("exit", "s01p22"),
+        ("exit", "s01p12"),
+    ]
     assert trace(m) == [
-        ("", "s01p11", "s01p12"), ("", "s01p21", "s01p22"), ("event1", "s01p", "s02"),
-        ("event2", "s02", "s03"), ("event3", "s03", "s04"), ("event4", "s04", "Pass"),
-    ]  # fmt: skip
+        ("", "s01p11", "s01p12"),
+        ("", "s01p21", "s01p22"),
+        ("event1", "s01p", "s02"),
+        ("event2", "s02", "s03"),
+        ("event3", "s03", "s04"),
+        ("event4", "s04", "Pass"),
+    ]
 
 
 def test_irp_406_entry_order_after_transition_content():
@@ -200,10 +241,17 @@ def test_irp_406_entry_order_after_transition_content():
     m = irp.start(b.build())
     assert m.final_state == "Pass"
     assert irp.take()[:10] == [
-        ("entry", "s01"), ("exit", "s01"), ("raise", "event1"),
-        ("entry", "s0p2"), ("raise", "event2"), ("entry", "s01p21"), ("raise", "event3"),
-        ("entry", "b1"), ("entry", "s01p22"), ("raise", "event4"),
-    ]  # fmt: skip
+        ("entry", "s01"),
+        ("exit", "s01"),
+        ("raise", "event1"),
+        ("entry", "s0p2"),
+        ("raise", "event2"),
+        ("entry", "s01p21"),
+        ("raise", "event3"),
+        ("entry", "b1"),
+        ("entry", "s01p22"),
+        ("raise", "event4"),
+    ]
     assert [e for e, _, _ in trace(m)] == ["", *ev]
 
 
@@ -249,10 +297,18 @@ def test_irp_409_states_leave_the_configuration_as_they_are_exited():
     m.tick()
     assert m.final_state == "Pass"
     assert irp.take() == [
-        ("entry", "s0"), ("entry", "s01"), ("entry", "s011"),
-        ("exit", "s011"), ("exit", "s01"), ("In(s011)", False), ("In(s01)", False), ("entry", "s02"),
-        ("exit", "s02"), ("exit", "s0"), ("entry", "Pass"),
-    ]  # fmt: skip
+        ("entry", "s0"),
+        ("entry", "s01"),
+        ("entry", "s011"),
+        ("exit", "s011"),
+        ("exit", "s01"),
+        ("In(s011)", False),
+        ("In(s01)", False),
+        ("entry", "s02"),
+        ("exit", "s02"),
+        ("exit", "s0"),
+        ("entry", "Pass"),
+    ]
     assert trace(m)[-1] == ("timeout", "s0", "Pass")
 
 
@@ -278,9 +334,15 @@ def test_irp_411_states_join_the_configuration_before_their_onentry():
     m = irp.start(b.build())
     assert m.final_state == "Pass"
     assert irp.take() == [
-        ("entry", "s0"), ("In(s01)", False), ("entry", "s01"), ("In(s01)", True),
-        ("raise", "event2"), ("exit", "s01"), ("exit", "s0"), ("entry", "Pass"),
-    ]  # fmt: skip
+        ("entry", "s0"),
+        ("In(s01)", False),
+        ("entry", "s01"),
+        ("In(s01)", True),
+        ("raise", "event2"),
+        ("exit", "s01"),
+        ("exit", "s0"),
+        ("entry", "Pass"),
+    ]
 
 
 def test_irp_412_initial_transition_content_after_parent_entry_before_child_entry():
@@ -300,7 +362,14 @@ def test_irp_412_initial_transition_content_after_parent_entry_before_child_entr
     m = irp.start(b.build())
     assert m.final_state == "Pass"
     assert irp.take()[:9] == [
-        ("entry", "s0"), ("entry", "s01"), ("raise", "event1"), ("raise", "event2"),
-        ("entry", "s011"), ("raise", "event3"), ("exit", "s011"), ("exit", "s01"), ("entry", "s02"),
-    ]  # fmt: skip
+        ("entry", "s0"),
+        ("entry", "s01"),
+        ("raise", "event1"),
+        ("raise", "event2"),
+        ("entry", "s011"),
+        ("raise", "event3"),
+        ("exit", "s011"),
+        ("exit", "s01"),
+        ("entry", "s02"),
+    ]
     assert [e for e, _, _ in trace(m)] == ["", *ev]

@@ -12,9 +12,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from scxmlkit import TRUE, Irp, eq, finals, go, inc, otherwise, trace
-
 from pickfsm.engine import ALWAYS, ChartBuilder, Transition
+
+from scxmlkit import TRUE, Irp, eq, finals, go, inc, otherwise, trace
 
 
 @dataclass
@@ -44,18 +44,29 @@ def test_irp_403a_child_transition_preempts_parent_and_document_order_breaks_tie
     ev = ("event1", "event2")
     b = ChartBuilder("Root", events=ev)
     with b.composite("s0", on={"event1": "Fail", "event2": "Pass"}) as s0:
-        s0.state("s01", irp.state("s01", entry=["event1"]),
-                 on=otherwise(ev, {"event1": [Transition("s02"), Transition("Fail")]}))  # fmt: skip
-        s0.state("s02", irp.state("s02", entry=["event2"]),
-                 on={"event1": "Fail", "event2": Transition("Fail", guard=lambda ctx: False)})  # fmt: skip
+        s0.state(
+            "s01",
+            irp.state("s01", entry=["event1"]),
+            on=otherwise(ev, {"event1": [Transition("s02"), Transition("Fail")]}),
+        )
+        s0.state(
+            "s02",
+            irp.state("s02", entry=["event2"]),
+            on={"event1": "Fail", "event2": Transition("Fail", guard=lambda ctx: False)},
+        )
     finals(b, irp)
     m = irp.start(b.build())
     assert m.final_state == "Pass"
     assert trace(m) == [("event1", "s01", "s02"), ("event2", "s0", "Pass")]
     assert irp.take() == [
-        ("entry", "s01"), ("raise", "event1"), ("exit", "s01"), ("entry", "s02"),
-        ("raise", "event2"), ("exit", "s02"), ("entry", "Pass"),
-    ]  # fmt: skip
+        ("entry", "s01"),
+        ("raise", "event1"),
+        ("exit", "s01"),
+        ("entry", "s02"),
+        ("raise", "event2"),
+        ("exit", "s02"),
+        ("entry", "Pass"),
+    ]
 
 
 def test_irp_403b_a_transition_enabled_from_two_regions_is_taken_once():
@@ -106,17 +117,28 @@ def test_irp_403c_preemption_in_the_optimal_enabled_set():
     assert m.final_state == "Pass"
     assert m.context["var1"] == 2
     assert trace(m) == [
-        ("event1", "p0s1", "p0s1a"), ("event1", "p0s2", "p0s1"), ("event1", "p0s4", "p0s4a"),
-        ("event2", "p0s1", "p0s1a"), ("event2", "p0s3", "s1"), ("event2", "p0s4", "p0s4a"),
+        ("event1", "p0s1", "p0s1a"),
+        ("event1", "p0s2", "p0s1"),
+        ("event1", "p0s4", "p0s4a"),
+        ("event2", "p0s1", "p0s1a"),
+        ("event2", "p0s3", "s1"),
+        ("event2", "p0s4", "p0s4a"),
         ("", "s1", "Pass"),
-    ]  # fmt: skip
+    ]
     regions = ["p0s1", "p0s2", "p0s3", "p0s4"]
     assert irp.take() == [
-        ("entry", "s0"), ("raise", "event1"), *(("entry", r) for r in regions),
-        *(("exit", r) for r in reversed(regions)), ("raise", "event2"), *(("entry", r) for r in regions),
-        *(("exit", r) for r in reversed(regions)), ("exit", "s0"), ("entry", "s1"), ("exit", "s1"),
+        ("entry", "s0"),
+        ("raise", "event1"),
+        *(("entry", r) for r in regions),
+        *(("exit", r) for r in reversed(regions)),
+        ("raise", "event2"),
+        *(("entry", r) for r in regions),
+        *(("exit", r) for r in reversed(regions)),
+        ("exit", "s0"),
+        ("entry", "s1"),
+        ("exit", "s1"),
         ("entry", "Pass"),
-    ]  # fmt: skip
+    ]
 
 
 def test_irp_503_targetless_transition_does_not_exit_its_source():
@@ -126,10 +148,14 @@ def test_irp_503_targetless_transition_does_not_exit_its_source():
     irp = Irp()
     b = ChartBuilder("Root", context=Vars, events=("foo", "bar"))
     b.state("s1", irp.state("s1", entry=["foo", "bar"]), on={ALWAYS: go("s2", TRUE)})
-    b.state("s2", irp.state("s2", exit=[inc("var1")]), on={
-        "foo": Transition.internal(action=inc("var2")),
-        "bar": [go("s3", eq("var2", 1)), go("Fail")],
-    })  # fmt: skip
+    b.state(
+        "s2",
+        irp.state("s2", exit=[inc("var1")]),
+        on={
+            "foo": Transition.internal(action=inc("var2")),
+            "bar": [go("s3", eq("var2", 1)), go("Fail")],
+        },
+    )
     for name, on in checks(("s3", "var1", 1)):
         b.state(name, irp.state(name), on=on)
     finals(b, irp)
@@ -137,9 +163,16 @@ def test_irp_503_targetless_transition_does_not_exit_its_source():
     assert m.final_state == "Pass"
     assert (m.context["var1"], m.context["var2"]) == (1, 1)
     assert irp.take() == [
-        ("entry", "s1"), ("raise", "foo"), ("raise", "bar"), ("exit", "s1"), ("entry", "s2"),
-        ("exit", "s2"), ("entry", "s3"), ("exit", "s3"), ("entry", "Pass"),
-    ]  # fmt: skip
+        ("entry", "s1"),
+        ("raise", "foo"),
+        ("raise", "bar"),
+        ("exit", "s1"),
+        ("entry", "s2"),
+        ("exit", "s2"),
+        ("entry", "s3"),
+        ("exit", "s3"),
+        ("entry", "Pass"),
+    ]
 
 
 def test_irp_504_external_transition_exits_up_to_the_lcca():
@@ -166,9 +199,18 @@ def test_irp_504_external_transition_exits_up_to_the_lcca():
     p_in = [("entry", "p"), ("entry", "ps1"), ("entry", "ps2")]
     p_out = [("exit", "ps2"), ("exit", "ps1"), ("exit", "p")]
     assert irp.take() == [
-        ("entry", "s1"), ("raise", "foo"), ("raise", "bar"), ("exit", "s1"), ("entry", "s2"),
-        *p_in, *p_out, *p_in, *p_out, ("exit", "s2"), ("entry", "Pass"),
-    ]  # fmt: skip
+        ("entry", "s1"),
+        ("raise", "foo"),
+        ("raise", "bar"),
+        ("exit", "s1"),
+        ("entry", "s2"),
+        *p_in,
+        *p_out,
+        *p_in,
+        *p_out,
+        ("exit", "s2"),
+        ("entry", "Pass"),
+    ]
 
 
 def test_irp_505_internal_transition_does_not_exit_its_source():
@@ -188,9 +230,16 @@ def test_irp_505_internal_transition_does_not_exit_its_source():
     assert m.final_state == "Pass"
     assert [m.context[f"var{i}"] for i in (1, 2, 3)] == [1, 2, 1]
     assert irp.take() == [
-        ("entry", "s1"), ("raise", "foo"), ("raise", "bar"), ("entry", "s11"),
-        ("exit", "s11"), ("entry", "s11"), ("exit", "s11"), ("exit", "s1"), ("entry", "Pass"),
-    ]  # fmt: skip
+        ("entry", "s1"),
+        ("raise", "foo"),
+        ("raise", "bar"),
+        ("entry", "s11"),
+        ("exit", "s11"),
+        ("entry", "s11"),
+        ("exit", "s11"),
+        ("exit", "s1"),
+        ("entry", "Pass"),
+    ]
 
 
 def test_irp_506_internal_transition_to_its_own_source_behaves_as_external():
@@ -212,9 +261,16 @@ def test_irp_506_internal_transition_to_its_own_source_behaves_as_external():
     assert [m.context[f"var{i}"] for i in (1, 2, 3)] == [2, 2, 1]
     s2_in, s2_out = [("entry", "s2"), ("entry", "s21")], [("exit", "s21"), ("exit", "s2")]
     assert irp.take() == [
-        ("entry", "s1"), ("raise", "foo"), ("raise", "bar"), ("exit", "s1"),
-        *s2_in, *s2_out, *s2_in, *s2_out, ("entry", "Pass"),
-    ]  # fmt: skip
+        ("entry", "s1"),
+        ("raise", "foo"),
+        ("raise", "bar"),
+        ("exit", "s1"),
+        *s2_in,
+        *s2_out,
+        *s2_in,
+        *s2_out,
+        ("entry", "Pass"),
+    ]
 
 
 def test_irp_533_internal_transition_from_a_parallel_state_is_external():
@@ -240,6 +296,13 @@ def test_irp_533_internal_transition_from_a_parallel_state_is_external():
     p_in = [("entry", "p"), ("entry", "ps1"), ("entry", "ps2")]
     p_out = [("exit", "ps2"), ("exit", "ps1"), ("exit", "p")]
     assert irp.take() == [
-        ("entry", "s1"), ("raise", "foo"), ("raise", "bar"), ("exit", "s1"),
-        *p_in, *p_out, *p_in, *p_out, ("entry", "Pass"),
-    ]  # fmt: skip
+        ("entry", "s1"),
+        ("raise", "foo"),
+        ("raise", "bar"),
+        ("exit", "s1"),
+        *p_in,
+        *p_out,
+        *p_in,
+        *p_out,
+        ("entry", "Pass"),
+    ]

@@ -23,12 +23,23 @@ from typing import Any
 _EXPORTS = {
     "pickfsm.calibration.board": ("BoardDetectionError", "Checkerboard", "board_pose", "detect_corners"),
     "pickfsm.calibration.handeye": (
-        "CLOSED_FORM", "METHODS", "REFINED", "BoardObservations", "HandEyeCalibration", "HandEyeError",
-        "HandEyeEstimate", "NoiseModel", "Quality", "Refinement", "calibrate_handeye", "check_inputs",
-        "observe_images", "solve_closed_form",
+        "CLOSED_FORM",
+        "METHODS",
+        "REFINED",
+        "BoardObservations",
+        "HandEyeCalibration",
+        "HandEyeError",
+        "HandEyeEstimate",
+        "NoiseModel",
+        "Quality",
+        "Refinement",
+        "calibrate_handeye",
+        "check_inputs",
+        "observe_images",
+        "solve_closed_form",
     ),
     "pickfsm.calibration.synthetic": ("SyntheticDataset", "SyntheticSpec", "make_synthetic"),
-}  # fmt: skip
+}
 _WHERE = {name: module for module, names in _EXPORTS.items() for name in names}
 __all__ = sorted(_WHERE)
 

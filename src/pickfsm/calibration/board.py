@@ -211,7 +211,9 @@ def read_gray(path: Path) -> np.ndarray:
 # ----------------------------------------------------------------------- texture
 
 
-def board_texture(board: Checkerboard, px_per_square: int = 40, margin_squares: float = 0.75) -> tuple[np.ndarray, np.ndarray]:
+def board_texture(
+    board: Checkerboard, px_per_square: int = 40, margin_squares: float = 0.75
+) -> tuple[np.ndarray, np.ndarray]:
     """A grey board texture and the 3x3 map from board-plane metres to texture pixels.
 
     The printed squares sit on white paper `margin_squares` wide, so the outer

@@ -119,9 +119,12 @@ def _edit_text(text: str, rows: list[list[float]]) -> str | None:
     key = b.child_key("T_flange_cam")
     if key is None:
         at = body[-1] + 1
-        return "".join(lines[:at]) + ("" if lines[body[-1]].endswith(("\n", "\r")) else newline) + "".join(
-            block
-        ) + "".join(lines[at:])
+        return (
+            "".join(lines[:at])
+            + ("" if lines[body[-1]].endswith(("\n", "\r")) else newline)
+            + "".join(block)
+            + "".join(lines[at:])
+        )
     end = key
     for i in body:
         if i <= key:

@@ -63,46 +63,108 @@ calibrate = click.Group("calibrate", help="Calibrate the cell: hand-eye (camera 
 
 
 @calibrate.command("handeye")
-@click.option("--poses", "poses_path", type=click.Path(dir_okay=False),
-              help="flange poses T_base_flange, one per image (YAML/JSON/CSV; 4x4 or xyz + quaternion)")
-@click.option("--pose-unit", type=click.Choice(["m", "mm"]), default=None,
-              help="unit of the translations in --poses (default: the file's `unit:`, else m)")
-@click.option("--images", "images_dir", type=click.Path(file_okay=False),
-              help="one board image per pose, taken in the sorted order of the file names")
+@click.option(
+    "--poses",
+    "poses_path",
+    type=click.Path(dir_okay=False),
+    help="flange poses T_base_flange, one per image (YAML/JSON/CSV; 4x4 or xyz + quaternion)",
+)
+@click.option(
+    "--pose-unit",
+    type=click.Choice(["m", "mm"]),
+    default=None,
+    help="unit of the translations in --poses (default: the file's `unit:`, else m)",
+)
+@click.option(
+    "--images",
+    "images_dir",
+    type=click.Path(file_okay=False),
+    help="one board image per pose, taken in the sorted order of the file names",
+)
 @click.option("--board", "board_text", default="9x6", show_default=True, help="inner corners COLSxROWS")
 @click.option("--square-m", type=float, default=0.025, show_default=True, help="checkerboard square side (m)")
-@click.option("--intrinsics", "intrinsics_path", type=click.Path(dir_okay=False),
-              help="cell config whose camera: fx, fy, cx, cy to use (default: --cell)")
+@click.option(
+    "--intrinsics",
+    "intrinsics_path",
+    type=click.Path(dir_okay=False),
+    help="cell config whose camera: fx, fy, cx, cy to use (default: --cell)",
+)
 @click.option("--dist", "dist_text", default=None, help="lens distortion k1,k2,p1,p2[,k3] (default: none)")
 @click.option("--skip-bad-images", is_flag=True, help="leave out images without a board (and their poses)")
 @click.option("--synthetic", is_flag=True, help="generate the stations instead of reading them")
 @click.option("--poses-count", type=int, default=20, show_default=True, help="synthetic: number of stations")
 @click.option("--noise-px", type=float, default=0.3, show_default=True, help="synthetic: corner noise (px)")
-@click.option("--noise-rot-deg", type=float, default=0.01, show_default=True,
-              help="synthetic: flange rotation noise (deg, per axis)")
-@click.option("--noise-trans-mm", type=float, default=0.05, show_default=True,
-              help="synthetic: flange translation noise (mm, per axis)")
+@click.option(
+    "--noise-rot-deg",
+    type=float,
+    default=0.01,
+    show_default=True,
+    help="synthetic: flange rotation noise (deg, per axis)",
+)
+@click.option(
+    "--noise-trans-mm",
+    type=float,
+    default=0.05,
+    show_default=True,
+    help="synthetic: flange translation noise (mm, per axis)",
+)
 @click.option("--seed", type=int, default=0, show_default=True, help="synthetic: random seed")
 @click.option("--render", is_flag=True, help="synthetic: render images and detect the board in them")
-@click.option("--export", "export_dir", type=click.Path(file_okay=False),
-              help="synthetic: write poses.yaml, images/ (with --render) and truth.yaml there")
+@click.option(
+    "--export",
+    "export_dir",
+    type=click.Path(file_okay=False),
+    help="synthetic: write poses.yaml, images/ (with --render) and truth.yaml there",
+)
 @click.option("--method", type=click.Choice([*METHODS, "all"]), default="all", show_default=True)
-@click.option("--pixel-sigma", type=float, default=None,
-              help="corner noise (px) the refinement assumes (default: estimated from the PnP residuals)")
-@click.option("--robot-sigma-deg", type=float, default=None,
-              help="flange rotation noise the refinement assumes (default 0.01; synthetic: --noise-rot-deg)")
-@click.option("--robot-sigma-mm", type=float, default=None,
-              help="flange translation noise the refinement assumes (default 0.05; synthetic: --noise-trans-mm)")
+@click.option(
+    "--pixel-sigma",
+    type=float,
+    default=None,
+    help="corner noise (px) the refinement assumes (default: estimated from the PnP residuals)",
+)
+@click.option(
+    "--robot-sigma-deg",
+    type=float,
+    default=None,
+    help="flange rotation noise the refinement assumes (default 0.01; synthetic: --noise-rot-deg)",
+)
+@click.option(
+    "--robot-sigma-mm",
+    type=float,
+    default=None,
+    help="flange translation noise the refinement assumes (default 0.05; synthetic: --noise-trans-mm)",
+)
 @click.option("--cell", "cell_path", type=click.Path(dir_okay=False), help="cell config (intrinsics; --write target)")
-@click.option("--write", is_flag=True,
-              help="write the result (refined with --method all) into the cell's camera.T_flange_cam")
+@click.option(
+    "--write", is_flag=True, help="write the result (refined with --method all) into the cell's camera.T_flange_cam"
+)
 @click.option("--json", "as_json", is_flag=True, help="print the results as JSON instead of a table")
-def handeye(poses_path: str | None, pose_unit: str | None, images_dir: str | None, board_text: str,
-            square_m: float, intrinsics_path: str | None, dist_text: str | None, skip_bad_images: bool,
-            synthetic: bool, poses_count: int, noise_px: float, noise_rot_deg: float, noise_trans_mm: float,
-            seed: int, render: bool, export_dir: str | None, method: str, pixel_sigma: float | None,
-            robot_sigma_deg: float | None, robot_sigma_mm: float | None, cell_path: str | None, write: bool,
-            as_json: bool) -> None:  # fmt: skip
+def handeye(
+    poses_path: str | None,
+    pose_unit: str | None,
+    images_dir: str | None,
+    board_text: str,
+    square_m: float,
+    intrinsics_path: str | None,
+    dist_text: str | None,
+    skip_bad_images: bool,
+    synthetic: bool,
+    poses_count: int,
+    noise_px: float,
+    noise_rot_deg: float,
+    noise_trans_mm: float,
+    seed: int,
+    render: bool,
+    export_dir: str | None,
+    method: str,
+    pixel_sigma: float | None,
+    robot_sigma_deg: float | None,
+    robot_sigma_mm: float | None,
+    cell_path: str | None,
+    write: bool,
+    as_json: bool,
+) -> None:
     """Solve AX = XB for X = T_flange_cam (eye-in-hand, seed 001 §3.2.1).
 
     \b
@@ -119,7 +181,13 @@ def handeye(poses_path: str | None, pose_unit: str | None, images_dir: str | Non
     """
     from pickfsm.calibration.board import BoardDetectionError, Checkerboard, list_images
     from pickfsm.calibration.cellfile import CellFileError, read_intrinsics, write_T_flange_cam
-    from pickfsm.calibration.handeye import BoardObservations, HandEyeError, NoiseModel, calibrate_handeye, observe_images
+    from pickfsm.calibration.handeye import (
+        BoardObservations,
+        HandEyeError,
+        NoiseModel,
+        calibrate_handeye,
+        observe_images,
+    )
     from pickfsm.calibration.posefile import PoseFileError, read_flange_poses
     from pickfsm.calibration.synthetic import SyntheticSpec, make_synthetic
     from pickfsm.types import CameraIntrinsics
@@ -151,9 +219,15 @@ def handeye(poses_path: str | None, pose_unit: str | None, images_dir: str | Non
             _fail("--synthetic generates the stations: leave out --poses and --images")
         try:
             spec = SyntheticSpec(
-                n_poses=poses_count, noise_px=noise_px, noise_rot_deg=noise_rot_deg, noise_trans_mm=noise_trans_mm,
-                seed=seed, board=board, intrinsics=intrinsics or CameraIntrinsics(640, 480, 615.0, 615.0, 320.0, 240.0), render=render,
-            )  # fmt: skip
+                n_poses=poses_count,
+                noise_px=noise_px,
+                noise_rot_deg=noise_rot_deg,
+                noise_trans_mm=noise_trans_mm,
+                seed=seed,
+                board=board,
+                intrinsics=intrinsics or CameraIntrinsics(640, 480, 615.0, 615.0, 320.0, 240.0),
+                render=render,
+            )
             truth = make_synthetic(spec)
         except (ValueError, BoardDetectionError) as exc:
             _fail(f"synthetic: {exc}")
@@ -182,8 +256,10 @@ def handeye(poses_path: str | None, pose_unit: str | None, images_dir: str | Non
         except (PoseFileError, ValueError) as exc:
             _fail(str(exc))
         if len(files) != len(T_base_flange):
-            _fail(f"{len(T_base_flange)} poses in {poses_path} but {len(files)} images in {images_dir}: "
-                  "one image per pose, in sorted file-name order")  # fmt: skip
+            _fail(
+                f"{len(T_base_flange)} poses in {poses_path} but {len(files)} images in {images_dir}: "
+                "one image per pose, in sorted file-name order"
+            )
         K = intrinsics.K
         images = [str(f) for f in files]
         robot_deg = 0.01 if robot_sigma_deg is None else robot_sigma_deg
@@ -200,8 +276,9 @@ def handeye(poses_path: str | None, pose_unit: str | None, images_dir: str | Non
                 truth = _subset(truth, seen.kept)
         methods = list(METHODS) if method == "all" else [method]
         noise = NoiseModel(pixel_sigma, robot_deg, robot_mm)
-        result = calibrate_handeye(T_base_flange, T_cam_board, observations=observations, methods=methods,
-                                   noise=noise, board=board)  # fmt: skip
+        result = calibrate_handeye(
+            T_base_flange, T_cam_board, observations=observations, methods=methods, noise=noise, board=board
+        )
     except (HandEyeError, BoardDetectionError) as exc:
         _fail(_problems(exc))
 
@@ -231,9 +308,14 @@ def _subset(ds: SyntheticDataset, kept: tuple[int, ...]) -> SyntheticDataset:
     from dataclasses import replace
 
     idx = list(kept)
-    return replace(ds, T_base_flange=ds.T_base_flange[idx], T_base_flange_true=ds.T_base_flange_true[idx],
-                   T_cam_board_true=ds.T_cam_board_true[idx], T_cam_board=ds.T_cam_board[idx],
-                   image_points=ds.image_points[idx])  # fmt: skip
+    return replace(
+        ds,
+        T_base_flange=ds.T_base_flange[idx],
+        T_base_flange_true=ds.T_base_flange_true[idx],
+        T_cam_board_true=ds.T_cam_board_true[idx],
+        T_cam_board=ds.T_cam_board[idx],
+        image_points=ds.image_points[idx],
+    )
 
 
 def _export(directory: Path, ds: SyntheticDataset) -> None:
@@ -252,11 +334,18 @@ def _export(directory: Path, ds: SyntheticDataset) -> None:
             "T_flange_cam": ds.T_flange_cam.tolist(),
             "T_base_board": ds.T_base_board.tolist(),
             "board": {"cols": ds.spec.board.cols, "rows": ds.spec.board.rows, "square_m": ds.spec.board.square_m},
-            "camera": {"fx": float(ds.K[0, 0]), "fy": float(ds.K[1, 1]), "cx": float(ds.K[0, 2]), "cy": float(ds.K[1, 2])},
+            "camera": {
+                "fx": float(ds.K[0, 0]),
+                "fy": float(ds.K[1, 1]),
+                "cx": float(ds.K[0, 2]),
+                "cy": float(ds.K[1, 2]),
+            },
             "noise": {"px": ds.spec.noise_px, "rot_deg": ds.spec.noise_rot_deg, "trans_mm": ds.spec.noise_trans_mm},
             "seed": ds.spec.seed,
         }
-        (directory / "truth.yaml").write_text(yaml.safe_dump(truth, sort_keys=False, default_flow_style=None), encoding="utf-8")
+        (directory / "truth.yaml").write_text(
+            yaml.safe_dump(truth, sort_keys=False, default_flow_style=None), encoding="utf-8"
+        )
     except OSError as exc:
         _fail(f"--export {directory}: {exc}")
 
@@ -269,8 +358,9 @@ def _errors(result: HandEyeCalibration, truth: SyntheticDataset | None) -> dict[
     return {m: pose_error(e.T_flange_cam, truth.T_flange_cam) for m, e in result.estimates.items()}
 
 
-def _print_table(result: HandEyeCalibration, truth: SyntheticDataset | None, chosen: str, n: int,
-                 notes: list[str]) -> None:  # fmt: skip
+def _print_table(
+    result: HandEyeCalibration, truth: SyntheticDataset | None, chosen: str, n: int, notes: list[str]
+) -> None:
     errors = _errors(result, truth)
     ref = result.refinement
     head = f"hand-eye calibration (eye-in-hand), {n} stations"
@@ -288,8 +378,14 @@ def _print_table(result: HandEyeCalibration, truth: SyntheticDataset | None, cho
     for m, e in result.estimates.items():
         t = e.T_flange_cam[:3, 3] * 1000.0
         q = e.quality
-        row = [m, "-" if q.reprojection_rms_px is None else f"{q.reprojection_rms_px:.3f}", f"{q.board_scatter_mm:.3f}",
-               f"{t[0]:.3f}", f"{t[1]:.3f}", f"{t[2]:.3f}"]  # fmt: skip
+        row = [
+            m,
+            "-" if q.reprojection_rms_px is None else f"{q.reprojection_rms_px:.3f}",
+            f"{q.board_scatter_mm:.3f}",
+            f"{t[0]:.3f}",
+            f"{t[1]:.3f}",
+            f"{t[2]:.3f}",
+        ]
         if errors:
             row[1:1] = [f"{errors[m][0]:.4f}", f"{errors[m][1]:.4f}"]
         rows.append(row)
@@ -311,8 +407,9 @@ def _print_table(result: HandEyeCalibration, truth: SyntheticDataset | None, cho
         click.echo("  [" + ", ".join(f"{v: .9f}" for v in row) + "]")
 
 
-def _as_dict(result: HandEyeCalibration, truth: SyntheticDataset | None, chosen: str, written: str | None,
-             notes: list[str]) -> dict[str, Any]:  # fmt: skip
+def _as_dict(
+    result: HandEyeCalibration, truth: SyntheticDataset | None, chosen: str, written: str | None, notes: list[str]
+) -> dict[str, Any]:
     errors = _errors(result, truth)
     out: dict[str, Any] = {"chosen": chosen, "methods": {}, "failures": result.failures, "notes": notes}
     for m, e in result.estimates.items():

@@ -187,7 +187,9 @@ def as_poses(name: str, poses: Iterable[np.ndarray] | np.ndarray, *, tol: float 
     return out
 
 
-def _relative_motions(T_base_flange: np.ndarray, T_cam_board: np.ndarray, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _relative_motions(
+    T_base_flange: np.ndarray, T_cam_board: np.ndarray, pairs: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     i, j = pairs[:, 0], pairs[:, 1]
     A = inv_T(T_base_flange[j]) @ T_base_flange[i]
     B = T_cam_board[j] @ inv_T(T_cam_board[i])
@@ -573,7 +575,11 @@ def calibrate_handeye(
         )
         X, Y, D = lsq.state
         corr = problem.flange_poses(D)
-        rot_rms = float(np.degrees(np.sqrt(np.mean([rotation_angle(a[:3, :3].T @ b[:3, :3]) ** 2 for a, b in zip(A, corr, strict=True)]))))
+        rot_rms = float(
+            np.degrees(
+                np.sqrt(np.mean([rotation_angle(a[:3, :3].T @ b[:3, :3]) ** 2 for a, b in zip(A, corr, strict=True)]))
+            )
+        )
         trans_rms = float(np.sqrt(np.mean(np.sum((A[:, :3, 3] - corr[:, :3, 3]) ** 2, axis=1))) * 1000.0)
         refinement = Refinement(
             kind,

@@ -81,7 +81,11 @@ class LsqResult(Generic[S]):
 
 
 def numeric_jacobian(
-    residual: Callable[[S], np.ndarray], retract: Callable[[S, np.ndarray], S], state: S, n_params: int, step: float = 1e-6
+    residual: Callable[[S], np.ndarray],
+    retract: Callable[[S, np.ndarray], S],
+    state: S,
+    n_params: int,
+    step: float = 1e-6,
 ) -> np.ndarray:
     r0 = residual(state)
     J = np.empty((r0.size, n_params))
@@ -116,7 +120,7 @@ def levenberg_marquardt(
         return LsqResult(state, cost0, cost0, 0, False, "non-finite residuals at the start")
     lam = 1e-3
     reason, converged, it = "iteration limit", False, 0
-    for it in range(1, max_iterations + 1):
+    for _ in range(1, max_iterations + 1):
         J = jac(state)
         sw = loss.sqrt_weights(r)
         Jw = J * sw[:, None]

@@ -62,8 +62,9 @@ def _from_tree(path: Path, text: str) -> tuple[np.ndarray, str | None]:
     try:
         data = json.loads(text) if path.suffix.lower() == ".json" else yaml.safe_load(text)
     except (json.JSONDecodeError, yaml.YAMLError) as exc:
-        raise PoseFileError(f"{path}: not valid {'JSON' if path.suffix.lower() == '.json' else 'YAML'}: "
-                            f"{str(exc).splitlines()[0]}") from None  # fmt: skip
+        raise PoseFileError(
+            f"{path}: not valid {'JSON' if path.suffix.lower() == '.json' else 'YAML'}: {str(exc).splitlines()[0]}"
+        ) from None
     unit = None
     if isinstance(data, dict):
         extra = set(data) - {"unit", "poses"}
@@ -139,9 +140,7 @@ def _from_csv(path: Path, text: str) -> np.ndarray:
         elif set(MATRIX_COLUMNS) <= set(header):
             cols, kind = [header.index(c) for c in MATRIX_COLUMNS], "matrix"
         else:
-            raise PoseFileError(
-                f"{path}: header {header} must name columns {', '.join(QUAT_COLUMNS)} or m00 ... m33"
-            )
+            raise PoseFileError(f"{path}: header {header} must name columns {', '.join(QUAT_COLUMNS)} or m00 ... m33")
     else:
         body = rows
         width = len(rows[0])

@@ -127,7 +127,9 @@ def _station(spec: SyntheticSpec, rng: np.random.Generator, X: np.ndarray, Y: np
             continue
         uv = project(K, C, outline)
         m = spec.margin_px
-        if np.all((uv[:, 0] >= m) & (uv[:, 0] <= intr.width - 1 - m) & (uv[:, 1] >= m) & (uv[:, 1] <= intr.height - 1 - m)):
+        if np.all(
+            (uv[:, 0] >= m) & (uv[:, 0] <= intr.width - 1 - m) & (uv[:, 1] >= m) & (uv[:, 1] <= intr.height - 1 - m)
+        ):
             return T_base_cam
     raise ValueError("synthetic: no station sees the whole board; widen the distance range or the image")
 
@@ -150,7 +152,12 @@ def render_view(
     S = np.array([[ss, 0.0, (ss - 1) / 2], [0.0, ss, (ss - 1) / 2], [0.0, 0.0, 1.0]])
     H = S @ H_plane @ np.linalg.inv(M)
     big = cv2.warpPerspective(
-        tex, H, (width * ss, height * ss), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=background
+        tex,
+        H,
+        (width * ss, height * ss),
+        flags=cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=background,
     )
     img = cv2.resize(big, (width, height), interpolation=cv2.INTER_AREA).astype(np.float64)
     img = cv2.GaussianBlur(img, (0, 0), 0.6)

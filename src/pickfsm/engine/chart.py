@@ -272,13 +272,43 @@ class Node:
     """
 
     __slots__ = (
-        "id", "last", "name", "kind", "parent", "children", "histories", "initial_targets",
-        "initial_action", "depth", "behaviour", "is_region", "join", "timeout", "timeout_event",
-        "own", "eventless", "view_cls", "has_entry",
-        "has_tick", "has_halt", "has_exit", "is_final", "is_leaf", "is_history", "deep",
-        "history_default", "outcomes", "scratch_cls", "done", "tag_entry", "tag_tick",
-        "tag_halt", "tag_exit", "tag_initial", "has_extras",
-    )  # fmt: skip
+        "id",
+        "last",
+        "name",
+        "kind",
+        "parent",
+        "children",
+        "histories",
+        "initial_targets",
+        "initial_action",
+        "depth",
+        "behaviour",
+        "is_region",
+        "join",
+        "timeout",
+        "timeout_event",
+        "own",
+        "eventless",
+        "view_cls",
+        "has_entry",
+        "has_tick",
+        "has_halt",
+        "has_exit",
+        "is_final",
+        "is_leaf",
+        "is_history",
+        "deep",
+        "history_default",
+        "outcomes",
+        "scratch_cls",
+        "done",
+        "tag_entry",
+        "tag_tick",
+        "tag_halt",
+        "tag_exit",
+        "tag_initial",
+        "has_extras",
+    )
 
     id: int
     last: int
@@ -337,10 +367,29 @@ class Node:
 
 class CompiledTransition:
     __slots__ = (
-        "source", "event", "targets", "target", "guard", "guard_view", "action", "action_view",
-        "reason", "consumes", "resets", "domain", "entries", "default_entered", "history_actions",
-        "dynamic", "label", "tag_guard", "tag_action", "stays", "index", "target_label",
-    )  # fmt: skip
+        "source",
+        "event",
+        "targets",
+        "target",
+        "guard",
+        "guard_view",
+        "action",
+        "action_view",
+        "reason",
+        "consumes",
+        "resets",
+        "domain",
+        "entries",
+        "default_entered",
+        "history_actions",
+        "dynamic",
+        "label",
+        "tag_guard",
+        "tag_action",
+        "stays",
+        "index",
+        "target_label",
+    )
 
     source: Node
     event: str

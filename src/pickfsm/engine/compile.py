@@ -171,12 +171,10 @@ def _check_node(n: Node, d: _Decl, problems: list[str]) -> None:
         problems.append(f"state {n.name!r}: timeout must be > 0 s, got {d.timeout}")
 
 
-def _lookup(
-    name: str, by_name: Mapping[str, Node], where: str, problems: list[str], among: Iterable[str] | None = None
-) -> Node | None:
+def _lookup(name: str, by_name: Mapping[str, Node], where: str, problems: list[str]) -> Node | None:
     node = by_name.get(name) if isinstance(name, str) else None
     if node is None:
-        close = difflib.get_close_matches(str(name), list(among if among is not None else by_name), n=1)
+        close = difflib.get_close_matches(str(name), list(by_name), n=1)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
         problems.append(f"{where} -> {name!r}: no such state{hint}")
     return node
@@ -187,9 +185,13 @@ def _targets_of(spec: Any) -> tuple[str, ...]:
 
 
 def _resolve_initial(
-    n: Node, d: _Decl, by_name: Mapping[str, Node], schema: ContextSchema, views: _ViewClasses,
+    n: Node,
+    d: _Decl,
+    by_name: Mapping[str, Node],
+    schema: ContextSchema,
+    views: _ViewClasses,
     problems: list[str],
-) -> None:  # fmt: skip
+) -> None:
     """The initial targets of a composite, and the default of a history state."""
     if n.is_history and n.parent is not None:
         spec, where, owner = d.initial, f"history {n.name!r}: default", n.parent
@@ -207,23 +209,12 @@ def _resolve_initial(
     if tr.target is None:
         problems.append(f"{where}: needs a target state")
         return
-    targets = []
-    inside = [by_name_node.name for by_name_node in _inside(owner, by_name)]
-    for name in _targets_of(tr.target):
-        t = _lookup(name, by_name, where, problems, among=inside)
-        if t is None:
-            continue
-        if t.is_history or not (owner.id < t.id <= owner.last):
-            problems.append(f"{where} {name!r} is not a state inside {owner.name!r}")
-            continue
-        targets.append(t)
-    _check_compatible(targets, where, problems)
+    targets = _targets_inside(owner, _targets_of(tr.target), by_name, where, problems)
     n.initial_targets = tuple(targets)
+    if tr.guard is not None:
+        problems.append(f"{where}: an initial or default transition cannot have a guard")
     if tr.action is not None:
         n.has_extras = True
-    if tr.action is not None or tr.guard is not None:
-        if tr.guard is not None:
-            problems.append(f"{where}: an initial or default transition cannot have a guard")
         ct = _bare_transition(n, "", targets, tr, schema, views, problems, where)
         if n.is_history:
             n.history_default = ct
@@ -231,8 +222,20 @@ def _resolve_initial(
             n.initial_action = ct
 
 
-def _inside(owner: Node, by_name: Mapping[str, Node]) -> list[Node]:
-    return [n for n in by_name.values() if owner.id < n.id <= owner.last and not n.is_history]
+def _targets_inside(
+    owner: Node, names: tuple[str, ...], by_name: Mapping[str, Node], where: str, problems: list[str]
+) -> list[Node]:
+    targets = []
+    for name in names:
+        t = _lookup(name, by_name, where, problems)
+        if t is None:
+            continue
+        if t.is_history or not (owner.id < t.id <= owner.last):
+            problems.append(f"{where} {name!r} is not a state inside {owner.name!r}")
+            continue
+        targets.append(t)
+    _check_compatible(targets, where, problems)
+    return targets
 
 
 def _check_compatible(targets: list[Node], where: str, problems: list[str]) -> None:
@@ -345,9 +348,15 @@ def _normalise(spec: Any, where: str, problems: list[str]) -> list[Transition]:
 
 
 def _compile_node_transitions(
-    n: Node, d: _Decl, by_name: Mapping[str, Node], schema: ContextSchema, views: _ViewClasses,
-    budgets: Mapping[str, int], compiled: list[CompiledTransition], problems: list[str],
-) -> None:  # fmt: skip
+    n: Node,
+    d: _Decl,
+    by_name: Mapping[str, Node],
+    schema: ContextSchema,
+    views: _ViewClasses,
+    budgets: Mapping[str, int],
+    compiled: list[CompiledTransition],
+    problems: list[str],
+) -> None:
     if d.on and (n.is_final or n.is_history):
         problems.append(f"state {n.name!r}: a {n.kind.value} state cannot have transitions")
         return
@@ -367,9 +376,16 @@ def _compile_node_transitions(
 
 
 def _compile_transition(
-    source: Node, event: str, key: str, spec: Transition, by_name: Mapping[str, Node],
-    schema: ContextSchema, views: _ViewClasses, budgets: Mapping[str, int], problems: list[str],
-) -> CompiledTransition | None:  # fmt: skip
+    source: Node,
+    event: str,
+    key: str,
+    spec: Transition,
+    by_name: Mapping[str, Node],
+    schema: ContextSchema,
+    views: _ViewClasses,
+    budgets: Mapping[str, int],
+    problems: list[str],
+) -> CompiledTransition | None:
     where = f"state {source.name!r}: event {key!r}"
     if spec.target is None and not spec.stays:
         _normalise(None, where, problems)
@@ -409,9 +425,15 @@ def _compile_transition(
 
 
 def _bare_transition(
-    source: Node, event: str, targets: list[Node], spec: Transition, schema: ContextSchema,
-    views: _ViewClasses, problems: list[str], who: str,
-) -> CompiledTransition:  # fmt: skip
+    source: Node,
+    event: str,
+    targets: list[Node],
+    spec: Transition,
+    schema: ContextSchema,
+    views: _ViewClasses,
+    problems: list[str],
+    who: str,
+) -> CompiledTransition:
     t = CompiledTransition()
     t.source, t.event, t.targets = source, event, tuple(targets)
     t.target = targets[0] if targets else None
@@ -483,11 +505,7 @@ def _check_keys(who: str, reads: KeySpec, writes: KeySpec, schema: ContextSchema
             if declared is None:
                 continue
             want = _runtime_types(declared)
-            ok = (
-                is_compatible(info.runtime_types, want)
-                if mode == "reads"
-                else is_compatible(want, info.runtime_types)
-            )
+            ok = is_compatible(info.runtime_types, want) if mode == "reads" else is_compatible(want, info.runtime_types)
             if not ok:
                 problems.append(
                     f"{who} {mode} key {key!r} as {type_name(declared)}, "
@@ -566,13 +584,12 @@ def _check_events(nodes: list[Node], external: tuple[str, ...], problems: list[s
                         f"(give {n.name!r} on={{{DONE!r}: ...}})"
                     )
             elif not _handled_by_chain(n, event):
-                problems.append(
-                    f"state {n.name!r} raises {event!r} but neither it nor an enclosing "
-                    f"state handles it"
-                )
+                problems.append(f"state {n.name!r} raises {event!r} but neither it nor an enclosing state handles it")
         for event in n.own:
-            if event not in raised_inside[n.id] and event not in external and not (
-                event.startswith(DONE + ".") and event in everywhere
+            if (
+                event not in raised_inside[n.id]
+                and event not in external
+                and not (event.startswith(DONE + ".") and event in everywhere)
             ):
                 problems.append(
                     f"state {n.name!r}: transition on {event!r} can never fire: no state "
@@ -581,9 +598,12 @@ def _check_events(nodes: list[Node], external: tuple[str, ...], problems: list[s
 
 
 def _check_reachable(
-    nodes: list[Node], initial: tuple[Node, ...], transitions: list[CompiledTransition], abort: Node | None,
+    nodes: list[Node],
+    initial: tuple[Node, ...],
+    transitions: list[CompiledTransition],
+    abort: Node | None,
     problems: list[str],
-) -> None:  # fmt: skip
+) -> None:
     """Breadth-first over transitions: each state is visited once (linear in the chart)."""
     reached = {n.id for n in initial}
     if abort is not None:

@@ -85,16 +85,13 @@ class ContextSchema:
             hints = typing.get_type_hints(cls, include_extras=True)
             for f in dataclasses.fields(cls):
                 if f.default is not dataclasses.MISSING:
-                    value = f.default
-                    factory: Callable[[], Any] = lambda v=value: v  # noqa: E731
+                    factory: Callable[[], Any] = _constant(f.default)
                 elif f.default_factory is not dataclasses.MISSING:
                     factory = f.default_factory
                 else:
                     factory = _missing_default(cls.__name__, f.name)
                 ann = hints[f.name]
-                infos[f.name] = KeyInfo(
-                    f.name, ann, _runtime_types(ann), factory, bool(f.metadata.get("transient"))
-                )
+                infos[f.name] = KeyInfo(f.name, ann, _runtime_types(ann), factory, bool(f.metadata.get("transient")))
         if RETRIES_KEY in infos:
             raise TypeError(f"context key {RETRIES_KEY!r} is reserved for the retry counters")
         infos[RETRIES_KEY] = KeyInfo(RETRIES_KEY, dict[str, int], (dict,), dict, False)
@@ -107,11 +104,16 @@ class ContextSchema:
         return TypeAdapter(self.keys[name].annotation)
 
 
+def _constant(value: Any) -> Callable[[], Any]:
+    def get() -> Any:
+        return value
+
+    return get
+
+
 def _missing_default(cls_name: str, key: str) -> Callable[[], Any]:
     def fail() -> Any:
-        raise ContextError(
-            f"context key {cls_name}.{key} has no default: pass it to Machine(initial=...)"
-        )
+        raise ContextError(f"context key {cls_name}.{key} has no default: pass it to Machine(initial=...)")
 
     return fail
 
@@ -128,6 +130,11 @@ class ContextView:
     state's own view) the state's time since entry and its scratch data."""
 
     __slots__ = ("_values", "_clock", "_machine", "_nid", "_owner")
+    _values: dict[str, Any]
+    _clock: Callable[[], float]
+    _machine: Any  # the Machine (for a state's own view), or None
+    _nid: int
+    _owner: str
 
     def __init__(
         self,
@@ -152,7 +159,7 @@ class ContextView:
         """Seconds since this state was (last) entered."""
         if self._machine is None:
             raise ContextError(f"{self._owner}: only a state's own view has `elapsed`")
-        return self._machine.now - self._machine._entered_at[self._nid]
+        return float(self._machine.now - self._machine._entered_at[self._nid])
 
     @property
     def local(self) -> Any:
@@ -164,8 +171,7 @@ class ContextView:
 
     def __getattr__(self, name: str) -> Any:
         raise ContextError(
-            f"{self._owner}: context key {name!r} is not declared "
-            f"(add it to the reads/writes of {self._owner})"
+            f"{self._owner}: context key {name!r} is not declared (add it to the reads/writes of {self._owner})"
         )
 
     def __setattr__(self, name: str, value: Any) -> None:
@@ -174,14 +180,11 @@ class ContextView:
             prop.__set__(self, value)
             return
         raise ContextError(
-            f"{self._owner}: context key {name!r} is not declared writable "
-            f"(add it to the writes of {self._owner})"
+            f"{self._owner}: context key {name!r} is not declared writable (add it to the writes of {self._owner})"
         )
 
 
-def make_view_class(
-    schema: ContextSchema, reads: Mapping[str, Any], writes: Mapping[str, Any]
-) -> type[ContextView]:
+def make_view_class(schema: ContextSchema, reads: Mapping[str, Any], writes: Mapping[str, Any]) -> type[ContextView]:
     """A view class exposing exactly `reads` (read-only) and `writes` (read/write).
     It names its owner (the state, guard or action) from the instance, so one
     class serves every owner with the same declaration."""
@@ -202,8 +205,7 @@ def _key_property(name: str, info: KeyInfo, writable: bool) -> property:
     def set_checked(self: ContextView, value: Any) -> None:
         if not isinstance(value, allowed):
             raise ContextError(
-                f"{self._owner}: context key {name!r} expects {type_name(info.annotation)}, "
-                f"got {type(value).__name__}"
+                f"{self._owner}: context key {name!r} expects {type_name(info.annotation)}, got {type(value).__name__}"
             )
         self._values[name] = value
 

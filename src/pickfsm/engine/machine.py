@@ -400,16 +400,12 @@ class Machine:
             if not q:
                 return
             self._take(*q.popleft())
-        while q:
-            name, reason = q.popleft()[:2]
-            self._drop(name, reason, f"the machine has finished in {self._finished}")
+        self._drop_queued(f"the machine has finished in {self._finished}")
 
     def _count_step(self) -> None:
         self._steps += 1
         if self._steps > self._max_microsteps:
-            while self._internal:
-                name, why = self._internal.popleft()[:2]
-                self._drop(name, why, "a livelock was detected")
+            self._drop_queued("a livelock was detected")
             raise LivelockError(f"livelock: more than {self._max_microsteps} transitions for one event")
 
     def _take(self, name: str, reason: str, origin: Node | None, stamp: int, own: bool) -> None:
@@ -507,16 +503,20 @@ class Machine:
 
     # ------------------------------------------------------------------ microsteps
 
-    def _microstep1(
-        self, t: CompiledTransition, selector: Node, event: str, reason: str, origin: Node | None
-    ) -> None:
+    def _microstep1(self, t: CompiledTransition, selector: Node, event: str, reason: str, origin: Node | None) -> None:
         """One transition (the common case, kept short)."""
         if (t.consumes is not None or t.resets) and not self._spend([t], event, reason, selector):
             return
         self.transitions_taken += 1
         if self._trace_on:
-            rec = (self._now, (origin or selector).name, t.target_label or selector.name, event,
-                   reason or t.reason, t.source.name)  # fmt: skip
+            rec = (
+                self._now,
+                (origin or selector).name,
+                t.target_label or selector.name,
+                event,
+                reason or t.reason,
+                t.source.name,
+            )
             self._trace.append(rec)
             if self._listeners:
                 self._notify(rec)
@@ -542,9 +542,7 @@ class Machine:
     ) -> None:
         """Several non-conflicting transitions together: all exits, all actions, all entries."""
         ts = [t for t, _ in enabled]
-        if any(t.consumes is not None or t.resets for t in ts) and not self._spend(
-            ts, event, reason, enabled[0][1]
-        ):
+        if any(t.consumes is not None or t.resets for t in ts) and not self._spend(ts, event, reason, enabled[0][1]):
             return
         for t, selector in enabled:
             self._record(t, origin or selector, event, reason)
@@ -653,7 +651,11 @@ class Machine:
         self, entries: Iterable[Node], default_entered: frozenset[int], history_actions: tuple[CompiledTransition, ...]
     ) -> None:
         active, active_child, entered_at, views, now = (
-            self._active, self._active_child, self._entered_at, self._views, self._now
+            self._active,
+            self._active_child,
+            self._entered_at,
+            self._views,
+            self._now,
         )
         for n in entries:
             nid = n.id
@@ -746,17 +748,27 @@ class Machine:
         abort = self.chart.abort_node
         if abort is None:
             raise MachineFault(reason)
-        while self._internal:
-            name, why = self._internal.popleft()[:2]
-            self._drop(name, why, "the machine aborted")
-        root = self.chart.root
+        self._drop_queued("the machine aborted")
         self.transitions_taken += 1
         if self._trace_on:
-            rec = (self._now, source, abort.name, event, reason, root.name)
+            rec = (self._now, source, abort.name, event, reason, self.chart.root.name)
             self._trace.append(rec)
             self._notify(rec)
+        held = self._exit_everything_safely()
+        held = self._enter_abort_safely() or held
+        self._finished = abort.name
+        self._drop_queued("the machine aborted")  # raised by the hooks of the safe stop
+        if held is not None:
+            raise held
+
+    def _drop_queued(self, why: str) -> None:
+        while self._internal:
+            name, reason = self._internal.popleft()[:2]
+            self._drop(name, reason, why)
+
+    def _exit_everything_safely(self) -> BaseException | None:
         held: BaseException | None = None
-        for n in reversed(self._active_inside(root)):
+        for n in reversed(self._active_inside(self.chart.root)):
             if not self._active[n.id]:
                 continue
             self._leave(n)
@@ -764,6 +776,10 @@ class Machine:
             for has, hook, tag in ((n.has_halt, beh.on_halt, n.tag_halt), (n.has_exit, beh.on_exit, n.tag_exit)):
                 if has:
                     held = self._safe_call(n, hook, tag) or held
+        return held
+
+    def _enter_abort_safely(self) -> BaseException | None:
+        held: BaseException | None = None
         for n in self._abort_entries:
             self._active[n.id] = True
             if n.parent is not None:
@@ -773,12 +789,7 @@ class Machine:
                 self._leaves.append(n)
             if n.has_entry:
                 held = self._safe_call(n, n.behaviour.on_entry, n.tag_entry) or held
-        self._finished = abort.name
-        while self._internal:  # raised by the hooks of the safe stop
-            name, why = self._internal.popleft()[:2]
-            self._drop(name, why, "the machine aborted")
-        if held is not None:
-            raise held
+        return held
 
     def _safe_call(self, n: Node, fn: Callable[[ContextView], Any], tag: tuple[str, str]) -> BaseException | None:
         self._current = tag

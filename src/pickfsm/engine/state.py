@@ -132,9 +132,7 @@ def guard(*names: str, **typed: Any) -> Callable[[Callable[[Any], bool]], Guard]
     return wrap
 
 
-def action(
-    reads: Iterable[str] = (), writes: Iterable[str] = ()
-) -> Callable[[Callable[[Any], None]], Action]:
+def action(reads: Iterable[str] = (), writes: Iterable[str] = ()) -> Callable[[Callable[[Any], None]], Action]:
     """Decorator: `@action(writes=["grasp_force_n"])` declares an action's keys."""
 
     def wrap(fn: Callable[[Any], None]) -> Action:

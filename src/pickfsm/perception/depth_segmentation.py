@@ -68,7 +68,7 @@ class SizeTemplate(Params):
 
 def bolt_templates() -> list[SizeTemplate]:
     out = []
-    for name, d, length, s, k in BOLTS:
+    for name, _d, length, s, k in BOLTS:
         ac = s / math.cos(math.pi / 6)
         out.append(SizeTemplate(category=name, long_m=length + k, short_m=ac, height_m=s))
         out.append(SizeTemplate(category=name, long_m=ac, short_m=s, height_m=length + k, upright=True))
@@ -244,10 +244,15 @@ class DepthSegmenter:
         long_side, short_side = (a, b) if a >= b else (b, a)
         theta = math.radians(angle if a >= b else angle + 90.0)
         return Blob(
-            box=box, mask=mask, centre_xy=np.array([cx, cy]) / 1000.0,
-            long_m=long_side / 1000.0, short_m=short_side / 1000.0, height_m=top,
-            psi_rad=wrap_axis_angle(theta), points=pts,
-        )  # fmt: skip
+            box=box,
+            mask=mask,
+            centre_xy=np.array([cx, cy]) / 1000.0,
+            long_m=long_side / 1000.0,
+            short_m=short_side / 1000.0,
+            height_m=top,
+            psi_rad=wrap_axis_angle(theta),
+            points=pts,
+        )
 
     # -------------------------------------------------------------- interpretation
 
@@ -342,8 +347,14 @@ class DepthPoseEstimator:
             tool = np.array([p[0], p[1], max(p[2], self.seg.p.table_z_m + self.seg.p.min_tool_height_m)])
             out.append(
                 Candidate(
-                    id=i, detection=det, position_base=p, psi_rad=psi, T_base_grasp=grasp_pose(tool, psi),
-                    category=det.label, upright=tpl.upright, size_m=(match.long_m, match.short_m),
+                    id=i,
+                    detection=det,
+                    position_base=p,
+                    psi_rad=psi,
+                    T_base_grasp=grasp_pose(tool, psi),
+                    category=det.label,
+                    upright=tpl.upright,
+                    size_m=(match.long_m, match.short_m),
                 )
-            )  # fmt: skip
+            )
         return out

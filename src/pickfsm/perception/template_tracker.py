@@ -22,7 +22,6 @@ from pydantic import Field, Strict, StrictFloat, StrictInt
 from pickfsm.params import Params
 from pickfsm.types import Box, TrackResult
 
-
 # A resize of the template per frame: its pixels, and the matching cost, grow with the square.
 TemplateScale = Annotated[float, Strict(), Field(ge=0.1, le=10.0)]
 

@@ -30,5 +30,10 @@ def make_arm_planner(params: ArmPlannerParams, build: Any) -> ArmPlanner:
 
 
 def register(registry: Registry) -> None:
-    registry.add("motion_planner", "placo", make_arm_planner, ArmPlannerParams,
-                 "URDF arm (Panda default): placo IK, five segments (quintic | ruckig), coal clearance")  # fmt: skip
+    registry.add(
+        "motion_planner",
+        "placo",
+        make_arm_planner,
+        ArmPlannerParams,
+        "URDF arm (Panda default): placo IK, five segments (quintic | ruckig), coal clearance",
+    )

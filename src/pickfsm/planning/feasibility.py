@@ -79,11 +79,19 @@ def bin_obstacles(spec: BinSpec, size: Sequence[float], wall: float) -> list[Obs
     base = p + np.array([0.0, 0.0, sz / 2.0])
     walls = []
     for sign, label in ((1.0, "+x"), (-1.0, "-x")):
-        walls.append(box_obstacle(f"bin {spec.name} wall {label}", (wall, sy, sz),
-                                  base + np.array([sign * (sx - wall) / 2.0, 0.0, 0.0])))  # fmt: skip
+        walls.append(
+            box_obstacle(
+                f"bin {spec.name} wall {label}", (wall, sy, sz), base + np.array([sign * (sx - wall) / 2.0, 0.0, 0.0])
+            )
+        )
     for sign, label in ((1.0, "+y"), (-1.0, "-y")):
-        walls.append(box_obstacle(f"bin {spec.name} wall {label}", (sx - 2 * wall, wall, sz),
-                                  base + np.array([0.0, sign * (sy - wall) / 2.0, 0.0])))  # fmt: skip
+        walls.append(
+            box_obstacle(
+                f"bin {spec.name} wall {label}",
+                (sx - 2 * wall, wall, sz),
+                base + np.array([0.0, sign * (sy - wall) / 2.0, 0.0]),
+            )
+        )
     return walls
 
 

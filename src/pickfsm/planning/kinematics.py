@@ -165,8 +165,9 @@ class ArmModel:
             center = 0.5 * (verts.min(axis=0) + verts.max(axis=0))
             radius = float(np.linalg.norm(verts - center, axis=1).max())
             link = model.frames[g.parentFrame].name
-            bodies.append(CollisionBody(g.name, link, int(g.parentJoint), _se3(g.placement),
-                                        convex, verts, center, radius))  # fmt: skip
+            bodies.append(
+                CollisionBody(g.name, link, int(g.parentJoint), _se3(g.placement), convex, verts, center, radius)
+            )
         self.bodies: tuple[CollisionBody, ...] = tuple(bodies)
 
     # ------------------------------------------------------------------ single configuration

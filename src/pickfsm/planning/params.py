@@ -38,8 +38,11 @@ def _height(default: float, description: str) -> Any:
 
 
 class ArmPlannerParams(Params):
-    urdf: str | None = Field(None, description="arm URDF (relative to the cell file); None: the cell's robot.urdf, "
-                                               "else the Franka Panda of pybullet_data")  # fmt: skip
+    urdf: str | None = Field(
+        None,
+        description="arm URDF (relative to the cell file); None: the cell's robot.urdf, "
+        "else the Franka Panda of pybullet_data",
+    )
     package_dirs: tuple[str, ...] = Field(
         (), max_length=MAX_NAMES, description="extra folders to resolve package:// meshes"
     )
@@ -75,9 +78,7 @@ class ArmPlannerParams(Params):
     line_step_m: StrictFloat = Field(
         0.005, ge=1e-4, le=1.0, description="IK sample spacing along Cartesian segments (one IK solve each)"
     )
-    max_joint_step_rad: StrictFloat = Field(
-        0.1, gt=0, le=math.pi, description="continuity bound between line samples"
-    )
+    max_joint_step_rad: StrictFloat = Field(0.1, gt=0, le=math.pi, description="continuity bound between line samples")
     ik_tol_pos_m: StrictFloat = Field(1e-4, gt=0, le=0.05)
     ik_tol_rot_deg: StrictFloat = Field(0.05, gt=0, le=10.0)
     ik_max_iters: StrictInt = Field(40, ge=1, le=1000, description="placo solves per key pose")
@@ -103,7 +104,8 @@ class ArmPlannerParams(Params):
         0.02, gt=0, le=CELL_M, description="other objects of unknown size: cylinder height"
     )
     contact_links: tuple[str, ...] = Field(
-        ("panda_leftfinger", "panda_rightfinger"), max_length=MAX_NAMES,
+        ("panda_leftfinger", "panda_rightfinger"),
+        max_length=MAX_NAMES,
         description="bodies that may touch the table at the grasp",
     )
     grasp_zone_m: StrictFloat = Field(0.03, ge=0, le=CELL_M, description="tool height above the grasp where they may")

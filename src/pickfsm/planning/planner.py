@@ -67,8 +67,14 @@ def _subsample(q: np.ndarray, step: float) -> np.ndarray:
 def _concatenate(a: Trajectory, b: Trajectory, label: str) -> Trajectory:
     """a then b (b starts where a ends, both at rest there)."""
     t = np.concatenate([a.t, a.t[-1] + b.t[1:]])
-    return Trajectory(a.joint_names, t, np.concatenate([a.q, b.q[1:]]), np.concatenate([a.qd, b.qd[1:]]),
-                      np.concatenate([a.qdd, b.qdd[1:]]), label)  # fmt: skip
+    return Trajectory(
+        a.joint_names,
+        t,
+        np.concatenate([a.q, b.q[1:]]),
+        np.concatenate([a.qd, b.qd[1:]]),
+        np.concatenate([a.qdd, b.qdd[1:]]),
+        label,
+    )
 
 
 class ArmPlanner:
@@ -260,14 +266,22 @@ class ArmPlanner:
 
     def _line(self, T0: np.ndarray, p1: np.ndarray, q0: np.ndarray, label: str) -> np.ndarray:
         poses = line_poses(T0, np.asarray(p1, dtype=float), self.p.line_step_m)
-        return solve_line(self.ik, poses, q0, max_joint_step=self.p.max_joint_step_rad,
-                          max_iters=self.p.ik_line_iters, label=label)  # fmt: skip
+        return solve_line(
+            self.ik, poses, q0, max_joint_step=self.p.max_joint_step_rad, max_iters=self.p.ik_line_iters, label=label
+        )
 
     def _time_line(self, Q: np.ndarray, length: float, label: str) -> Trajectory:
         p = self.p
-        return time_line(Q, length, self.limits, cartesian_speed=p.cartesian_speed_m_s,
-                         cartesian_acc=p.cartesian_acc_m_s2, dt=p.dt_s, joint_names=self.joint_names,
-                         label=label)  # fmt: skip
+        return time_line(
+            Q,
+            length,
+            self.limits,
+            cartesian_speed=p.cartesian_speed_m_s,
+            cartesian_acc=p.cartesian_acc_m_s2,
+            dt=p.dt_s,
+            joint_names=self.joint_names,
+            label=label,
+        )
 
     # ------------------------------------------------------------------ feasibility
 
@@ -323,8 +337,9 @@ class ArmPlanner:
         )
         labels = [(name, k / max(len(Q) - 1, 1)) for name, Q, _ in parts for k in range(len(Q))]
         exempt = np.concatenate([np.zeros(len(Q), dtype=bool) if ex is None else ex for _, Q, ex in parts])
-        v = self.checker.first_violation(np.concatenate([Q for _, Q, _ in parts]), obstacles, p.d_min_m,
-                                         table_exempt=exempt, leaving=len(first))  # fmt: skip
+        v = self.checker.first_violation(
+            np.concatenate([Q for _, Q, _ in parts]), obstacles, p.d_min_m, table_exempt=exempt, leaving=len(first)
+        )
         if v is not None:
             name, frac = labels[v.index]
             raise PlanningError(self._collision_message(v, name, frac))

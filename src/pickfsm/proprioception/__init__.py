@@ -15,5 +15,10 @@ def register(registry: Any) -> None:
     """The proprioception components: the momentum-observer contact estimator."""
     from pickfsm.proprioception.observer import MomentumObserverParams
 
-    registry.add("contact_estimator", "momentum_observer", _momentum_observer, MomentumObserverParams,
-                 "F_g from the generalized momentum observer (eq. 8–9); contact (eq. 11), loss (eq. 12)")
+    registry.add(
+        "contact_estimator",
+        "momentum_observer",
+        _momentum_observer,
+        MomentumObserverParams,
+        "F_g from the generalized momentum observer (eq. 8–9); contact (eq. 11), loss (eq. 12)",
+    )

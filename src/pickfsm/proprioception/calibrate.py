@@ -171,6 +171,7 @@ def calibrate_contact(
     before = None
     if estimator == "momentum_observer" and fit_damping:
         assert isinstance(params, MomentumObserverParams)
+
         def with_damping(b: float) -> np.ndarray:
             p = params.model_copy(update={"damping_n_s_per_m": b})
             return estimator_forces(make_estimator(estimator, p, model), log)
@@ -191,10 +192,16 @@ def calibrate_contact(
     i = int(idx[np.argmax(np.abs(f[idx]))])
     mu_max = float(abs(f[i]))
     return ContactCalibration(
-        estimator=estimator, mu_max_n=mu_max, margin_n=float(margin_n), sigma_n=round(mu_max + margin_n, 3),
-        samples=int(ok.sum()), t_at_max_s=float(log.stamp[i]), f_at_max_n=float(f[i]),
-        damping_n_s_per_m=damping, mu_max_without_damping_n=before,
-    )  # fmt: skip
+        estimator=estimator,
+        mu_max_n=mu_max,
+        margin_n=float(margin_n),
+        sigma_n=round(mu_max + margin_n, 3),
+        samples=int(ok.sum()),
+        t_at_max_s=float(log.stamp[i]),
+        f_at_max_n=float(f[i]),
+        damping_n_s_per_m=damping,
+        mu_max_without_damping_n=before,
+    )
 
 
 # ----------------------------------------------------------------------- recording free motions
@@ -253,8 +260,15 @@ def record_free_motions(
         backend.gripper.open()
         run_until("free_open", lambda x: x >= model.x_open_m - 1e-3, max_open_s)
     log = rec.to_log()
-    log.meta.update({"kind": "free_motions", "cycles": cycles, "forces_n": list(map(float, forces_n)),
-                     "tick_s": tick_s, "gripper": model.model_dump()})  # fmt: skip
+    log.meta.update(
+        {
+            "kind": "free_motions",
+            "cycles": cycles,
+            "forces_n": list(map(float, forces_n)),
+            "tick_s": tick_s,
+            "gripper": model.model_dump(),
+        }
+    )
     return log
 
 

@@ -61,9 +61,13 @@ def _load_target(path: Path, registry: Any) -> tuple[Any, Path | None, dict[str,
     elif "backend" in data:  # a cell
         cell_path = path.resolve()
         backend = data["backend"].get("name") if isinstance(data["backend"], dict) else None
-        mission = {"version": 1, "name": "calibrate-contact", "cell": str(cell_path),
-                   "scenario": PLACEHOLDER_SCENARIOS.get(str(backend), {}),
-                   "bins": {"calibration": PLACEHOLDER_BIN}}  # fmt: skip
+        mission = {
+            "version": 1,
+            "name": "calibrate-contact",
+            "cell": str(cell_path),
+            "scenario": PLACEHOLDER_SCENARIOS.get(str(backend), {}),
+            "bins": {"calibration": PLACEHOLDER_BIN},
+        }
     else:
         _fail(f"{path}: neither a mission (no `cell:`) nor a cell config (no `backend:`)")
     try:
@@ -79,24 +83,56 @@ def _load_target(path: Path, registry: Any) -> tuple[Any, Path | None, dict[str,
 @click.command("contact")
 @click.argument("mission_or_cell", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--cycles", type=int, default=5, show_default=True, help="free close/open cycles to record")
-@click.option("--force-n", "forces", type=float, multiple=True,
-              help="commanded closing force, cycled through (repeat for several; default 4 and 8 N)")
+@click.option(
+    "--force-n",
+    "forces",
+    type=float,
+    multiple=True,
+    help="commanded closing force, cycled through (repeat for several; default 4 and 8 N)",
+)
 @click.option("--margin-n", type=float, default=0.15, show_default=True, help="ε_safe: σ = μ_max + ε_safe (N)")
-@click.option("--estimator", type=click.Choice(["quasistatic", "momentum_observer"]), default=None,
-              help="the estimator to calibrate (default: the cell's components.contact.name)")
-@click.option("--fit-damping/--no-fit-damping", default=True, show_default=True,
-              help="momentum observer: also fit the fingers' viscous damping from the same motions")
-@click.option("--from-log", "from_log", type=click.Path(dir_okay=False, path_type=Path),
-              help="read free motions from a saved log (.npz) instead of recording them")
-@click.option("--save-log", "save_log", type=click.Path(dir_okay=False, path_type=Path),
-              help="save the recorded free motions (.npz, drawn by `pickfsm plot proprio`)")
+@click.option(
+    "--estimator",
+    type=click.Choice(["quasistatic", "momentum_observer"]),
+    default=None,
+    help="the estimator to calibrate (default: the cell's components.contact.name)",
+)
+@click.option(
+    "--fit-damping/--no-fit-damping",
+    default=True,
+    show_default=True,
+    help="momentum observer: also fit the fingers' viscous damping from the same motions",
+)
+@click.option(
+    "--from-log",
+    "from_log",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="read free motions from a saved log (.npz) instead of recording them",
+)
+@click.option(
+    "--save-log",
+    "save_log",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="save the recorded free motions (.npz, drawn by `pickfsm plot proprio`)",
+)
 @click.option("--seed", type=int, default=0, show_default=True, help="seed of the simulated backends")
-@click.option("--write", is_flag=True,
-              help="write σ (and the fitted damping) into the cell config's components.contact")
+@click.option(
+    "--write", is_flag=True, help="write σ (and the fitted damping) into the cell config's components.contact"
+)
 @click.option("--json", "as_json", is_flag=True, help="print the result as JSON")
-def calibrate_contact(mission_or_cell: Path, cycles: int, forces: tuple[float, ...], margin_n: float,
-                      estimator: str | None, fit_damping: bool, from_log: Path | None, save_log: Path | None,
-                      seed: int, write: bool, as_json: bool) -> None:  # fmt: skip
+def calibrate_contact(
+    mission_or_cell: Path,
+    cycles: int,
+    forces: tuple[float, ...],
+    margin_n: float,
+    estimator: str | None,
+    fit_damping: bool,
+    from_log: Path | None,
+    save_log: Path | None,
+    seed: int,
+    write: bool,
+    as_json: bool,
+) -> None:
     """Contact threshold σ = μ_max + ε_safe from free open/close motions (seed 000 §3.3.2).
 
     \b
@@ -114,11 +150,11 @@ def calibrate_contact(mission_or_cell: Path, cycles: int, forces: tuple[float, .
     from pickfsm.build import BuildContext, bins_from_config
     from pickfsm.proprioception.calibrate import (
         CalibrationError,
-        calibrate_contact as run_calibration,
         estimator_params,
         record_free_motions,
         write_contact_params,
     )
+    from pickfsm.proprioception.calibrate import calibrate_contact as run_calibration
     from pickfsm.proprioception.recording import ProprioLogError, load_proprio_log
 
     if cycles < 1:
@@ -134,15 +170,19 @@ def calibrate_contact(mission_or_cell: Path, cycles: int, forces: tuple[float, .
     configured_name = configured.info.name if configured is not None else "quasistatic"
     name = estimator or configured_name
     if name not in ("quasistatic", "momentum_observer"):
-        _fail(f"components.contact.name is {name!r}; calibration knows quasistatic and momentum_observer "
-              "(pick one with --estimator)")  # fmt: skip
+        _fail(
+            f"components.contact.name is {name!r}; calibration knows quasistatic and momentum_observer "
+            "(pick one with --estimator)"
+        )
     values = configured.params.model_dump() if configured is not None and configured.info.name == name else {}
     if write:
         if cell_path is None:
             _fail(f"{mission_or_cell}: the mission holds its cell inline; --write needs a cell file")
         if name != configured_name:
-            _fail(f"--write: the cell uses the {configured_name!r} contact estimator; calibrate that one, or set "
-                  f"components.contact.name: {name} in {cell_path} first")  # fmt: skip
+            _fail(
+                f"--write: the cell uses the {configured_name!r} contact estimator; calibrate that one, or set "
+                f"components.contact.name: {name} in {cell_path} first"
+            )
         try:
             check_output(cell_path, "--write")
         except FileProblem as exc:
@@ -152,10 +192,8 @@ def calibrate_contact(mission_or_cell: Path, cycles: int, forces: tuple[float, .
         if from_log is not None:
             log = load_proprio_log(from_log)
         else:
-            click.echo(f"closing and opening the gripper {cycles} times with nothing between the fingers ...",
-                       err=True)  # fmt: skip
-            build = BuildContext(loaded.config, loaded.cell_dir, loaded.scenario, bins_from_config(loaded.config),
-                                 seed)  # fmt: skip
+            click.echo(f"closing and opening the gripper {cycles} times with nothing between the fingers ...", err=True)
+            build = BuildContext(loaded.config, loaded.cell_dir, loaded.scenario, bins_from_config(loaded.config), seed)
             try:
                 backend = loaded.backend.info.factory(loaded.backend.params, build)
             except (ValueError, OSError) as exc:
@@ -183,12 +221,16 @@ def calibrate_contact(mission_or_cell: Path, cycles: int, forces: tuple[float, .
         except CalibrationError as exc:
             _fail(exc.problems)
         result["written"] = str(cell_path)
-        notes.append(f"wrote {', '.join(f'{k} = {v}' for k, v in updates.items())} into {cell_path} "
-                     f"(components.contact){'' if kept else '; its comments could not be kept'}")  # fmt: skip
+        notes.append(
+            f"wrote {', '.join(f'{k} = {v}' for k, v in updates.items())} into {cell_path} "
+            f"(components.contact){'' if kept else '; its comments could not be kept'}"
+        )
         mission_contact = own.get("contact") if isinstance(own, dict) else None
         if isinstance(mission_contact, dict) and "sigma_n" in mission_contact:
-            notes.append(f"note: {mission_or_cell} sets its own components.contact.sigma_n "
-                         f"({mission_contact['sigma_n']}), which overrides the cell's")  # fmt: skip
+            notes.append(
+                f"note: {mission_or_cell} sets its own components.contact.sigma_n "
+                f"({mission_contact['sigma_n']}), which overrides the cell's"
+            )
     if save_log is not None:
         notes.append(f"saved the free motions to {save_log}")
     if as_json:
@@ -197,10 +239,13 @@ def calibrate_contact(mission_or_cell: Path, cycles: int, forces: tuple[float, .
         click.echo(f"contact estimator   {name}")
         click.echo(f"free samples        {cal.samples} (away from the stops)")
         if cal.damping_n_s_per_m is not None:
-            click.echo(f"fitted damping      {cal.damping_n_s_per_m:g} N·s/m  (μ_max without it: "
-                       f"{cal.mu_max_without_damping_n:.3f} N)")  # fmt: skip
-        click.echo(f"μ_max               {cal.mu_max_n:.3f} N  (F_g = {cal.f_at_max_n:+.3f} N at t = "
-                   f"{cal.t_at_max_s:.3f} s)")  # fmt: skip
+            click.echo(
+                f"fitted damping      {cal.damping_n_s_per_m:g} N·s/m  (μ_max without it: "
+                f"{cal.mu_max_without_damping_n:.3f} N)"
+            )
+        click.echo(
+            f"μ_max               {cal.mu_max_n:.3f} N  (F_g = {cal.f_at_max_n:+.3f} N at t = {cal.t_at_max_s:.3f} s)"
+        )
         click.echo(f"ε_safe              {cal.margin_n:g} N")
         click.echo(f"σ = μ_max + ε_safe  {cal.sigma_n:g} N  (configured: {params.sigma_n:g} N)")
     for line in notes:
@@ -212,17 +257,30 @@ def calibrate_contact(mission_or_cell: Path, cycles: int, forces: tuple[float, .
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True, help="image to write (.png)")
 @click.option("--t0", type=float, default=None, help="from this time (s)")
 @click.option("--t1", type=float, default=None, help="to this time (s)")
-@click.option("--estimator", type=click.Choice(["quasistatic", "momentum_observer"]), default=None,
-              help="recompute F_g from the raw samples with this estimator (default: the recorded F_g)")
+@click.option(
+    "--estimator",
+    type=click.Choice(["quasistatic", "momentum_observer"]),
+    default=None,
+    help="recompute F_g from the raw samples with this estimator (default: the recorded F_g)",
+)
 @click.option("--title", default=None, help="figure title (default: the mission's name)")
 @click.option("--renderer", type=click.Choice(["auto", "matplotlib", "opencv"]), default="auto", show_default=True)
 @click.option("--size", default="1400x1000", show_default=True, help="image size WxH in pixels")
-def plot_proprio(log_path: Path, out: Path, t0: float | None, t1: float | None, estimator: str | None,
-                 title: str | None, renderer: str, size: str) -> None:  # fmt: skip
+def plot_proprio(
+    log_path: Path,
+    out: Path,
+    t0: float | None,
+    t1: float | None,
+    estimator: str | None,
+    title: str | None,
+    renderer: str,
+    size: str,
+) -> None:
     """Draw P1, P2, x_f and F_g over time with σ, the contact and contact-loss events
     and the active state, like seed 000 Figure 10, from a proprioception log
     (`pickfsm run --proprio-log`, or `pickfsm calibrate contact --save-log`)."""
-    from pickfsm.proprioception.plot import PlotError, plot_proprio as draw
+    from pickfsm.proprioception.plot import PlotError
+    from pickfsm.proprioception.plot import plot_proprio as draw
     from pickfsm.proprioception.recording import ProprioLogError, load_proprio_log
 
     try:

@@ -23,9 +23,7 @@ from pickfsm.types import ContactReading, ProprioBatch
 
 
 class ContactThresholds(Params):
-    sigma_n: StrictFloat = Field(
-        0.8, gt=0, le=MAX_FORCE_N, description="contact threshold σ = μ_max + ε_safe (eq. 11)"
-    )
+    sigma_n: StrictFloat = Field(0.8, gt=0, le=MAX_FORCE_N, description="contact threshold σ = μ_max + ε_safe (eq. 11)")
     delta_n: StrictFloat = Field(0.75, gt=0, le=MAX_FORCE_N, description="contact-loss threshold Δ (eq. 12)")
     k: StrictInt = Field(
         3, ge=1, le=1000, description="contact-loss difference interval in samples (eq. 12; 1000: a second at 1 kHz)"
@@ -56,9 +54,8 @@ class ContactEstimatorBase:
         if len(batch) == 0:
             return self._reading(batch, np.zeros(0), valid_any=False, gap=0)
         valid = (
-            np.isfinite(batch.p1_kpa) & np.isfinite(batch.p2_kpa) & np.isfinite(batch.x_f_m)
-            & np.isfinite(batch.stamp)
-        )  # fmt: skip
+            np.isfinite(batch.p1_kpa) & np.isfinite(batch.p2_kpa) & np.isfinite(batch.x_f_m) & np.isfinite(batch.stamp)
+        )
         gap = int(len(batch) - np.count_nonzero(valid))
         if not valid.any():
             return self._reading(batch, np.zeros(0), valid_any=False, gap=gap)
@@ -75,12 +72,8 @@ class ContactEstimatorBase:
         valid: np.ndarray | None = None,
     ) -> ContactReading:
         if not valid_any:
-            stamp = float(batch.stamp[-1]) if len(batch) and np.isfinite(batch.stamp[-1]) else (
-                self._last_stamp
-            )
-            return ContactReading(
-                stamp, self._last_f, self._last_f, False, False, 0.0, self._last_x, False, gap
-            )
+            stamp = float(batch.stamp[-1]) if len(batch) and np.isfinite(batch.stamp[-1]) else (self._last_stamp)
+            return ContactReading(stamp, self._last_f, self._last_f, False, False, 0.0, self._last_x, False, gap)
         seq = np.concatenate([self._history, f])
         k = self.k
         diffs = seq[k:] - seq[:-k] if len(seq) > k else np.zeros(0)
@@ -111,6 +104,4 @@ class QuasiStaticContactEstimator(ContactEstimatorBase):
     """
 
     def forces(self, batch: ProprioBatch, valid: np.ndarray) -> np.ndarray:
-        return self.model.static_grip_force(
-            batch.p1_kpa[valid], batch.p2_kpa[valid], batch.x_f_m[valid]
-        )
+        return self.model.static_grip_force(batch.p1_kpa[valid], batch.p2_kpa[valid], batch.x_f_m[valid])

@@ -72,9 +72,7 @@ class GripperModel(Params):
         """F_a = A · (P1 − P2)."""
         return self.area_m2 * (np.asarray(p1_kpa) - np.asarray(p2_kpa)) * KPA
 
-    def static_grip_force(
-        self, p1_kpa: np.ndarray, p2_kpa: np.ndarray, x_f_m: np.ndarray
-    ) -> np.ndarray:
+    def static_grip_force(self, p1_kpa: np.ndarray, p2_kpa: np.ndarray, x_f_m: np.ndarray) -> np.ndarray:
         """F_g of a static grasp: (F_a − k_a·y) · r_y / r_x."""
         f_a = self.actuation_force(p1_kpa, p2_kpa)
         spring = self.k_a_n_per_m * self.actuator_displacement(x_f_m)

@@ -80,17 +80,18 @@ _BLOCK_DECAY = 40.0
 class MomentumObserverParams(ContactThresholds):
     """Contact thresholds (eq. 11–12) and the observer of eq. 8."""
 
-    k_o_per_s: StrictFloat = Field(
-        200.0, gt=0, le=1e4, description="observer gain K_o (eq. 8), its bandwidth in 1/s"
-    )
+    k_o_per_s: StrictFloat = Field(200.0, gt=0, le=1e4, description="observer gain K_o (eq. 8), its bandwidth in 1/s")
     velocity_window: StrictInt = Field(9, ge=1, le=100, description="samples the momentum M·θ̇ is differenced over")
     max_gap_samples: StrictFloat = Field(
         3.0, gt=1, le=1000, description="a stamp step longer than this many sample periods is a gap: hold, restart"
     )
     # 1e4 N·s/m: a finger closing at 0.1 m/s would meet MAX_FORCE_N of drag.
     damping_n_s_per_m: StrictFloat = Field(
-        0.0, ge=0, le=1e4, description="viscous damping of the fingers, at the fingertip (0: the paper's model; "
-        "`pickfsm calibrate contact` fits it from free motions)"
+        0.0,
+        ge=0,
+        le=1e4,
+        description="viscous damping of the fingers, at the fingertip (0: the paper's model; "
+        "`pickfsm calibrate contact` fits it from free motions)",
     )
 
 
@@ -169,9 +170,11 @@ class MomentumObserver:
         if n <= self.SCALAR_MAX:
             return np.array(self._update_scalar(_floats(t), _floats(p1_kpa), _floats(p2_kpa), _floats(x_f_m)))
         return self._update_vector(
-            np.asarray(t, dtype=float), np.asarray(p1_kpa, dtype=float), np.asarray(p2_kpa, dtype=float),
+            np.asarray(t, dtype=float),
+            np.asarray(p1_kpa, dtype=float),
+            np.asarray(p2_kpa, dtype=float),
             np.asarray(x_f_m, dtype=float),
-        )  # fmt: skip
+        )
 
     def _gap_step(self, steps: list[float] | np.ndarray) -> float:
         """The longest step the momentum is differenced across: max_gap periods."""
@@ -186,10 +189,10 @@ class MomentumObserver:
         k_o, w, inertia, to_force = self.k_o, self.w, self._inertia, self._to_force
         c_p, c_th, x_open, r_x = self._c_p, self._c_th, self._x_open, self._r_x
         t_last = self._t_last
-        steps = [ti - t_last for ti in t[:1]] + [b - a for a, b in zip(t, t[1:])]
+        steps = [ti - t_last for ti in t[:1]] + [b - a for a, b in zip(t, t[1:], strict=False)]
         gap_step = self._gap_step(steps)
         ht, hth, hu = self._ht, self._hth, self._hu
-        for ti, p1i, p2i, xi in zip(t, p1, p2, x):
+        for ti, p1i, p2i, xi in zip(t, p1, p2, x, strict=False):
             dt = ti - t_last
             if not dt > 0.0:  # a stamp that does not advance: skipped, held
                 self.skipped += 1

@@ -35,10 +35,24 @@ EVENT_STYLE: dict[str, tuple[tuple[int, int, int], str]] = {
     "verified": ((40, 90, 200), "verified"),
     "released": ((120, 60, 170), "released"),
 }
-STATE_PALETTE = [(255, 224, 178), (200, 230, 201), (187, 222, 251), (248, 187, 208), (225, 190, 231),
-                 (255, 249, 196), (178, 235, 242), (215, 204, 200), (220, 237, 200), (255, 205, 210),
-                 (197, 202, 233), (240, 244, 195), (255, 224, 130), (179, 229, 252), (209, 196, 233),
-                 (255, 171, 145)]  # fmt: skip
+STATE_PALETTE = [
+    (255, 224, 178),
+    (200, 230, 201),
+    (187, 222, 251),
+    (248, 187, 208),
+    (225, 190, 231),
+    (255, 249, 196),
+    (178, 235, 242),
+    (215, 204, 200),
+    (220, 237, 200),
+    (255, 205, 210),
+    (197, 202, 233),
+    (240, 244, 195),
+    (255, 224, 130),
+    (179, 229, 252),
+    (209, 196, 233),
+    (255, 171, 145),
+]
 P1_RGB, P2_RGB, X_RGB, F_RGB, SIGMA_RGB = (31, 119, 180), (255, 127, 14), (44, 160, 44), (20, 20, 20), (214, 39, 40)
 
 
@@ -95,8 +109,9 @@ def plot_data(
     hi = math.inf if t_range is None or t_range[1] is None else float(t_range[1])
     keep = np.isfinite(t) & (t >= lo) & (t <= hi)
     if not keep.any():
-        raise PlotError(f"no samples between {lo:g} and {hi:g} s (the log spans {np.nanmin(t):.3f} to "
-                        f"{np.nanmax(t):.3f} s)")  # fmt: skip
+        raise PlotError(
+            f"no samples between {lo:g} and {hi:g} s (the log spans {np.nanmin(t):.3f} to {np.nanmax(t):.3f} s)"
+        )
     sigma = log.meta.get("sigma_n")
     k = int(log.meta.get("k", 3))
     delta = log.meta.get("delta_n")
@@ -128,15 +143,26 @@ def plot_data(
     events = []
     tr = log.transitions
     if "t" in tr and "event" in tr:
-        events = [(float(tt), str(ev)) for tt, ev in zip(tr["t"], tr["event"]) if lo <= tt <= hi and ev in EVENT_STYLE]
+        events = [
+            (float(tt), str(ev))
+            for tt, ev in zip(tr["t"], tr["event"], strict=False)
+            if lo <= tt <= hi and ev in EVENT_STYLE
+        ]
     within = lambda a: a[(a >= lo) & (a <= hi)]  # noqa: E731
     meta_title = log.meta.get("mission") or log.meta.get("kind") or ""
     return PlotData(
-        t=t[keep], p1=np.asarray(log.p1_kpa)[keep], p2=np.asarray(log.p2_kpa)[keep],
-        x_mm=1e3 * np.asarray(log.x_f_m)[keep], f=f[keep], sigma_n=float(sigma) if sigma is not None else None,
-        states=states, events=events, contact_t=within(contact_t), loss_t=within(np.asarray(loss, dtype=float)),
+        t=t[keep],
+        p1=np.asarray(log.p1_kpa)[keep],
+        p2=np.asarray(log.p2_kpa)[keep],
+        x_mm=1e3 * np.asarray(log.x_f_m)[keep],
+        f=f[keep],
+        sigma_n=float(sigma) if sigma is not None else None,
+        states=states,
+        events=events,
+        contact_t=within(contact_t),
+        loss_t=within(np.asarray(loss, dtype=float)),
         title=title if title is not None else str(meta_title),
-    )  # fmt: skip
+    )
 
 
 def plot_proprio(
@@ -367,8 +393,9 @@ def _draw_matplotlib(data: PlotData, out: Path, size: tuple[int, int]) -> None: 
 
     rgb = lambda c: tuple(v / 255 for v in c)  # noqa: E731
     colours = _state_colours(data)
-    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(size[0] / 100, size[1] / 100),
-                             gridspec_kw={"height_ratios": [3, 3, 3, 0.6]})  # fmt: skip
+    fig, axes = plt.subplots(
+        4, 1, sharex=True, figsize=(size[0] / 100, size[1] / 100), gridspec_kw={"height_ratios": [3, 3, 3, 0.6]}
+    )
     ax_p, ax_x, ax_f, ax_s = axes
     for ax in (ax_p, ax_x, ax_f):
         for a, b, name in data.states:
@@ -386,22 +413,46 @@ def _draw_matplotlib(data: PlotData, out: Path, size: tuple[int, int]) -> None: 
     for tt, ev in data.events:
         colour, label = EVENT_STYLE[ev]
         ax_f.axvline(tt, color=rgb(colour), ls=":", lw=1)
-        ax_f.annotate(label, (tt, 1.0), xycoords=("data", "axes fraction"), color=rgb(colour), fontsize=8,
-                      rotation=90, va="top", ha="right")  # fmt: skip
+        ax_f.annotate(
+            label,
+            (tt, 1.0),
+            xycoords=("data", "axes fraction"),
+            color=rgb(colour),
+            fontsize=8,
+            rotation=90,
+            va="top",
+            ha="right",
+        )
     if len(data.contact_t):
-        ax_f.plot(data.contact_t, np.full(len(data.contact_t), np.nanmin(data.f)), "^", color=rgb((0, 150, 60)),
-                  label="contact (eq. 11)")  # fmt: skip
+        ax_f.plot(
+            data.contact_t,
+            np.full(len(data.contact_t), np.nanmin(data.f)),
+            "^",
+            color=rgb((0, 150, 60)),
+            label="contact (eq. 11)",
+        )
     if len(data.loss_t):
-        ax_f.plot(data.loss_t, np.full(len(data.loss_t), np.nanmax(data.f)), "v", color=rgb((210, 30, 30)),
-                  label="contact loss (eq. 12)")  # fmt: skip
+        ax_f.plot(
+            data.loss_t,
+            np.full(len(data.loss_t), np.nanmax(data.f)),
+            "v",
+            color=rgb((210, 30, 30)),
+            label="contact loss (eq. 12)",
+        )
     ax_f.set_ylabel("$F_g$ (N)")
     ax_f.legend(loc="upper left", fontsize=8)
     for a, b, name in data.states:
         ax_s.axvspan(a, b, color=rgb(colours[name]), lw=0)
     ax_s.set_yticks([])
     ax_s.set_xlabel("time (s)")
-    ax_s.legend(handles=[Patch(color=rgb(c), label=n) for n, c in colours.items()], loc="upper center",
-                bbox_to_anchor=(0.5, -1.2), ncol=min(6, max(1, len(colours))), fontsize=8, frameon=False)  # fmt: skip
+    ax_s.legend(
+        handles=[Patch(color=rgb(c), label=n) for n, c in colours.items()],
+        loc="upper center",
+        bbox_to_anchor=(0.5, -1.2),
+        ncol=min(6, max(1, len(colours))),
+        fontsize=8,
+        frameon=False,
+    )
     if data.title:
         fig.suptitle(data.title)
     ax_s.set_xlim(float(data.t[0]), float(data.t[-1]))

@@ -87,8 +87,11 @@ class ProprioLog:
         out = []
         start = 0
         for end in self.read_end.tolist():
-            out.append(ProprioBatch(self.stamp[start:end], self.p1_kpa[start:end], self.p2_kpa[start:end],
-                                    self.x_f_m[start:end]))  # fmt: skip
+            out.append(
+                ProprioBatch(
+                    self.stamp[start:end], self.p1_kpa[start:end], self.p2_kpa[start:end], self.x_f_m[start:end]
+                )
+            )
             start = end
         return out
 
@@ -102,11 +105,17 @@ class ProprioLog:
         arrays: dict[str, Any] = {
             "format": np.array(FORMAT),
             "meta": np.array(json.dumps(self.meta, sort_keys=True, default=str)),
-            "stamp": self.stamp, "p1_kpa": self.p1_kpa, "p2_kpa": self.p2_kpa, "x_f_m": self.x_f_m,
-            "f_g_n": self.f_g_n, "read_end": self.read_end.astype(np.int64),
-            "tick_t": self.tick_t, "tick_read_end": self.tick_read_end.astype(np.int64),
-            "tick_leaf": self.tick_leaf.astype(np.int64), "leaf_names": np.asarray(self.leaf_names, dtype=str),
-        }  # fmt: skip
+            "stamp": self.stamp,
+            "p1_kpa": self.p1_kpa,
+            "p2_kpa": self.p2_kpa,
+            "x_f_m": self.x_f_m,
+            "f_g_n": self.f_g_n,
+            "read_end": self.read_end.astype(np.int64),
+            "tick_t": self.tick_t,
+            "tick_read_end": self.tick_read_end.astype(np.int64),
+            "tick_leaf": self.tick_leaf.astype(np.int64),
+            "leaf_names": np.asarray(self.leaf_names, dtype=str),
+        }
         ticks = len(self.tick_t)
         for name in READING_FLOATS:
             arrays[f"contact_{name}"] = self.contact.get(name, np.full(ticks, np.nan))
@@ -148,20 +157,30 @@ def load_proprio_log(path: str | Path) -> ProprioLog:
         for name, key in [*READING_BOOLS.items(), ("gap", "contact_gap")]:
             if key in z.files:
                 contact[name] = z[key]
-        transitions = {name: z[f"tr_{name}"] for name in ("t", "source", "target", "event", "reason", "via")
-                       if f"tr_{name}" in z.files}  # fmt: skip
+        transitions = {
+            name: z[f"tr_{name}"]
+            for name in ("t", "source", "target", "event", "reason", "via")
+            if f"tr_{name}" in z.files
+        }
         try:
             meta = json.loads(str(z["meta"])) if "meta" in z.files else {}
         except json.JSONDecodeError:
             meta = {}
         return ProprioLog(
-            stamp=z["stamp"], p1_kpa=z["p1_kpa"], p2_kpa=z["p2_kpa"], x_f_m=z["x_f_m"],
-            f_g_n=get("f_g_n", np.full(n, np.nan)), read_end=read_end,
-            tick_t=get("tick_t", np.zeros(0)), tick_read_end=get("tick_read_end", np.zeros(0, dtype=np.int64)),
+            stamp=z["stamp"],
+            p1_kpa=z["p1_kpa"],
+            p2_kpa=z["p2_kpa"],
+            x_f_m=z["x_f_m"],
+            f_g_n=get("f_g_n", np.full(n, np.nan)),
+            read_end=read_end,
+            tick_t=get("tick_t", np.zeros(0)),
+            tick_read_end=get("tick_read_end", np.zeros(0, dtype=np.int64)),
             tick_leaf=get("tick_leaf", np.zeros(0, dtype=np.int64)),
             leaf_names=get("leaf_names", np.zeros(0, dtype=str)),
-            contact=contact, transitions=transitions, meta=meta if isinstance(meta, dict) else {},
-        )  # fmt: skip
+            contact=contact,
+            transitions=transitions,
+            meta=meta if isinstance(meta, dict) else {},
+        )
 
 
 class ProprioRecorder:
@@ -221,8 +240,9 @@ class ProprioRecorder:
         try:
             setattr(obj, name, make(original))
         except (AttributeError, TypeError) as exc:
-            raise TypeError(f"cannot record {type(obj).__name__}.{name}: the object does not allow it "
-                            f"({exc})") from None  # fmt: skip
+            raise TypeError(
+                f"cannot record {type(obj).__name__}.{name}: the object does not allow it ({exc})"
+            ) from None
         self._restore.append((obj, name, before))
 
     def _reading_wrapper(self, read: Any) -> Any:
@@ -283,8 +303,7 @@ class ProprioRecorder:
         for name in READING_FLOATS:
             contact[name] = np.array([getattr(r, name) if r is not None else np.nan for r in readings], dtype=float)
         for name in READING_BOOLS:
-            contact[name] = np.array([bool(getattr(r, name)) if r is not None else False for r in readings],
-                                     dtype=bool)  # fmt: skip
+            contact[name] = np.array([bool(getattr(r, name)) if r is not None else False for r in readings], dtype=bool)
         contact["gap"] = np.array([int(r.gap) if r is not None else 0 for r in readings], dtype=np.int64)
         transitions: dict[str, np.ndarray] = {}
         trace = list(self._machine.trace) if self._machine is not None else []
@@ -292,14 +311,20 @@ class ProprioRecorder:
         for name in ("source", "target", "event", "reason", "via"):
             transitions[name] = np.array([str(getattr(rec, name)) for rec in trace], dtype=str)
         return ProprioLog(
-            stamp=cat([x.stamp for x in b]), p1_kpa=cat([x.p1_kpa for x in b]), p2_kpa=cat([x.p2_kpa for x in b]),
-            x_f_m=cat([x.x_f_m for x in b]), f_g_n=cat(self._forces),
+            stamp=cat([x.stamp for x in b]),
+            p1_kpa=cat([x.p1_kpa for x in b]),
+            p2_kpa=cat([x.p2_kpa for x in b]),
+            x_f_m=cat([x.x_f_m for x in b]),
+            f_g_n=cat(self._forces),
             read_end=np.cumsum([len(x) for x in b], dtype=np.int64),
             tick_t=np.array([t for t, _, _, _ in self._ticks], dtype=float),
             tick_read_end=np.array([n for _, n, _, _ in self._ticks], dtype=np.int64),
-            tick_leaf=np.array(tick_leaf, dtype=np.int64), leaf_names=np.array(leaf_names, dtype=str),
-            contact=contact, transitions=transitions, meta=dict(self.meta),
-        )  # fmt: skip
+            tick_leaf=np.array(tick_leaf, dtype=np.int64),
+            leaf_names=np.array(leaf_names, dtype=str),
+            contact=contact,
+            transitions=transitions,
+            meta=dict(self.meta),
+        )
 
     def save(self, path: str | Path) -> Path:
         """Write the .npz log; returns its path."""

@@ -38,12 +38,17 @@ def _echo(text: str) -> None:
 
 @click.command()
 @click.argument("log", type=click.Path(dir_okay=False))
-@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
-              help="replay with another parameter, e.g. --set components.contact.delta_n=0.5")
-@click.option("--proprio-only", is_flag=True,
-              help="only re-run the contact estimator over the recorded proprioception (fast)")
-@click.option("--exact", is_flag=True,
-              help="compare commands bit for bit instead of within each quantity's tolerance")
+@click.option(
+    "--set",
+    "sets",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="replay with another parameter, e.g. --set components.contact.delta_n=0.5",
+)
+@click.option(
+    "--proprio-only", is_flag=True, help="only re-run the contact estimator over the recorded proprioception (fast)"
+)
+@click.option("--exact", is_flag=True, help="compare commands bit for bit instead of within each quantity's tolerance")
 @click.option("--json", "as_json", is_flag=True, help="print the report as JSON")
 def replay(log: str, sets: tuple[str, ...], proprio_only: bool, exact: bool, as_json: bool) -> None:
     """Re-run a recorded mission's machine over its log and compare.
@@ -101,8 +106,9 @@ def _verdict(report: Any) -> str:
     how = "bit for bit" if report.exact else "within tolerance"
     if report.truncated:
         cut = f"the truncated log (t={report.truncated_at_s:.3f} s)"
-        return (f"identical up to the end of {cut}" if report.identical
-                else f"DIVERGED before the end of {cut}") + f", commands compared {how}"  # fmt: skip
+        return (
+            f"identical up to the end of {cut}" if report.identical else f"DIVERGED before the end of {cut}"
+        ) + f", commands compared {how}"
     return ("identical" if report.identical else "DIVERGED") + f", commands compared {how}"
 
 
@@ -111,13 +117,17 @@ def _print_replay(log: str, report: Any, as_json: bool) -> None:
         out = {k: v for k, v in report.__dict__.items() if k not in ("trace",)}
         click.echo(json.dumps(out, indent=2, default=str))
         return
-    _echo(f"{log}: {_verdict(report)}: {report.replayed_transitions} transitions replayed "
-          f"({report.recorded_transitions} recorded), {report.commands_checked} commands compared")  # fmt: skip
+    _echo(
+        f"{log}: {_verdict(report)}: {report.replayed_transitions} transitions replayed "
+        f"({report.recorded_transitions} recorded), {report.commands_checked} commands compared"
+    )
     for slot, why in report.replayed_components.items():
         _echo(f"  components.{slot}: served from the log ({why})")
     if report.truncated:
-        _echo(f"  the log is truncated at t={report.truncated_at_s:.3f} s: {report.transitions_identical} of its "
-              f"{report.recorded_transitions} transitions up to there replayed identically")  # fmt: skip
+        _echo(
+            f"  the log is truncated at t={report.truncated_at_s:.3f} s: {report.transitions_identical} of its "
+            f"{report.recorded_transitions} transitions up to there replayed identically"
+        )
     if report.largest_deviation:
         _echo(f"  largest difference in a command: {report.largest_deviation}")
     if report.first_divergence:
@@ -125,8 +135,10 @@ def _print_replay(log: str, report: Any, as_json: bool) -> None:
         for change in report.environment_changes:
             _echo(f"  recorded on another machine: {change}")
         if not report.environment_known:
-            _echo("  the log does not say which CPU and library versions recorded it (a divergence in the last "
-                  "bits of a number may come from them)")  # fmt: skip
+            _echo(
+                "  the log does not say which CPU and library versions recorded it (a divergence in the last "
+                "bits of a number may come from them)"
+            )
     if report.truncated:
         _echo(f"  replay stopped where the log ends (t={report.truncated_at_s:.3f} s)")
     else:
@@ -162,10 +174,12 @@ def inspect(log: str, as_json: bool) -> None:
 
 
 def _print_inspection(info: dict[str, Any]) -> None:
-    _echo(f"{info['path']}: mission {info['mission']!r}, backend {info['backend']}, seed {info['seed']}, "
-          f"{info['duration_s']:.2f} s, written by pickfsm {info['pickfsm']}"
-          + (f" (TRUNCATED: {info['truncation']})" if info["truncated"] else "")
-          + (f" (DAMAGED: {len(info['problems'])} problems)" if info["problems"] else ""))  # fmt: skip
+    _echo(
+        f"{info['path']}: mission {info['mission']!r}, backend {info['backend']}, seed {info['seed']}, "
+        f"{info['duration_s']:.2f} s, written by pickfsm {info['pickfsm']}"
+        + (f" (TRUNCATED: {info['truncation']})" if info["truncated"] else "")
+        + (f" (DAMAGED: {len(info['problems'])} problems)" if info["problems"] else "")
+    )
     _echo(f"recorded on: {_machine(info['environment'])}")
     _echo(f"final state: {info['final_state']}")
     _echo(f"{'channel':<24} {'messages':>9} {'rate Hz':>9}")
@@ -184,5 +198,6 @@ def _machine(env: dict[str, str]) -> str:
     if not env:
         return "not recorded in this log (CPU and library versions unknown)"
     libs = ", ".join(f"{k.removeprefix('lib.')} {v}" for k, v in sorted(env.items()) if k.startswith("lib."))
-    return (f"{env.get('cpu', '?')}, {env.get('platform', '?')}, Python {env.get('python', '?')}"
-            + (f"; {libs}" if libs else ""))  # fmt: skip
+    return f"{env.get('cpu', '?')}, {env.get('platform', '?')}, Python {env.get('python', '?')}" + (
+        f"; {libs}" if libs else ""
+    )

@@ -135,9 +135,16 @@ def decode_frame(
     elif info["depth"] == "f32":
         d = np.frombuffer(unb64(info["depth_f32"]), np.float32).reshape(info["height"], info["width"]).copy()
     tool = info["T_base_tool"]
-    return Frame(rgb, d, np.array(info["K"]), np.array(info["T_base_cam"]), info["stamp"], info["seq"],
-                 T_base_tool=None if tool is None else np.array(tool),
-                 gripper_opening_m=info["gripper_opening_m"])  # fmt: skip
+    return Frame(
+        rgb,
+        d,
+        np.array(info["K"]),
+        np.array(info["T_base_cam"]),
+        info["stamp"],
+        info["seq"],
+        T_base_tool=None if tool is None else np.array(tool),
+        gripper_opening_m=info["gripper_opening_m"],
+    )
 
 
 def calibration(frame: Frame) -> dict[str, Any]:
@@ -145,19 +152,28 @@ def calibration(frame: Frame) -> dict[str, Any]:
     P = np.zeros((3, 4))
     P[:, :3] = K
     return {
-        "timestamp": stamp(frame.stamp), "frame_id": "camera", "width": frame.width, "height": frame.height,
-        "distortion_model": "plumb_bob", "D": [0.0] * 5, "K": K.reshape(-1).tolist(),
-        "R": np.eye(3).reshape(-1).tolist(), "P": P.reshape(-1).tolist(),
-    }  # fmt: skip
+        "timestamp": stamp(frame.stamp),
+        "frame_id": "camera",
+        "width": frame.width,
+        "height": frame.height,
+        "distortion_model": "plumb_bob",
+        "D": [0.0] * 5,
+        "K": K.reshape(-1).tolist(),
+        "R": np.eye(3).reshape(-1).tolist(),
+        "P": P.reshape(-1).tolist(),
+    }
 
 
 def _transform(t: float, parent: str, child: str, T: np.ndarray) -> dict[str, Any]:
     R = T[:3, :3]
     q = _quaternion(R)
     return {
-        "timestamp": stamp(t), "parent_frame_id": parent, "child_frame_id": child,
-        "translation": dict(zip("xyz", T[:3, 3].tolist())), "rotation": dict(zip("xyzw", q)),
-    }  # fmt: skip
+        "timestamp": stamp(t),
+        "parent_frame_id": parent,
+        "child_frame_id": child,
+        "translation": dict(zip("xyz", T[:3, 3].tolist(), strict=False)),
+        "rotation": dict(zip("xyzw", q, strict=False)),
+    }
 
 
 def transforms(frame: Frame) -> dict[str, Any]:
@@ -180,9 +196,13 @@ def _quaternion(R: np.ndarray) -> list[float]:
 
 def trajectory(traj: Trajectory) -> dict[str, Any]:
     return {
-        "kind": "execute", "label": traj.label, "joint_names": list(traj.joint_names),
-        "t": np.asarray(traj.t).tolist(), "q": np.asarray(traj.q).tolist(), "qd": np.asarray(traj.qd).tolist(),
-    }  # fmt: skip
+        "kind": "execute",
+        "label": traj.label,
+        "joint_names": list(traj.joint_names),
+        "t": np.asarray(traj.t).tolist(),
+        "q": np.asarray(traj.q).tolist(),
+        "qd": np.asarray(traj.qd).tolist(),
+    }
 
 
 # Absolute tolerances of a command's numbers, per quantity: (tolerance, unit). The replay re-runs the
@@ -224,12 +244,15 @@ class Deviation:
     def __str__(self) -> str:
         tol, unit = TOLERANCES[self.field]
         at = f" ({self.where})" if self.where else ""
-        return (f"{self.field}{at} differs by {self.size:.1e} {unit} (expected {self.expected!r}, got {self.got!r}; "
-                f"tolerance {tol:g} {unit})")  # fmt: skip
+        return (
+            f"{self.field}{at} differs by {self.size:.1e} {unit} (expected {self.expected!r}, got {self.got!r}; "
+            f"tolerance {tol:g} {unit})"
+        )
 
 
-def compare_command(expected: dict[str, Any], got: dict[str, Any], *, exact: bool = False
-                    ) -> tuple[str | None, Deviation | None]:  # fmt: skip
+def compare_command(
+    expected: dict[str, Any], got: dict[str, Any], *, exact: bool = False
+) -> tuple[str | None, Deviation | None]:
     """(what differs, or None when they agree; the largest numeric deviation, within tolerance or not).
 
     Numbers in `TOLERANCES` agree within their tolerance (`exact`: bit for bit, NaN equal to NaN); every
@@ -284,8 +307,10 @@ def describe_command(cmd: dict[str, Any] | None) -> str:
         return "nothing"
     if cmd.get("kind") == "execute":
         q = cmd["q"]
-        return (f"execute {cmd['label'] or 'trajectory'} ({len(q)} samples, {cmd['t'][-1]:.3f} s, "
-                f"to {np.round(q[-1], 4).tolist()})")  # fmt: skip
+        return (
+            f"execute {cmd['label'] or 'trajectory'} ({len(q)} samples, {cmd['t'][-1]:.3f} s, "
+            f"to {np.round(q[-1], 4).tolist()})"
+        )
     if cmd.get("kind") == "close":
         return f"close with {cmd['force_n']} N"
     return str(cmd.get("kind"))

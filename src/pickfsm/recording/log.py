@@ -43,15 +43,28 @@ MAX_LOG_BYTES = 4 * 2**30  # read whole: the messages are all decoded into memor
 ENVIRONMENT_KEYS = ("cpu", "platform", "python")  # and every "lib.<distribution>" key
 
 # Records a data section may hold (anything else there means the framing is lost).
-_DATA_RECORDS = {Opcode.HEADER, Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE, Opcode.CHUNK,
-                 Opcode.MESSAGE_INDEX, Opcode.ATTACHMENT, Opcode.METADATA, Opcode.DATA_END}  # fmt: skip
+_DATA_RECORDS = {
+    Opcode.HEADER,
+    Opcode.SCHEMA,
+    Opcode.CHANNEL,
+    Opcode.MESSAGE,
+    Opcode.CHUNK,
+    Opcode.MESSAGE_INDEX,
+    Opcode.ATTACHMENT,
+    Opcode.METADATA,
+    Opcode.DATA_END,
+}
 _FOOTER_SIZE = 1 + 8 + 8 + 8 + 4  # opcode, length, summary start, summary offset start, CRC
 _DATA_END_RECORD = struct.pack("<BQ", Opcode.DATA_END, 4)
 _MAX_CHUNK_BYTES = 2**31  # a chunk claiming to decompress to more than this is corrupt
 _BAD_HEADER = "its header is corrupt"
 _MESSAGE_HEADER = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
-_PARSERS: dict[int, Any] = {Opcode.CHANNEL: Channel, Opcode.METADATA: Metadata, Opcode.ATTACHMENT: Attachment,
-                            Opcode.MESSAGE: Message}  # fmt: skip
+_PARSERS: dict[int, Any] = {
+    Opcode.CHANNEL: Channel,
+    Opcode.METADATA: Metadata,
+    Opcode.ATTACHMENT: Attachment,
+    Opcode.MESSAGE: Message,
+}
 
 
 class LogError(ValueError):
@@ -109,14 +122,24 @@ def read_log(path: str | Path, *, topics: set[str] | None = None) -> Log:
 def _pickfsm_metadata(scan: _Scan, path: Path, problems: list[str]) -> dict[str, str]:
     metadata = scan.metadata.get("pickfsm")
     if metadata is None:
-        raise LogError([*problems, f"{path}: an MCAP file but not a pickfsm log (no 'pickfsm' metadata)"
-                        + (f"; it is also truncated ({scan.truncation})" if scan.truncated else "")])  # fmt: skip
+        raise LogError(
+            [
+                *problems,
+                f"{path}: an MCAP file but not a pickfsm log (no 'pickfsm' metadata)"
+                + (f"; it is also truncated ({scan.truncation})" if scan.truncated else ""),
+            ]
+        )
     if metadata.get("format") != FORMAT:
         raise LogError([*problems, f"{path}: not a pickfsm log (format {metadata.get('format')!r})"])
     if metadata.get("version") != VERSION:
         written = f"written by pickfsm {metadata.get('pickfsm', '?')}"
-        raise LogError([*problems, f"{path}: log format version {metadata.get('version')!r}, {written}; "
-                                   f"this pickfsm reads version {VERSION}"])  # fmt: skip
+        raise LogError(
+            [
+                *problems,
+                f"{path}: log format version {metadata.get('version')!r}, {written}; "
+                f"this pickfsm reads version {VERSION}",
+            ]
+        )
     if not metadata.get("seed", "0").lstrip("-").isdigit():
         problems.append(f"{path}: metadata: seed {metadata['seed']!r} is not an integer")
     return metadata
@@ -274,11 +297,14 @@ class _Scan:
             if not self._has_end():  # no end of file written: it was cut off mid-record
                 self._cut(pos)
             else:
-                self.problems.append(f"{self.path}: bytes {pos}-{len(self.data)}: do not read as MCAP records "
-                                     f"(corrupt); skipped{self._chunk_at(pos)}")  # fmt: skip
+                self.problems.append(
+                    f"{self.path}: bytes {pos}-{len(self.data)}: do not read as MCAP records "
+                    f"(corrupt); skipped{self._chunk_at(pos)}"
+                )
             return -1
-        self.problems.append(f"{self.path}: bytes {pos}-{nxt}: do not read as MCAP records (corrupt); "
-                             f"skipped{self._chunk_at(pos)}")  # fmt: skip
+        self.problems.append(
+            f"{self.path}: bytes {pos}-{nxt}: do not read as MCAP records (corrupt); skipped{self._chunk_at(pos)}"
+        )
         self._counting = None
         return nxt
 
@@ -321,8 +347,9 @@ class _Scan:
     def _cut(self, pos: int) -> None:
         self.truncated = True
         rest = len(self.data) - pos
-        self.truncation = (f"cut off at byte {pos} of {len(self.data)}: the file ends inside its data section"
-                           + (f" ({rest} bytes of an incomplete record)" if rest > 0 else ""))  # fmt: skip
+        self.truncation = f"cut off at byte {pos} of {len(self.data)}: the file ends inside its data section" + (
+            f" ({rest} bytes of an incomplete record)" if rest > 0 else ""
+        )
 
     # ---------------------------------------------------------------- records
 
@@ -352,8 +379,9 @@ class _Scan:
         if opcode == Opcode.CHUNK:
             self._lose_chunk(pos, end, why)
         else:
-            self.problems.append(f"{self.path}: a corrupt {Opcode(opcode).name.lower()} record at bytes {pos}-{end}: "
-                                 "skipped")  # fmt: skip
+            self.problems.append(
+                f"{self.path}: a corrupt {Opcode(opcode).name.lower()} record at bytes {pos}-{end}: skipped"
+            )
 
     def _take(self, record: Any, body: bytes) -> None:
         if isinstance(record, Channel):
@@ -433,9 +461,11 @@ class _Scan:
         crc = record.data_section_crc
         # A corrupt chunk already explains a data-section mismatch: say the new thing only.
         if crc and crc != zlib.crc32(self.data[:pos]) and not self.problems and not self.lost:
-            self.problems.append(f"{self.path}: the data section's CRC does not match: a corrupt byte no chunk CRC "
-                                 "covers (a record header, a message index, the metadata, or compressed bytes that "
-                                 "still decompress the same)")  # fmt: skip
+            self.problems.append(
+                f"{self.path}: the data section's CRC does not match: a corrupt byte no chunk CRC "
+                "covers (a record header, a message index, the metadata, or compressed bytes that "
+                "still decompress the same)"
+            )
         self._summary(end)
         return True
 
@@ -482,8 +512,9 @@ class _Scan:
                 what = f"{total} messages lost ({held})"
             else:
                 what = "its messages are lost (how many is not known)"
-            self.problems.append(f"{self.path}: chunk {lost.number} (bytes {lost.start}-{lost.end}{span}): "
-                                 f"{lost.why}; skipped, {what}")  # fmt: skip
+            self.problems.append(
+                f"{self.path}: chunk {lost.number} (bytes {lost.start}-{lost.end}{span}): {lost.why}; skipped, {what}"
+            )
 
 
 def _decompress(chunk: Chunk) -> bytes:
@@ -510,10 +541,16 @@ def inspect_log(path: str | Path) -> dict[str, Any]:
     from pickfsm.states import FAILURE_PHASE
 
     failures = [
-        {"t": tr["t"], "phase": FAILURE_PHASE[tr["event"]], "event": tr["event"], "state": tr["from"],
-         "reason": tr["reason"]}
-        for tr in transitions if tr["event"] in FAILURE_PHASE
-    ]  # fmt: skip
+        {
+            "t": tr["t"],
+            "phase": FAILURE_PHASE[tr["event"]],
+            "event": tr["event"],
+            "state": tr["from"],
+            "reason": tr["reason"],
+        }
+        for tr in transitions
+        if tr["event"] in FAILURE_PHASE
+    ]
     summary = log.messages("/pickfsm/summary")
     return {
         "path": str(log.path),

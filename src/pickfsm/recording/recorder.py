@@ -40,8 +40,18 @@ from pickfsm.recording.schemas import FORMAT, TOPICS, VERSION, schema_bytes
 from pickfsm.safeio import describe_os_error
 
 # Distributions whose version can change a replay's last bits (looked up, never imported).
-NUMERIC_LIBRARIES = ("numpy", "opencv-python", "opencv-python-headless", "opencv-contrib-python",
-                     "opencv-contrib-python-headless", "pin", "placo", "pybullet", "torch", "ruckig")  # fmt: skip
+NUMERIC_LIBRARIES = (
+    "numpy",
+    "opencv-python",
+    "opencv-python-headless",
+    "opencv-contrib-python",
+    "opencv-contrib-python-headless",
+    "pin",
+    "placo",
+    "pybullet",
+    "torch",
+    "ruckig",
+)
 
 
 def environment() -> dict[str, str]:
@@ -67,12 +77,14 @@ def cpu_model() -> str:
 
 
 class McapRecorder:
-    def __init__(self, path: str | Path, *, chunk_size: int = 512 * 1024,
-                 on_error: Callable[[str], None] | None = None) -> None:  # fmt: skip
+    def __init__(
+        self, path: str | Path, *, chunk_size: int = 512 * 1024, on_error: Callable[[str], None] | None = None
+    ) -> None:
         self.path = Path(path)
         self._file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD,
-                              enable_data_crcs=True)  # fmt: skip
+        self._writer = Writer(
+            self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD, enable_data_crcs=True
+        )
         self._on_error = on_error
         self.error: str | None = None  # why the recording stopped early, if it did
         self._writer.start(profile="", library=f"pickfsm {__version__}")
@@ -138,15 +150,26 @@ class McapRecorder:
         """The mission config (attachment), what produced the log (metadata), the start time."""
         cfg = run.config.model_dump(mode="json")
         metadata = {
-            "format": FORMAT, "version": VERSION, "pickfsm": __version__,
-            "mission": run.config.name, "backend": run.loaded.backend.info.name,
-            "seed": str(run.seed), "path": str(run.loaded.path or ""), **environment(),
-        }  # fmt: skip
+            "format": FORMAT,
+            "version": VERSION,
+            "pickfsm": __version__,
+            "mission": run.config.name,
+            "backend": run.loaded.backend.info.name,
+            "seed": str(run.seed),
+            "path": str(run.loaded.path or ""),
+            **environment(),
+        }
         self._safely("the metadata", lambda: self._writer.add_metadata("pickfsm", metadata))
-        self._safely("the mission config", lambda: self._writer.add_attachment(
-            create_time=time.time_ns(), log_time=0, name="mission.json",
-            media_type="application/json", data=json.dumps(cfg).encode(),
-        ))  # fmt: skip
+        self._safely(
+            "the mission config",
+            lambda: self._writer.add_attachment(
+                create_time=time.time_ns(),
+                log_time=0,
+                name="mission.json",
+                media_type="application/json",
+                data=json.dumps(cfg).encode(),
+            ),
+        )
 
     # ------------------------------------------------------------------ wiring
 
@@ -160,27 +183,73 @@ class McapRecorder:
         wrap = self._wrap
         wrap(s.camera, "capture", self._on_capture)
         wrap(s.proprio, "read", self._on_proprio)
-        wrap(s.arm, "joint_state", lambda r, *a: self.write("/arm/joint_state", self._clock(), codec.JOINTS.dump_python(r, mode="json")))
+        wrap(
+            s.arm,
+            "joint_state",
+            lambda r, *a: self.write("/arm/joint_state", self._clock(), codec.JOINTS.dump_python(r, mode="json")),
+        )
         wrap(s.arm, "is_moving", lambda r, *a: self.write("/arm/moving", self._clock(), {"moving": bool(r)}))
         wrap(s.arm, "execute", lambda r, traj: self.write("/arm/command", self._clock(), codec.trajectory(traj)))
         wrap(s.arm, "stop", lambda r: self.write("/arm/command", self._clock(), {"kind": "stop"}))
-        wrap(s.gripper, "close", lambda r, f: self.write("/gripper/command", self._clock(), {"kind": "close", "force_n": float(f)}))
+        wrap(
+            s.gripper,
+            "close",
+            lambda r, f: self.write("/gripper/command", self._clock(), {"kind": "close", "force_n": float(f)}),
+        )
         wrap(s.gripper, "open", lambda r: self.write("/gripper/command", self._clock(), {"kind": "open"}))
-        wrap(s.detector, "detect", lambda r, frame: self.write(
-            "/estimates/detector", self._clock(), {"seq": frame.seq, "detections": codec.DETECTIONS.dump_python(r, mode="json")}))
-        wrap(s.pose, "estimate", lambda r, frame, dets: self.write(
-            "/estimates/pose", self._clock(), {"seq": frame.seq, "candidates": codec.CANDIDATES.dump_python(r, mode="json")}))
-        wrap(s.tracker, "init", lambda r, rgb, box: self.write(
-            "/estimates/tracker", self._clock(), {"call": "init", "box": list(box)}))
-        wrap(s.tracker, "update", lambda r, rgb: self.write(
-            "/estimates/tracker", self._clock(), {"call": "update", "result": codec.TRACK.dump_python(r, mode="json")}))
-        wrap(s.contact, "update", lambda r, batch: self.write(
-            "/estimates/contact", self._clock(), codec.CONTACT.dump_python(r, mode="json")))
+        wrap(
+            s.detector,
+            "detect",
+            lambda r, frame: self.write(
+                "/estimates/detector",
+                self._clock(),
+                {"seq": frame.seq, "detections": codec.DETECTIONS.dump_python(r, mode="json")},
+            ),
+        )
+        wrap(
+            s.pose,
+            "estimate",
+            lambda r, frame, dets: self.write(
+                "/estimates/pose",
+                self._clock(),
+                {"seq": frame.seq, "candidates": codec.CANDIDATES.dump_python(r, mode="json")},
+            ),
+        )
+        wrap(
+            s.tracker,
+            "init",
+            lambda r, rgb, box: self.write("/estimates/tracker", self._clock(), {"call": "init", "box": list(box)}),
+        )
+        wrap(
+            s.tracker,
+            "update",
+            lambda r, rgb: self.write(
+                "/estimates/tracker",
+                self._clock(),
+                {"call": "update", "result": codec.TRACK.dump_python(r, mode="json")},
+            ),
+        )
+        wrap(
+            s.contact,
+            "update",
+            lambda r, batch: self.write("/estimates/contact", self._clock(), codec.CONTACT.dump_python(r, mode="json")),
+        )
         wrap(s.contact, "reset", lambda r: self.write("/estimates/contact", self._clock(), {"reset": True}))
-        wrap(s.fusion, "probability", lambda r, f_g, f_max, d, wh: self.write(
-            "/estimates/fusion", self._clock(), {"mu_star": r, "f_g_n": f_g, "f_max_n": f_max,
-                                                 "displacement_px": d if math_finite(d) else None,
-                                                 "box_wh": list(wh)}))  # fmt: skip
+        wrap(
+            s.fusion,
+            "probability",
+            lambda r, f_g, f_max, d, wh: self.write(
+                "/estimates/fusion",
+                self._clock(),
+                {
+                    "mu_star": r,
+                    "f_g_n": f_g,
+                    "f_max_n": f_max,
+                    "displacement_px": d if math_finite(d) else None,
+                    "box_wh": list(wh),
+                },
+            ),
+        )
         wrap(backend, "step", lambda r, dt: self.write("/clock", self._clock(), {"t": self._clock()}))
         run.machine.add_listener(self._on_transition)
 
@@ -212,12 +281,16 @@ class McapRecorder:
     def _on_proprio(self, batch: Any) -> None:
         """Every sample, one message per read, empty reads too (a 1 kHz stream in 100 Hz
         messages); NaN -> null."""
-        self.write("/proprio", self._clock(), {
-            "t": [_num(v) for v in batch.stamp.tolist()],
-            "p1_kpa": [_num(v) for v in batch.p1_kpa.tolist()],
-            "p2_kpa": [_num(v) for v in batch.p2_kpa.tolist()],
-            "x_f_m": [_num(v) for v in batch.x_f_m.tolist()],
-        })  # fmt: skip
+        self.write(
+            "/proprio",
+            self._clock(),
+            {
+                "t": [_num(v) for v in batch.stamp.tolist()],
+                "p1_kpa": [_num(v) for v in batch.p1_kpa.tolist()],
+                "p2_kpa": [_num(v) for v in batch.p2_kpa.tolist()],
+                "x_f_m": [_num(v) for v in batch.x_f_m.tolist()],
+            },
+        )
 
     def _on_transition(self, rec: TransitionRecord) -> None:
         self.write("/pickfsm/transition", rec.t, rec.to_json())

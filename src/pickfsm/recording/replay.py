@@ -57,8 +57,9 @@ class ReplayReport:
     environment_known: bool = True  # False: the log predates recording the CPU and library versions
 
 
-def replay_log(path: str | Path, registry: Registry, overrides: dict[str, Any] | None = None, *,
-               exact: bool = False) -> ReplayReport:  # fmt: skip
+def replay_log(
+    path: str | Path, registry: Registry, overrides: dict[str, Any] | None = None, *, exact: bool = False
+) -> ReplayReport:
     """Replay a log and compare; raises LogError for a log with problems, ConfigError for a bad override."""
     from pickfsm.backends.replay import ReplayBackend, ReplayedComponent
 
@@ -91,19 +92,35 @@ def replay_log(path: str | Path, registry: Registry, overrides: dict[str, Any] |
         first = f"command: the replay never sent {missing[0]}"
     largest = f"{backend.largest[0]}: {backend.largest[1]}" if backend.largest else None
     return ReplayReport(
-        path=str(path), identical=first is None, recorded_transitions=len(recorded),
-        replayed_transitions=len(got), first_divergence=first, commands_checked=backend.commands_checked,
-        missing_commands=missing, replayed_components=replayed, truncated=log.truncated,
-        summary=summary, trace=got, exact=exact, truncated_at_s=backend.end_t if log.truncated else None,
-        transitions_identical=matched, largest_deviation=largest,
-        environment_changes=environment_changes(log.metadata), environment_known=bool(log.environment),
-    )  # fmt: skip
+        path=str(path),
+        identical=first is None,
+        recorded_transitions=len(recorded),
+        replayed_transitions=len(got),
+        first_divergence=first,
+        commands_checked=backend.commands_checked,
+        missing_commands=missing,
+        replayed_components=replayed,
+        truncated=log.truncated,
+        summary=summary,
+        trace=got,
+        exact=exact,
+        truncated_at_s=backend.end_t if log.truncated else None,
+        transitions_identical=matched,
+        largest_deviation=largest,
+        environment_changes=environment_changes(log.metadata),
+        environment_known=bool(log.environment),
+    )
 
 
 def refuse_damaged(log: Log) -> None:
     if log.problems:
-        raise LogError([*log.problems, f"{log.path}: not replayed: the log is damaged ({len(log.problems)} "
-                                       "problems); a damaged log is no regression test"])  # fmt: skip
+        raise LogError(
+            [
+                *log.problems,
+                f"{log.path}: not replayed: the log is damaged ({len(log.problems)} "
+                "problems); a damaged log is no regression test",
+            ]
+        )
 
 
 def _mission(log: Log, registry: Registry, overrides: dict[str, Any] | None) -> Any:
@@ -121,29 +138,36 @@ def assert_log_replays(path: str | Path, registry: Registry, *, exact: bool = Fa
     if not report.identical:
         raise AssertionError(f"{path}: the replay diverged: {report.first_divergence}")
     if report.truncated:
-        raise AssertionError(f"{path}: the log is truncated at t={report.truncated_at_s:.3f} s; identical up to "
-                             "there, but a regression log must hold the whole mission")  # fmt: skip
+        raise AssertionError(
+            f"{path}: the log is truncated at t={report.truncated_at_s:.3f} s; identical up to "
+            "there, but a regression log must hold the whole mission"
+        )
     return report
 
 
 # ----------------------------------------------------------------------- comparing transitions
 
 
-def compare_transitions(recorded: list[dict[str, Any]], got: list[dict[str, Any]], *, exact: bool = False
-                        ) -> tuple[int, str | None]:  # fmt: skip
+def compare_transitions(
+    recorded: list[dict[str, Any]], got: list[dict[str, Any]], *, exact: bool = False
+) -> tuple[int, str | None]:
     """(how many agree from the first on, the first difference or None)."""
-    for i, (a, b) in enumerate(zip(recorded, got)):
+    for i, (a, b) in enumerate(zip(recorded, got, strict=False)):
         if not same_transition(a, b, exact=exact):
-            return i, (f"transition {i + 1}: expected t={a['t']:.3f} s {a['from']} --{a['event']}--> {a['to']} "
-                       f"({a['reason']}), got t={b['t']:.3f} s {b['from']} --{b['event']}--> {b['to']} "
-                       f"({b['reason']})")  # fmt: skip
+            return i, (
+                f"transition {i + 1}: expected t={a['t']:.3f} s {a['from']} --{a['event']}--> {a['to']} "
+                f"({a['reason']}), got t={b['t']:.3f} s {b['from']} --{b['event']}--> {b['to']} "
+                f"({b['reason']})"
+            )
     n = min(len(recorded), len(got))
     if len(recorded) == len(got):
         return n, None
     extra = (recorded if len(recorded) > n else got)[n]
     whose = "the log has" if len(recorded) > n else "the replay made"
-    return n, (f"transition {n + 1}: {whose} one more: t={extra['t']:.3f} s {extra['from']} "
-               f"--{extra['event']}--> {extra['to']}")  # fmt: skip
+    return n, (
+        f"transition {n + 1}: {whose} one more: t={extra['t']:.3f} s {extra['from']} "
+        f"--{extra['event']}--> {extra['to']}"
+    )
 
 
 def same_transition(a: dict[str, Any], b: dict[str, Any], *, exact: bool = False) -> bool:
@@ -227,8 +251,13 @@ def replay_proprio(path: str | Path, registry: Registry, overrides: dict[str, An
     refuse_damaged(log)
     loaded = _mission(log, registry, overrides)
     rc = loaded.components["contact"]
-    build = BuildContext(loaded.config, loaded.cell_dir, loaded.scenario, bins_from_config(loaded.config),
-                         int(log.metadata.get("seed", 0)))  # fmt: skip
+    build = BuildContext(
+        loaded.config,
+        loaded.cell_dir,
+        loaded.scenario,
+        bins_from_config(loaded.config),
+        int(log.metadata.get("seed", 0)),
+    )
     estimator = rc.info.factory(rc.params, build)
     events = log.messages("/estimates/contact")
     batches = [m for _, m in log.messages("/proprio")]  # one per read, in order: one per reading
@@ -246,17 +275,22 @@ def replay_proprio(path: str | Path, registry: Registry, overrides: dict[str, An
             break
         raw = batches[k]
         k += 1
-        cols = [np.array([np.nan if v is None else v for v in raw[c]], dtype=float)
-                for c in ("t", "p1_kpa", "p2_kpa", "x_f_m")]  # fmt: skip
+        cols = [
+            np.array([np.nan if v is None else v for v in raw[c]], dtype=float)
+            for c in ("t", "p1_kpa", "p2_kpa", "x_f_m")
+        ]
         batch = ProprioBatch(*cols)
         samples += len(batch)
         got = codec.CONTACT.dump_python(estimator.update(batch), mode="json")
         if got["contact"] != m["contact"] or got["contact_lost"] != m["contact_lost"]:
-            changed.append(f"t={t:.3f} s: contact {m['contact']} -> {got['contact']}, "
-                           f"contact lost {m['contact_lost']} -> {got['contact_lost']}")  # fmt: skip
+            changed.append(
+                f"t={t:.3f} s: contact {m['contact']} -> {got['contact']}, "
+                f"contact lost {m['contact_lost']} -> {got['contact_lost']}"
+            )
         if got["contact"]:
             contacts.append(t)
         if got["contact_lost"]:
             losses.append(t)
-    return ProprioReport(str(path), k, samples, not changed, changed,
-                         recorded[k - 1][0] if k else 0.0, contacts, losses)  # fmt: skip
+    return ProprioReport(
+        str(path), k, samples, not changed, changed, recorded[k - 1][0] if k else 0.0, contacts, losses
+    )

@@ -49,10 +49,20 @@ def register(registry: Registry) -> None:
     from .opencv_peers import OpenCVTrackerParams, available
     from .partcf import PartCFParams
 
-    registry.add("tracker", "dcf", _dcf, DCFParams,
-                 "discriminative correlation filter (MOSSE, eq. 5-7), PSR with 11x11 exclusion")  # fmt: skip
-    registry.add("tracker", "partcf", _partcf, PartCFParams,
-                 "part-based correlation filters: occlusion from the parts' PSRs, re-acquisition, scale")  # fmt: skip
+    registry.add(
+        "tracker",
+        "dcf",
+        _dcf,
+        DCFParams,
+        "discriminative correlation filter (MOSSE, eq. 5-7), PSR with 11x11 exclusion",
+    )
+    registry.add(
+        "tracker",
+        "partcf",
+        _partcf,
+        PartCFParams,
+        "part-based correlation filters: occlusion from the parts' PSRs, re-acquisition, scale",
+    )
     for name, summary in available().items():
         registry.add("tracker", name, _opencv(name), OpenCVTrackerParams, summary)
 

@@ -12,9 +12,10 @@ what was written already (the scores table is printed before writing).
 from __future__ import annotations
 
 import sys
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import click
 
@@ -35,8 +36,13 @@ class _Progress:
         if sys.stderr.isatty():
             from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-            with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                          TimeRemainingColumn(), transient=True) as bar:  # fmt: skip
+            with Progress(
+                TextColumn("{task.description}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TimeRemainingColumn(),
+                transient=True,
+            ) as bar:
                 self._bar = bar
                 self._task = bar.add_task(self.label, total=self.total)
                 yield self
@@ -83,11 +89,20 @@ def _written(paths: list[Path], out_dir: Path) -> str:
 
 @click.command("eval-tracking")
 @click.argument("directory", type=click.Path(path_type=Path))
-@click.option("--trackers", default="partcf,csrt,kcf,mil", show_default=True,
-              help="comma-separated tracker names (see `pickfsm components`)")  # fmt: skip
+@click.option(
+    "--trackers",
+    default="partcf,csrt,kcf,mil",
+    show_default=True,
+    help="comma-separated tracker names (see `pickfsm components`)",
+)
 @click.option("--out", "out_dir", required=True, type=click.Path(path_type=Path), help="folder for the report")
-@click.option("--runs", default=1, show_default=True, type=click.IntRange(1, 100),
-              help="runs per sequence (stochastic trackers differ between runs)")  # fmt: skip
+@click.option(
+    "--runs",
+    default=1,
+    show_default=True,
+    type=click.IntRange(1, 100),
+    help="runs per sequence (stochastic trackers differ between runs)",
+)
 @click.option("--sequences", "only", default="", help="comma-separated sequence names (default: all)")
 def eval_tracking(directory: Path, trackers: str, out_dir: Path, runs: int, only: str) -> None:
     """One-pass evaluation (OTB protocol) of trackers over a folder of OTB-layout sequences.
@@ -131,8 +146,13 @@ def eval_tracking(directory: Path, trackers: str, out_dir: Path, runs: int, only
         rows = seq.rows_invalid_beyond_otb()
         if rows:
             shown = ", ".join(map(str, rows[:10])) + (f" and {len(rows) - 10} more" if len(rows) > 10 else "")
-            click.echo(printable(f"note: {seq.name}/groundtruth_rect.txt: row(s) {shown} infinite or beyond "
-                                 "100x the image: scored as invalid frames (overlap -1, error -1)"), err=True)  # fmt: skip
+            click.echo(
+                printable(
+                    f"note: {seq.name}/groundtruth_rect.txt: row(s) {shown} infinite or beyond "
+                    "100x the image: scored as invalid frames (overlap -1, error -1)"
+                ),
+                err=True,
+            )
     try:
         out_dir.mkdir(exist_ok=True)
     except OSError as exc:
@@ -166,10 +186,21 @@ def dataset() -> None:
 @click.option("--out", "out_dir", required=True, type=click.Path(path_type=Path), help="folder for the sequences")
 @click.option("--sequences", default=21, show_default=True, type=click.IntRange(1, 1000))
 @click.option("--seed", default=0, show_default=True, type=int)
-@click.option("--cell", "cell_path", default=None, type=click.Path(path_type=Path),
-              help="cell file (default: configs/pybullet_cell.yaml)")  # fmt: skip
-@click.option("--rate", "rate_hz", default=10.0, show_default=True, type=click.FloatRange(1.0, 100.0),
-              help="frames per second captured")  # fmt: skip
+@click.option(
+    "--cell",
+    "cell_path",
+    default=None,
+    type=click.Path(path_type=Path),
+    help="cell file (default: configs/pybullet_cell.yaml)",
+)
+@click.option(
+    "--rate",
+    "rate_hz",
+    default=10.0,
+    show_default=True,
+    type=click.FloatRange(1.0, 100.0),
+    help="frames per second captured",
+)
 def dataset_tracking(out_dir: Path, sequences: int, seed: int, cell_path: Path | None, rate_hz: float) -> None:
     """Render eye-in-hand approach-and-grasp sequences with partial occlusion in the pybullet cell (OTB layout)."""
     from .dataset import DEFAULT_CELL, generate
@@ -183,11 +214,19 @@ def dataset_tracking(out_dir: Path, sequences: int, seed: int, cell_path: Path |
     try:
         with prog.run():
             infos = generate(
-                out_dir, sequences, seed, cell, rate_hz,
-                on_sequence=lambda i: (prog.advance(i.spec.name), prog.say(
-                    f"{i.spec.name}: {i.frames} frames, max covered {100 * i.max_occlusion:.0f}%, "
-                    f"{i.band_frames} frames 30-70% covered, mount yaw {i.spec.mount_yaw_deg:+.1f}°")),
-            )  # fmt: skip
+                out_dir,
+                sequences,
+                seed,
+                cell,
+                rate_hz,
+                on_sequence=lambda i: (
+                    prog.advance(i.spec.name),
+                    prog.say(
+                        f"{i.spec.name}: {i.frames} frames, max covered {100 * i.max_occlusion:.0f}%, "
+                        f"{i.band_frames} frames 30-70% covered, mount yaw {i.spec.mount_yaw_deg:+.1f}°"
+                    ),
+                ),
+            )
     except Exception as exc:  # noqa: BLE001 - the simulator's own errors become one line
         from pickfsm.config import ConfigError
 
@@ -196,5 +235,4 @@ def dataset_tracking(out_dir: Path, sequences: int, seed: int, cell_path: Path |
         fail(f"{type(exc).__name__}: {exc}")
     frames = sum(i.frames for i in infos)
     covered = sum(1 for i in infos if i.band_frames > 0)
-    click.echo(f"wrote {len(infos)} sequences ({frames} frames) to {out_dir}; "
-               f"{covered} have the target 30-70% covered")  # fmt: skip
+    click.echo(f"wrote {len(infos)} sequences ({frames} frames) to {out_dir}; {covered} have the target 30-70% covered")

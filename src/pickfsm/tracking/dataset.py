@@ -108,9 +108,16 @@ def plan_sequences(n: int, seed: int) -> list[SequenceSpec]:
         occluder = i % 3 == 1 or fail == "displace"
         yaw = float(rng.uniform(34.0, 46.0)) * (1 if rng.random() < 0.5 else -1)
         out.append(
-            SequenceSpec(f"sim_{i + 1:03d}_{target}_{fail}{'_occ' if occluder else ''}", int(rng.integers(1 << 30)),
-                         target, fail, occluder, round(yaw, 2), round(float(rng.uniform(0.35, 0.65)), 2))
-        )  # fmt: skip
+            SequenceSpec(
+                f"sim_{i + 1:03d}_{target}_{fail}{'_occ' if occluder else ''}",
+                int(rng.integers(1 << 30)),
+                target,
+                fail,
+                occluder,
+                round(yaw, 2),
+                round(float(rng.uniform(0.35, 0.65)), 2),
+            )
+        )
     return out
 
 
@@ -130,8 +137,13 @@ def _mission_data(spec: SequenceSpec, cell_path: Path, rng: np.random.Generator)
     if spec.failure == "displace":
         ang = rng.uniform(-math.pi, math.pi)
         d = rng.uniform(0.025, 0.045)
-        failures.append({"kind": "displace", "after_s": round(float(rng.uniform(1.0, 2.2)), 2),
-                         "offset_m": [round(d * math.cos(ang), 3), round(d * math.sin(ang), 3)]})  # fmt: skip
+        failures.append(
+            {
+                "kind": "displace",
+                "after_s": round(float(rng.uniform(1.0, 2.2)), 2),
+                "offset_m": [round(d * math.cos(ang), 3), round(d * math.sin(ang), 3)],
+            }
+        )
     elif spec.failure == "grasp":
         failures.append({"kind": "squeeze_out"})
     elif spec.failure == "pickup":
@@ -141,9 +153,11 @@ def _mission_data(spec: SequenceSpec, cell_path: Path, rng: np.random.Generator)
         "name": spec.name,
         "cell": cell,
         "scenario": {
-            "random_bolts": {"count": int(rng.integers(2, 4) if spec.target == "box" else rng.integers(3, 5)),
-                             "region_m": [[0.42, 0.60], [-0.12, 0.12]],
-                             "min_spacing_m": 0.09},  # fmt: skip
+            "random_bolts": {
+                "count": int(rng.integers(2, 4) if spec.target == "box" else rng.integers(3, 5)),
+                "region_m": [[0.42, 0.60], [-0.12, 0.12]],
+                "min_spacing_m": 0.09,
+            },
             "failures": failures,
         },
         "bins": BINS,
@@ -186,8 +200,9 @@ def _add_box_target(world: Any, rng: np.random.Generator, texture: Path) -> int:
         norms += [n] * 4
         uvs += [[1, 1], [0, 1], [0, 0], [1, 0]] if top else [[0.01, 0.01]] * 4
         idx += [base, base + 1, base + 2, base, base + 2, base + 3]
-    vis = pb.createVisualShape(pb.GEOM_MESH, vertices=verts, indices=idx, uvs=uvs, normals=norms,
-                               rgbaColor=[1, 1, 1, 1], physicsClientId=c)  # fmt: skip
+    vis = pb.createVisualShape(
+        pb.GEOM_MESH, vertices=verts, indices=idx, uvs=uvs, normals=norms, rgbaColor=[1, 1, 1, 1], physicsClientId=c
+    )
     col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[hx, hy, hz], physicsClientId=c)
     from pickfsm.protocols import PlanningError
 
@@ -199,8 +214,14 @@ def _add_box_target(world: Any, rng: np.random.Generator, texture: Path) -> int:
     else:
         raise PlanningError("no free place for the box")
     yaw = float(rng.uniform(-math.pi / 2, math.pi / 2))
-    body = pb.createMultiBody(0.08, col, vis, [float(xy[0]), float(xy[1]), hz + 0.001],
-                              pb.getQuaternionFromEuler([0, 0, yaw]), physicsClientId=c)  # fmt: skip
+    body = pb.createMultiBody(
+        0.08,
+        col,
+        vis,
+        [float(xy[0]), float(xy[1]), hz + 0.001],
+        pb.getQuaternionFromEuler([0, 0, yaw]),
+        physicsClientId=c,
+    )
     pb.changeDynamics(body, -1, lateralFriction=0.8, physicsClientId=c)
     tex = pb.loadTexture(str(texture), physicsClientId=c)
     pb.changeVisualShape(body, -1, textureUniqueId=tex, physicsClientId=c)
@@ -225,8 +246,9 @@ def _candidate(world: Any, index: int) -> Any:
         psi = (psi + math.pi / 2) % math.pi - math.pi / 2
     tool = np.array([p[0], p[1], max(p[2], 0.0105)])
     det = Detection(obj.category, 1.0, (0.0, 0.0, 1.0, 1.0))
-    return Candidate(index, det, p, psi, grasp_pose(tool, psi), obj.category, obj.upright,
-                     (obj.size_m[0], obj.size_m[1]))  # fmt: skip
+    return Candidate(
+        index, det, p, psi, grasp_pose(tool, psi), obj.category, obj.upright, (obj.size_m[0], obj.size_m[1])
+    )
 
 
 class _Occluder:
@@ -238,8 +260,9 @@ class _Occluder:
         self.pb, self.world = pb, world
         colour = [float(v) for v in rng.uniform(0.1, 0.9, 3)] + [1.0]
         self.half = 0.04
-        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[self.half, self.half, 0.002], rgbaColor=colour,
-                                   physicsClientId=world.cid)  # fmt: skip
+        vis = pb.createVisualShape(
+            pb.GEOM_BOX, halfExtents=[self.half, self.half, 0.002], rgbaColor=colour, physicsClientId=world.cid
+        )
         self.body = pb.createMultiBody(0, -1, vis, [0, 0, -1.0], physicsClientId=world.cid)
         self.cover, self.t0, self.duration = cover, t0, duration
         self.side = rng.choice([-1.0, 1.0])
@@ -342,8 +365,9 @@ def render_sequence(
         occluder = None
         if spec.occluder:
             approach = plan.segment("cam_to_pregrasp").duration
-            occluder = _Occluder(world, rng, spec.occluder_cover, float(rng.uniform(0.2, 0.5)) * approach,
-                                 float(rng.uniform(1.2, 2.0)))  # fmt: skip
+            occluder = _Occluder(
+                world, rng, spec.occluder_cover, float(rng.uniform(0.2, 0.5)) * approach, float(rng.uniform(1.2, 2.0))
+            )
         period = 1.0 / rate_hz
         rows: list[str] = []
         occ: list[float] = []
@@ -397,9 +421,16 @@ def render_sequence(
     band_frames = sum(1 for v in occ if 0.3 <= v <= 0.7)
     band = band_frames > 0
     info = SequenceInfo(spec, len(rows), mx, band, obj.category, band_frames, notes)
-    meta = {**asdict(spec), "frames": len(rows), "max_occlusion": mx, "covered_30_70": band,
-            "frames_30_70": band_frames, "target_category": obj.category, "rate_hz": rate_hz,
-            "ground_truth": "full projected outline of the target, clipped to the image; OTB 1-based"}  # fmt: skip
+    meta = {
+        **asdict(spec),
+        "frames": len(rows),
+        "max_occlusion": mx,
+        "covered_30_70": band,
+        "frames_30_70": band_frames,
+        "target_category": obj.category,
+        "rate_hz": rate_hz,
+        "ground_truth": "full projected outline of the target, clipped to the image; OTB 1-based",
+    }
     (seq_dir / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
     return info
 
@@ -440,7 +471,18 @@ def generate(
         infos.append(info)
         if on_sequence is not None:
             on_sequence(info)
-    index = {"seed": seed, "sequences": [{**asdict(i.spec), "frames": i.frames, "max_occlusion": i.max_occlusion,
-                                          "covered_30_70": i.covered_30_70, "frames_30_70": i.band_frames} for i in infos]}  # fmt: skip
+    index = {
+        "seed": seed,
+        "sequences": [
+            {
+                **asdict(i.spec),
+                "frames": i.frames,
+                "max_occlusion": i.max_occlusion,
+                "covered_30_70": i.covered_30_70,
+                "frames_30_70": i.band_frames,
+            }
+            for i in infos
+        ],
+    }
     (out_dir / "dataset.json").write_text(json.dumps(index, indent=2) + "\n")
     return infos

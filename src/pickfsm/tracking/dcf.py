@@ -187,11 +187,16 @@ class FilterBank:
         out = np.empty((len(centres), self.th, self.tw), np.float32)
         ox, oy = (self.tw - 1) / 2.0, (self.th - 1) / 2.0
         ca, sa = np.cos(angle), np.sin(angle)
-        for i, ((cx, cy), s) in enumerate(zip(centres, scales)):
+        for i, ((cx, cy), s) in enumerate(zip(centres, scales, strict=False)):
             a, b = s * ca, s * sa
             M = np.array([[a, -b, cx - a * ox + b * oy], [b, a, cy - b * ox - a * oy]])
-            out[i] = cv2.warpAffine(grey, M, (self.tw, self.th), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                                    borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
+            out[i] = cv2.warpAffine(
+                grey,
+                M,
+                (self.tw, self.th),
+                flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                borderMode=cv2.BORDER_REPLICATE,
+            )
         return out
 
     def spectra(self, patches: np.ndarray) -> np.ndarray:
@@ -229,8 +234,9 @@ class FilterBank:
             self._Hc = (np.conj(self.A) / (self.B + self.lam)[:, None]).astype(np.complex64)
         return np.fft.irfft2((self._Hc[which] * Z).sum(axis=1), s=(self.th, self.tw)).astype(np.float32)
 
-    def detect(self, grey: np.ndarray, centres: np.ndarray, scales: np.ndarray, which: np.ndarray,
-               angle: float = 0.0) -> tuple[np.ndarray, ...]:  # fmt: skip
+    def detect(
+        self, grey: np.ndarray, centres: np.ndarray, scales: np.ndarray, which: np.ndarray, angle: float = 0.0
+    ) -> tuple[np.ndarray, ...]:
         """Sample, respond, analyse: (dx, dy, peak, psr) arrays, displacements in grid px."""
         Z = self.spectra(self.sample(grey, centres, scales, angle))
         return analyse(self.respond(Z, np.asarray(which)))
@@ -253,8 +259,9 @@ class CorrelationFilter:
         """The th×tw patch centred on (cx, cy) at `scale` image px per template px (borders replicated)."""
         if M is None:
             return self.bank.sample(grey, np.array([[cx, cy]]), np.array([scale]))[0]
-        return cv2.warpAffine(grey, M, (self.tw, self.th), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                              borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
+        return cv2.warpAffine(
+            grey, M, (self.tw, self.th), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE
+        )
 
     def spectrum(self, patch: np.ndarray) -> np.ndarray:
         """(C, th, tw) spectrum of one patch."""
@@ -335,9 +342,7 @@ class DCFParams(Params):
     psr_occluded: StrictFloat = Field(
         5.0, ge=0, le=MAX_PSR, description="below this PSR the target is occluded (box held)"
     )
-    lost_after: StrictInt = Field(
-        10, ge=1, le=10_000, description="occluded frames in a row before the target is lost"
-    )
+    lost_after: StrictInt = Field(10, ge=1, le=10_000, description="occluded frames in a row before the target is lost")
     init_perturbations: StrictInt = Field(
         8, ge=0, le=MAX_PERTURBATIONS, description="warped copies of the first patch for training"
     )

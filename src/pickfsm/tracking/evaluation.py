@@ -129,8 +129,10 @@ def read_groundtruth(path: Path) -> np.ndarray:
     try:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise EvaluationError(f"{path}: not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start}); "
-                              "expected rows of x,y,w,h numbers") from None  # fmt: skip
+        raise EvaluationError(
+            f"{path}: not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start}); "
+            "expected rows of x,y,w,h numbers"
+        ) from None
     rows = []
     for n, line in enumerate(text.splitlines(), 1):
         line = line.strip()
@@ -169,8 +171,10 @@ class OTBSequence:
         if img is None:
             raise EvaluationError(f"{self.frames[i]}: cannot be read as an image")
         if self.size is not None and (img.shape[1], img.shape[0]) != self.size:
-            raise EvaluationError(f"{self.frames[i]}: decoded as {img.shape[1]}x{img.shape[0]} px, "
-                                  f"but the sequence's frames are {self.size[0]}x{self.size[1]} px")  # fmt: skip
+            raise EvaluationError(
+                f"{self.frames[i]}: decoded as {img.shape[1]}x{img.shape[0]} px, "
+                f"but the sequence's frames are {self.size[0]}x{self.size[1]} px"
+            )
         return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
     def rows_invalid_beyond_otb(self) -> list[int]:
@@ -216,8 +220,10 @@ def check_frame_sizes(frames: list[Path]) -> tuple[int, int]:
     for p in frames[1:]:
         size = header_size(p)
         if size != first:
-            raise EvaluationError(f"{p}: {size[0]}x{size[1]} px, but the first frame {frames[0].name} is "
-                                  f"{first[0]}x{first[1]} px; all frames of a sequence must be the same size")  # fmt: skip
+            raise EvaluationError(
+                f"{p}: {size[0]}x{size[1]} px, but the first frame {frames[0].name} is "
+                f"{first[0]}x{first[1]} px; all frames of a sequence must be the same size"
+            )
     # The size the trackers will see: OpenCV applies a JPEG's EXIF orientation when decoding.
     img = cv2.imread(str(frames[0]), cv2.IMREAD_COLOR)
     if img is None:
@@ -303,7 +309,8 @@ def first_box_problem(row: np.ndarray, size: tuple[int, int]) -> str | None:
         return f"{where} has {iw:g}x{ih:g} px inside it; {need}"
     share = iw * ih / (w * h)
     if share < MIN_FIRST_BOX_INSIDE:
-        return f"{where} has only {100 * share:.0f}% of its area inside it; at least {100 * MIN_FIRST_BOX_INSIDE:.0f}% must be"
+        need = 100 * MIN_FIRST_BOX_INSIDE
+        return f"{where} has only {100 * share:.0f}% of its area inside it; at least {need:.0f}% must be"
     return None
 
 
@@ -316,8 +323,11 @@ def read_dataset(folder: Path, only: Sequence[str] | None = None) -> list[OTBSeq
     if (folder / "img").is_dir() or (folder / "groundtruth_rect.txt").exists():
         dirs = [folder]
     else:
-        dirs = sorted(d for d in _entries(folder) if d.is_dir() and ((d / "img").exists() or
-                                                                     (d / "groundtruth_rect.txt").exists()))  # fmt: skip
+        dirs = sorted(
+            d
+            for d in _entries(folder)
+            if d.is_dir() and ((d / "img").exists() or (d / "groundtruth_rect.txt").exists())
+        )
         if not dirs:
             raise EvaluationError(f"{folder}: no sequences (folders with img/ and groundtruth_rect.txt)")
     if only:  # only the chosen sequences are read (and checked)
@@ -396,8 +406,9 @@ def valid_rows(groundtruth: np.ndarray, image_size: tuple[int, int] | None = Non
     return valid
 
 
-def sequence_errors(results: np.ndarray, groundtruth: np.ndarray,
-                    image_size: tuple[int, int] | None = None) -> SequenceErrors:  # fmt: skip
+def sequence_errors(
+    results: np.ndarray, groundtruth: np.ndarray, image_size: tuple[int, int] | None = None
+) -> SequenceErrors:
     """OTB's calcSeqErrRobust; both in OTB's 1-based convention (its validity test x, y, w, h > 0
     is stated there: a box touching the image's left or top edge has x or y = 1). With the
     image's (width, height), absurd ground-truth rows are invalid too (`valid_rows`)."""
@@ -459,8 +470,13 @@ class Scores:
         def num(v: float) -> float | None:
             return None if not math.isfinite(v) else round(float(v), 6)
 
-        return {"op50": num(self.op50), "cle": num(self.cle), "precision20": num(self.precision20),  # type: ignore[dict-item]
-                "auc": num(self.auc), "fps": num(self.fps)}  # fmt: skip
+        return {
+            "op50": num(self.op50),
+            "cle": num(self.cle),
+            "precision20": num(self.precision20),  # type: ignore[dict-item]
+            "auc": num(self.auc),
+            "fps": num(self.fps),
+        }
 
 
 @dataclass
@@ -478,16 +494,22 @@ class TrackerResult:
         """One line on this tracker's failures, or None when it had none."""
         if not self.failed_updates and not self.failed_inits:
             return None
-        return (f"{self.name}: failed updates: {self.failed_updates}, failed inits: {self.failed_inits} "
-                f"({'; '.join(self.notes[:3])}{'; ...' if len(self.notes) > 3 else ''})")  # fmt: skip
+        return (
+            f"{self.name}: failed updates: {self.failed_updates}, failed inits: {self.failed_inits} "
+            f"({'; '.join(self.notes[:3])}{'; ...' if len(self.notes) > 3 else ''})"
+        )
 
     @property
     def mean(self) -> Scores:
         s = list(self.sequences.values())
         fps = self.frames / self.seconds if self.seconds > 0 else float("inf")
         cles = [x.cle for x in s if math.isfinite(x.cle)]
-        return Scores(np.mean([x.success for x in s], axis=0), np.mean([x.precision for x in s], axis=0),
-                      float(np.mean(cles)) if cles else float("nan"), fps)  # fmt: skip
+        return Scores(
+            np.mean([x.success for x in s], axis=0),
+            np.mean([x.precision for x in s], axis=0),
+            float(np.mean(cles)) if cles else float("nan"),
+            fps,
+        )
 
 
 @dataclass
@@ -507,23 +529,36 @@ class EvaluationResult:
         return {"trackers": out}
 
     def markdown_table(self) -> str:
-        lines = ["| tracker | OP@0.5 (%) | CLE (px) | precision@20 (%) | AUC (%) | FPS |",
-                 "|---|---:|---:|---:|---:|---:|"]  # fmt: skip
+        lines = [
+            "| tracker | OP@0.5 (%) | CLE (px) | precision@20 (%) | AUC (%) | FPS |",
+            "|---|---:|---:|---:|---:|---:|",
+        ]
         for name, tr in self.trackers.items():
             m = tr.mean
-            lines.append(f"| {name} | {100 * m.op50:.1f} | {m.cle:.1f} | {100 * m.precision20:.1f} | "
-                         f"{100 * m.auc:.1f} | {m.fps:.0f} |")  # fmt: skip
+            lines.append(
+                f"| {name} | {100 * m.op50:.1f} | {m.cle:.1f} | {100 * m.precision20:.1f} | "
+                f"{100 * m.auc:.1f} | {m.fps:.0f} |"
+            )
         return "\n".join(lines)
 
     def markdown(self) -> str:
         names = list(self.trackers)
         seqs = list(next(iter(self.trackers.values())).sequences) if names else []
-        out = [f"# One-pass evaluation ({len(seqs)} sequences, {self.runs} run(s) each)", "",
-               self.markdown_table(), "", "## Per sequence: OP@0.5 (%) / CLE (px)", "",
-               "| sequence | " + " | ".join(names) + " |", "|---|" + "---:|" * len(names)]  # fmt: skip
+        out = [
+            f"# One-pass evaluation ({len(seqs)} sequences, {self.runs} run(s) each)",
+            "",
+            self.markdown_table(),
+            "",
+            "## Per sequence: OP@0.5 (%) / CLE (px)",
+            "",
+            "| sequence | " + " | ".join(names) + " |",
+            "|---|" + "---:|" * len(names),
+        ]
         for s in seqs:
-            cells = [f"{100 * self.trackers[n].sequences[s].op50:.0f} / {self.trackers[n].sequences[s].cle:.1f}"
-                     for n in names]  # fmt: skip
+            cells = [
+                f"{100 * self.trackers[n].sequences[s].op50:.0f} / {self.trackers[n].sequences[s].cle:.1f}"
+                for n in names
+            ]
             out.append(f"| {s} | " + " | ".join(cells) + " |")
         failed = [tr for tr in self.trackers.values() if tr.failed_updates or tr.failed_inits]
         if failed:
@@ -531,10 +566,13 @@ class EvaluationResult:
             for tr in failed:
                 out.append(f"- {tr.name}: failed updates: {tr.failed_updates}, failed inits: {tr.failed_inits}")
                 out += [f"  - {note}" for note in tr.notes]
-        out += ["", "Protocol: OTB one-pass evaluation (see pickfsm.tracking.evaluation): precision at 20 px "
-                "over centre-error thresholds 0-50 px; success = IoU > t for t = 0, 0.05, ..., 1; AUC = mean "
-                "of the 21 success points; OP@0.5 = success at 0.5; curves averaged per sequence, then over "
-                "sequences."]  # fmt: skip
+        out += [
+            "",
+            "Protocol: OTB one-pass evaluation (see pickfsm.tracking.evaluation): precision at 20 px "
+            "over centre-error thresholds 0-50 px; success = IoU > t for t = 0, 0.05, ..., 1; AUC = mean "
+            "of the 21 success points; OP@0.5 = success at 0.5; curves averaged per sequence, then over "
+            "sequences.",
+        ]
         return "\n".join(out) + "\n"
 
 
@@ -696,17 +734,43 @@ def write_report(result: EvaluationResult, out_dir: Path) -> list[Path]:
             put(out_dir / "results" / name / f"{seq}.txt", boxes_text(boxes))
     curves = {n: t.mean for n, t in result.trackers.items()}
     n_seq = len(next(iter(result.trackers.values())).sequences) if result.trackers else 0
-    put(out_dir / "precision.png",
-        plot_png(ERROR_THRESHOLDS, {f"{n} [{100 * m.precision20:.1f}]": m.precision for n, m in curves.items()},
-                 f"Precision plots of OPE ({n_seq} sequences)", "Location error threshold (px)", "Precision"))  # fmt: skip
-    put(out_dir / "success.png",
-        plot_png(OVERLAP_THRESHOLDS, {f"{n} [{100 * m.auc:.1f}]": m.success for n, m in curves.items()},
-                 f"Success plots of OPE ({n_seq} sequences)", "Overlap threshold", "Success rate"))  # fmt: skip
+    put(
+        out_dir / "precision.png",
+        plot_png(
+            ERROR_THRESHOLDS,
+            {f"{n} [{100 * m.precision20:.1f}]": m.precision for n, m in curves.items()},
+            f"Precision plots of OPE ({n_seq} sequences)",
+            "Location error threshold (px)",
+            "Precision",
+        ),
+    )
+    put(
+        out_dir / "success.png",
+        plot_png(
+            OVERLAP_THRESHOLDS,
+            {f"{n} [{100 * m.auc:.1f}]": m.success for n, m in curves.items()},
+            f"Success plots of OPE ({n_seq} sequences)",
+            "Overlap threshold",
+            "Success rate",
+        ),
+    )
     return [p for p in written if p.parent == out_dir]
 
 
-COLOURS = [(0, 0, 220), (220, 0, 0), (0, 160, 0), (0, 140, 230), (160, 0, 160), (120, 120, 0), (60, 60, 60),
-           (0, 200, 200), (200, 100, 0), (130, 0, 255), (0, 90, 140), (180, 180, 180)]  # BGR  # fmt: skip
+COLOURS = [
+    (0, 0, 220),
+    (220, 0, 0),
+    (0, 160, 0),
+    (0, 140, 230),
+    (160, 0, 160),
+    (120, 120, 0),
+    (60, 60, 60),
+    (0, 200, 200),
+    (200, 100, 0),
+    (130, 0, 255),
+    (0, 90, 140),
+    (180, 180, 180),
+]  # BGR
 
 
 def plot_png(x: np.ndarray, curves: dict[str, np.ndarray], title: str, xlabel: str, ylabel: str) -> bytes:
@@ -764,9 +828,9 @@ def _plot_opencv(x: np.ndarray, curves: dict[str, np.ndarray], title: str, xlabe
     (tw, _), _ = cv2.getTextSize(ylabel, font, 0.5, 1)
     cv2.putText(ylab, ylabel, ((ph - tw) // 2, 20), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
     img[top : top + ph, 2:32] = cv2.rotate(ylab, cv2.ROTATE_90_COUNTERCLOCKWISE)
-    for i, (name, y) in enumerate(curves.items()):
+    for i, y in enumerate(curves.values()):
         colour = COLOURS[i % len(COLOURS)]
-        pts = np.array([to_px(float(a), float(b)) for a, b in zip(x, y)], np.int32)
+        pts = np.array([to_px(float(a), float(b)) for a, b in zip(x, y, strict=False)], np.int32)
         cv2.polylines(img, [pts], False, colour, 2, cv2.LINE_AA)
     # Legend, best first, in the corner the curves leave free.
     lx = left + pw - 190 if x[-1] > 1 else left + 10

@@ -37,7 +37,6 @@ from pydantic import BaseModel, ConfigDict
 
 from pickfsm.types import Box, TrackResult
 
-
 # The least width and height, in px, of the box an OpenCV tracker starts from (see above).
 MIN_SIDE = 5
 
@@ -59,15 +58,17 @@ def _constructors() -> dict[str, tuple[str, Callable[[], Any] | None]]:
         return None
 
     return {
-        "csrt": ("OpenCV CSRT (discriminative CF with channel and spatial reliability)",
-                 find("TrackerCSRT_create", "legacy.TrackerCSRT_create")),
+        "csrt": (
+            "OpenCV CSRT (discriminative CF with channel and spatial reliability)",
+            find("TrackerCSRT_create", "legacy.TrackerCSRT_create"),
+        ),
         "kcf": ("OpenCV KCF (kernelized correlation filter)", find("TrackerKCF_create", "legacy.TrackerKCF_create")),
         "mil": ("OpenCV MIL (multiple-instance learning)", find("TrackerMIL_create", "legacy.TrackerMIL_create")),
         "boosting": ("OpenCV Boosting (online AdaBoost, Grabner et al. 2006)", find("legacy.TrackerBoosting_create")),
         "tld": ("OpenCV TLD (tracking-learning-detection, Kalal et al. 2010)", find("legacy.TrackerTLD_create")),
         "medianflow": ("OpenCV MedianFlow (forward-backward optical flow)", find("legacy.TrackerMedianFlow_create")),
         "mosse": ("OpenCV MOSSE (its PSR has no 11x11 exclusion)", find("legacy.TrackerMOSSE_create")),
-    }  # fmt: skip
+    }
 
 
 def available() -> dict[str, str]:
@@ -85,7 +86,9 @@ class OpenCVTracker:
     def __init__(self, name: str) -> None:
         summary, fn = _constructors()[name]
         if fn is None:
-            raise LookupError(f"OpenCV tracker {name!r} is not in this OpenCV build (install opencv-contrib-python-headless)")
+            raise LookupError(
+                f"OpenCV tracker {name!r} is not in this OpenCV build (install opencv-contrib-python-headless)"
+            )
         self.name = name
         self._make = fn
         self._t: Any = None
@@ -127,6 +130,8 @@ def inside_rect(box: Box, width: int, height: int) -> tuple[int, int, int, int]:
     left, top = corner(x, width), corner(y, height)
     iw, ih = max(0, corner(x + w, width) - left), max(0, corner(y + h, height) - top)
     if iw < MIN_SIDE or ih < MIN_SIDE:
-        raise ValueError(f"box {x:g},{y:g},{w:g},{h:g} leaves {iw}x{ih} px inside the {width}x{height} image; "
-                         f"OpenCV's trackers need at least {MIN_SIDE}x{MIN_SIDE} px")  # fmt: skip
+        raise ValueError(
+            f"box {x:g},{y:g},{w:g},{h:g} leaves {iw}x{ih} px inside the {width}x{height} image; "
+            f"OpenCV's trackers need at least {MIN_SIDE}x{MIN_SIDE} px"
+        )
     return left, top, iw, ih

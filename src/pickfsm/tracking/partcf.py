@@ -95,7 +95,6 @@ from .dcf import (
     to_grey,
 )
 
-
 # Every filter runs at every scale each frame: rows × columns (+1) filters, at most 8 × 8.
 GridSide = Annotated[int, Strict(), Field(ge=1, le=8)]
 # Scale factors of the re-detection and whole-image searches (relative to the tracked scale).
@@ -133,20 +132,14 @@ class PartCFParams(Params):
     max_scale_rate: StrictFloat = Field(
         1.15, ge=1.0, le=MAX_RATIO, description="largest predicted change of scale per frame"
     )
-    shape_weight: StrictFloat = Field(
-        0.8, ge=0, le=1, description="weight of the parts' spread in the per-axis scale"
-    )
-    shape_min_share: StrictFloat = Field(
-        0.7, ge=0, le=1, description="agreeing parts the rotation and shape fits need"
-    )
+    shape_weight: StrictFloat = Field(0.8, ge=0, le=1, description="weight of the parts' spread in the per-axis scale")
+    shape_min_share: StrictFloat = Field(0.7, ge=0, le=1, description="agreeing parts the rotation and shape fits need")
     rotation: bool = Field(True, description="follow the target's in-plane rotation")
     rotation_weight: StrictFloat = Field(0.7, ge=0, le=1, description="weight of the parts' fit in the rotation")
     rotation_step_deg: StrictFloat = Field(
         3.0, ge=0, le=45.0, description="rotation search of the whole-target filter (0: none)"
     )
-    max_rotation_deg: StrictFloat = Field(
-        10.0, ge=0, le=180.0, description="largest change of rotation in one frame"
-    )
+    max_rotation_deg: StrictFloat = Field(10.0, ge=0, le=180.0, description="largest change of rotation in one frame")
     velocity_damping: StrictFloat = Field(0.7, ge=0, le=1, description="share of the last motion carried on")
     scale_damping: StrictFloat = Field(
         0.9, ge=0, le=1, description="share of the last scale and rotation change carried on"
@@ -159,11 +152,14 @@ class PartCFParams(Params):
         (0.8, 1.0, 1.25, 1.6, 2.0), max_length=MAX_SEARCH, description="scales re-detection tries"
     )
     image_search: bool = Field(True, description="search the whole image once the target is lost (see lost_after)")
-    search_scales: tuple[SearchScale, ...] = Field((0.3, 0.45, 0.65, 1.0, 1.5, 2.2), max_length=MAX_SEARCH,
-                                                   description="scales of the whole-image search")  # fmt: skip
-    search_turns_deg: tuple[Turn, ...] = Field((-30.0, 30.0), max_length=MAX_SEARCH,
-                                               description="turns from the tracked rotation the whole-image "
-                                               "search also tries, one per search in turn")  # fmt: skip
+    search_scales: tuple[SearchScale, ...] = Field(
+        (0.3, 0.45, 0.65, 1.0, 1.5, 2.2), max_length=MAX_SEARCH, description="scales of the whole-image search"
+    )
+    search_turns_deg: tuple[Turn, ...] = Field(
+        (-30.0, 30.0),
+        max_length=MAX_SEARCH,
+        description="turns from the tracked rotation the whole-image search also tries, one per search in turn",
+    )
     psr_reliable: StrictFloat = Field(5.0, ge=0, le=MAX_PSR, description="PSR floor of a reliable filter")
     psr_relative: StrictFloat = Field(
         0.35, ge=0, le=1, description="a reliable filter keeps this share of its mean PSR"
@@ -178,12 +174,8 @@ class PartCFParams(Params):
     vote_tolerance: StrictFloat = Field(
         0.2, gt=0, le=10.0, description="votes within this share of the target size agree"
     )
-    min_reliable: StrictInt = Field(
-        2, ge=1, le=65, description="fewer agreeing filters than this: full occlusion"
-    )
-    occluded_below: StrictFloat = Field(
-        0.5, ge=0, le=1, description="flag occluded below this share of reliable parts"
-    )
+    min_reliable: StrictInt = Field(2, ge=1, le=65, description="fewer agreeing filters than this: full occlusion")
+    occluded_below: StrictFloat = Field(0.5, ge=0, le=1, description="flag occluded below this share of reliable parts")
     lost_after: StrictInt = Field(
         10, ge=1, le=10_000, description="hidden frames in a row before the target is lost, and searched"
     )
@@ -273,8 +265,9 @@ def _pixel_hull(mask: np.ndarray, max_points: int) -> np.ndarray:
     return hull
 
 
-def measured_outline(rgb: np.ndarray, predicted: np.ndarray, max_change: float,
-                     max_points: int = 48) -> np.ndarray | None:  # fmt: skip
+def measured_outline(
+    rgb: np.ndarray, predicted: np.ndarray, max_change: float, max_points: int = 48
+) -> np.ndarray | None:
     """The target's outline (image px) measured around its predicted outline (image px): the convex
     hull of the blob that differs from the surroundings and covers most of the prediction. Where
     the blob reaches the image's border, the predicted outline beyond it is kept. None when the
@@ -380,7 +373,9 @@ class PartCFTracker:
         rows, cols = p.grid
         cw, ch = w / cols, h / rows
         pw, ph = cw * (1.0 + p.part_overlap), ch * (1.0 + p.part_overlap)
-        offsets = [np.array([(c + 0.5) * cw - w / 2.0, (r + 0.5) * ch - h / 2.0]) for r in range(rows) for c in range(cols)]
+        offsets = [
+            np.array([(c + 0.5) * cw - w / 2.0, (r + 0.5) * ch - h / 2.0]) for r in range(rows) for c in range(cols)
+        ]
         self._n_parts = len(offsets)
         (th, tw), gs = template_shape(pw, ph, p.part_padding, p.part_template_px)
         sigma = max(p.sigma_factor * np.sqrt((pw / gs) * (ph / gs)), 0.75)
@@ -405,8 +400,9 @@ class PartCFTracker:
         self.reliable = np.ones(n, bool)
         self.reliable_share = 1.0
 
-    def _train_initial(self, bank: FilterBank, j: int, grey: np.ndarray, c: np.ndarray, gs: float,
-                       rng: np.random.Generator) -> None:  # fmt: skip
+    def _train_initial(
+        self, bank: FilterBank, j: int, grey: np.ndarray, c: np.ndarray, gs: float, rng: np.random.Generator
+    ) -> None:
         one = CorrelationFilter((bank.th, bank.tw), 1.0, bank.lam, bank.features)
         one.bank.window = bank.window
         spectra = np.stack(perturbed_spectra(one, grey, float(c[0]), float(c[1]), gs, self.p.init_perturbations, rng))
@@ -445,8 +441,9 @@ class PartCFTracker:
     def _place(self, offsets: np.ndarray, c: np.ndarray, axes: np.ndarray, angle: float) -> np.ndarray:
         return c + (offsets * axes) @ _rot(angle).T
 
-    def _detect_all(self, grey: np.ndarray, c: np.ndarray, axes: np.ndarray, angle: float,
-                    factors: tuple[float, ...]) -> tuple[np.ndarray, ...]:  # fmt: skip
+    def _detect_all(
+        self, grey: np.ndarray, c: np.ndarray, axes: np.ndarray, angle: float, factors: tuple[float, ...]
+    ) -> tuple[np.ndarray, ...]:
         """Every filter at every scale factor: (K, n) arrays dx, dy (grid px, target frame), peak, psr."""
         assert self.bank is not None
         P = self._n_parts
@@ -456,10 +453,11 @@ class PartCFTracker:
             centres = self._place(self._offsets[:P], c, axes * k, angle)
             res = self.bank.detect(grey, centres, np.full(P, self._grid_scale[0] * scale * k), np.arange(P), angle)
             if self.whole is not None:
-                w_res = self.whole.detect(grey, c[None], np.array([self._grid_scale[-1] * scale * k]),
-                                          np.zeros(1, int), angle)  # fmt: skip
-                res = tuple(np.concatenate([a, b]) for a, b in zip(res, w_res))
-            for lst, a in zip(out, res):
+                w_res = self.whole.detect(
+                    grey, c[None], np.array([self._grid_scale[-1] * scale * k]), np.zeros(1, int), angle
+                )
+                res = tuple(np.concatenate([a, b]) for a, b in zip(res, w_res, strict=False))
+            for lst, a in zip(out, res, strict=False):
                 lst.append(a)
         return tuple(np.stack(lst) for lst in out)
 
@@ -599,8 +597,9 @@ class PartCFTracker:
         whole_ok = self.whole is not None and bool(self.reliable[-1]) and self.reliable_share >= 0.999
         if whole_ok and p.rotation and p.rotation_step_deg > 0:
             angle_ref = self._search_rotation(grey, centre, float(np.sqrt(axes_new.prod())), angle_pred)
-        angle_new, axes_new = self._fit_pose(found[sel], self._offsets[idx[sel]], vw[sel], angle_ref, axes_new,
-                                             fit_rotation=not whole_ok)  # fmt: skip
+        angle_new, axes_new = self._fit_pose(
+            found[sel], self._offsets[idx[sel]], vw[sel], angle_ref, axes_new, fit_rotation=not whole_ok
+        )
         votes = found[agree] - self._place(self._offsets[idx[agree]], np.zeros(2), axes_new, angle_new)
         w_ag = vw[agree]
         centre = (votes * w_ag[:, None]).sum(axis=0) / w_ag.sum()
@@ -681,17 +680,25 @@ class PartCFTracker:
         step = np.radians(self.p.rotation_step_deg)
         peaks = []
         for a in (angle - step, angle, angle + step):
-            _, _, pk, _ = self.whole.detect(grey, c[None], np.array([self._grid_scale[-1] * scale]),
-                                            np.zeros(1, int), a)  # fmt: skip
+            _, _, pk, _ = self.whole.detect(
+                grey, c[None], np.array([self._grid_scale[-1] * scale]), np.zeros(1, int), a
+            )
             peaks.append(float(pk[0]))
-        l, m, r = peaks
-        if m >= l and m >= r:
-            den = l - 2 * m + r
-            return angle + (float(np.clip(0.5 * (l - r) / den, -1, 1)) * step if den < 0 else 0.0)
-        return angle + (step if r > l else -step)
+        left, m, r = peaks
+        if m >= left and m >= r:
+            den = left - 2 * m + r
+            return angle + (float(np.clip(0.5 * (left - r) / den, -1, 1)) * step if den < 0 else 0.0)
+        return angle + (step if r > left else -step)
 
-    def _fit_pose(self, found: np.ndarray, offsets: np.ndarray, w: np.ndarray, angle: float,
-                  axes: np.ndarray, fit_rotation: bool = True) -> tuple[float, np.ndarray]:  # fmt: skip
+    def _fit_pose(
+        self,
+        found: np.ndarray,
+        offsets: np.ndarray,
+        w: np.ndarray,
+        angle: float,
+        axes: np.ndarray,
+        fit_rotation: bool = True,
+    ) -> tuple[float, np.ndarray]:
         """Rotation and per-axis scale of the found parts against their offsets (weighted least
         squares), blended into the predicted rotation and the searched scale."""
         p = self.p
@@ -741,8 +748,9 @@ class PartCFTracker:
             self._c = found[0] - self._v
             self._axes = self._axes * found[1]
 
-    def _whole_peak(self, grey: np.ndarray, centres: np.ndarray, ks: np.ndarray,
-                    threshold: float) -> tuple[np.ndarray, float] | None:  # fmt: skip
+    def _whole_peak(
+        self, grey: np.ndarray, centres: np.ndarray, ks: np.ndarray, threshold: float
+    ) -> tuple[np.ndarray, float] | None:
         """The whole-target filter in windows at `centres` (image px) and scale factors `ks`: where
         its best peak is and at which factor, if that peak's PSR reaches `threshold`. A target off
         a window's centre is dimmed by the cosine window, so the three best peaks are measured

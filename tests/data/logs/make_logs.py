@@ -10,8 +10,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-
-
 from pickfsm.config import mission_from_data
 from pickfsm.mission import MissionRun
 from pickfsm.recording.recorder import McapRecorder
@@ -30,8 +28,10 @@ MISSIONS = {
             {"category": "M6", "position_m": [0.42, 0.02], "size_m": [0.04, 0.012, 0.012]},
             {"category": "cuboid", "position_m": [0.46, 0.10], "size_m": [0.05, 0.03, 0.03], "hold_force_n": 6.0},
         ],
-        "failures": [{"kind": "squeeze_out", "attempt": 1}, {"kind": "displace", "attempt": 1, "after_s": 0.5,
-                                                                "offset_m": [0.03, 0.0]}],
+        "failures": [
+            {"kind": "squeeze_out", "attempt": 1},
+            {"kind": "displace", "attempt": 1, "after_s": 0.5, "offset_m": [0.03, 0.0]},
+        ],
     },
 }
 
@@ -63,4 +63,3 @@ if __name__ == "__main__":
     for name in MISSIONS:
         summary = record(name, HERE / f"{name}.mcap")
         print(name, summary["final_state"], summary["failures_detected"], (HERE / f"{name}.mcap").stat().st_size)
-
