@@ -171,7 +171,7 @@ def _draw_kinds(rng: random.Random, n: int, backend: str) -> list[str]:
     return kinds
 
 
-def _failure(kind: str, rng: random.Random, n_objects: int, horizon_s: float) -> dict[str, Any] | None:
+def _failure(kind: str, rng: random.Random, n_objects: int, horizon_s: float) -> dict[str, Any] | None:  # noqa: C901 - one branch per failure kind it can draw
     """The scenario entry of one failure kind (None for a slip: it is a heavy part, not a script)."""
 
     def when() -> float:
@@ -234,7 +234,7 @@ def _failure(kind: str, rng: random.Random, n_objects: int, horizon_s: float) ->
     raise ValueError(f"unknown failure kind {kind!r}")
 
 
-def generate_mission(seed: int, index: int, backend: str = "pybullet") -> dict[str, Any]:
+def generate_mission(seed: int, index: int, backend: str = "pybullet") -> dict[str, Any]:  # noqa: C901 - one random choice per field of the mission it writes
     """Mission `index` of the campaign `seed`: {"data": the mission YAML as a dict, "meta": what was
     drawn (failure kinds, the signal plan, the run's seed)}. Deterministic."""
     if backend not in CELL_LAYOUT:
@@ -348,7 +348,7 @@ def _failure_phase() -> dict[str, int]:
     return dict(FAILURE_PHASE)
 
 
-def check_summary_vs_trace(
+def check_summary_vs_trace(  # noqa: C901 - one comparison per summary field; each check reads better side by side
     summary: dict[str, Any], trace: list[dict[str, Any]], failure_phase: dict[str, int] | None = None
 ) -> list[str]:
     """What in the summary disagrees with the trace (empty: they match); mission.py's summary()."""
@@ -856,7 +856,7 @@ def _progress(r: dict[str, Any], n_done: int, total: int) -> str:
     )
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None) -> int:  # noqa: C901 - argument handling, resume and the report of a command-line script
     ap = argparse.ArgumentParser(
         description=__doc__.splitlines()[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,

@@ -184,7 +184,7 @@ def schedule(n_rigid: int, n_soft: int, n_slip: int, n_pop: int, seed: int) -> l
     return [cycles[i] for i in order]
 
 
-def simulate(cycles: list[Cycle], seed: int, mismatch: float | None, progress: bool) -> Dataset:
+def simulate(cycles: list[Cycle], seed: int, mismatch: float | None, progress: bool) -> Dataset:  # noqa: C901 - the simulated cycle's phases in order, as the paper describes them
     from pickfsm.backends.pybullet.quiet import pb
     from pickfsm.build import BuildContext, bins_from_config
     from pickfsm.config import mission_from_data
@@ -517,7 +517,7 @@ def table(title: str, header: list[str], rows: list[list[str]]) -> None:
         print("  " + "  ".join(v.rjust(w) for v, w in zip(row, widths, strict=False)))
 
 
-def report(data: Dataset, replays: list[Replay], results: list[CycleResult], params: MomentumObserverParams) -> dict:
+def report(data: Dataset, replays: list[Replay], results: list[CycleResult], params: MomentumObserverParams) -> dict:  # noqa: C901 - one table row per figure it reports
     names = [r.name for r in replays]
     T = 1e-3
     summary: dict[str, Any] = {}

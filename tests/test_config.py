@@ -151,8 +151,7 @@ def test_unknown_component_lists_the_known_ones():
     ]
     (line,) = problems_of(minimal(components={"selector": {"name": "greedy"}}))
     assert (
-        line
-        == "components.selector.name: unknown target selector 'greedy'; "
+        line == "components.selector.name: unknown target selector 'greedy'; "
         "known: confidence, nearest, optimization, random"
     )
 

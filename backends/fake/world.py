@@ -310,7 +310,7 @@ class FakeWorld:
         if g.mode == HOLDING and g.obj is not None and g.obj.state == "held":
             g.obj.xy = self.q[:2].copy()
 
-    def _apply_failures(self) -> None:
+    def _apply_failures(self) -> None:  # noqa: C901 - one branch per failure kind; issue 15 moves them to a handler per kind
         s = self.schedule
         g = self.gripper
         for i, f in enumerate(self.failures):
@@ -349,7 +349,7 @@ class FakeWorld:
             self._slip_at = -1.0
             self._lose_object("slip")
 
-    def _gripper_sample(self, t: float) -> tuple[float, float, float, float]:
+    def _gripper_sample(self, t: float) -> tuple[float, float, float, float]:  # noqa: C901 - the gripper's sample is one piecewise model (open, closing, holding, slipping, popped)
         """Advance the gripper by one sample period; the noise-free (P1, P2, x_f, F_true)."""
         g = self.gripper
         m = g.model

@@ -601,7 +601,7 @@ class PybulletWorld:
             physicsClientId=self.cid,
         )
 
-    def _apply_failures(self) -> None:
+    def _apply_failures(self) -> None:  # noqa: C901 - one branch per failure kind; issue 15 moves them to a handler per kind
         w = self.watch
         t = self.t
         # Who is held right now (both fingers touch it while closing).

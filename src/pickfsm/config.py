@@ -306,7 +306,7 @@ def load_mission(path: str | Path, registry: Registry) -> LoadedMission:
     return mission_from_data(data, registry, path=path)
 
 
-def mission_from_data(
+def mission_from_data(  # noqa: C901 - issue 15: to be cut into named steps (cell, scenario, components, bins)
     data: Any, registry: Registry, *, path: Path | None = None, overrides: dict[str, Any] | None = None
 ) -> LoadedMission:
     if not isinstance(data, dict):
@@ -538,7 +538,7 @@ def _unknown_key(where: str, key: str, allowed: list[str]) -> str:
     return f"{where}: unknown key ({hint}allowed: {', '.join(allowed)})"
 
 
-def format_errors(exc: ValidationError, model: type[BaseModel], prefix: str = "") -> list[str]:
+def format_errors(exc: ValidationError, model: type[BaseModel], prefix: str = "") -> list[str]:  # noqa: C901 - one branch per kind of pydantic error, each with its own readable wording
     lines = []
     for err in exc.errors():
         raw = tuple(err["loc"])

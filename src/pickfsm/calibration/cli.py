@@ -140,7 +140,7 @@ calibrate = click.Group("calibrate", help="Calibrate the cell: hand-eye (camera 
     "--write", is_flag=True, help="write the result (refined with --method all) into the cell's camera.T_flange_cam"
 )
 @click.option("--json", "as_json", is_flag=True, help="print the results as JSON instead of a table")
-def handeye(
+def handeye(  # noqa: C901 - issue 15: to become a workflow that returns its result, with a thin command
     poses_path: str | None,
     pose_unit: str | None,
     images_dir: str | None,

@@ -491,7 +491,7 @@ def quality(
 # ----------------------------------------------------------------------- calibration
 
 
-def calibrate_handeye(
+def calibrate_handeye(  # noqa: C901 - input checks of each pose pair, then the solve; each check names its problem
     T_base_flange: Iterable[np.ndarray] | np.ndarray,
     T_cam_board: Iterable[np.ndarray] | np.ndarray,
     *,

@@ -79,7 +79,7 @@ def _se3(M: pin.SE3) -> np.ndarray:
 class ArmModel:
     """FK, Jacobians, joint limits and collision bodies of an arm (reduced Pinocchio model)."""
 
-    def __init__(
+    def __init__(  # noqa: C901 - checks of each part of the robot description, each with its own message
         self,
         urdf: str | os.PathLike[str] | None = None,
         *,

@@ -331,7 +331,7 @@ def _flow(mapping: dict[str, Any]) -> str:
     return "{" + ", ".join(f"{k}: {_scalar(v)}" for k, v in mapping.items()) + "}"
 
 
-def _edit_contact(text: str, values: dict[str, Any], new_spec: dict[str, Any] | None) -> str | None:
+def _edit_contact(text: str, values: dict[str, Any], new_spec: dict[str, Any] | None) -> str | None:  # noqa: C901 - keeps the YAML's comments and layout: one branch per place the value can sit
     b = top_level_block(text, "components")
     if b is None:
         return None

@@ -120,7 +120,7 @@ def _load_target(path: Path, registry: Any) -> tuple[Any, Path | None, dict[str,
     "--write", is_flag=True, help="write σ (and the fitted damping) into the cell config's components.contact"
 )
 @click.option("--json", "as_json", is_flag=True, help="print the result as JSON")
-def calibrate_contact(
+def calibrate_contact(  # noqa: C901 - issue 15: to become a workflow that returns its result, with a thin command
     mission_or_cell: Path,
     cycles: int,
     forces: tuple[float, ...],

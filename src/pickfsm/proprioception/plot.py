@@ -257,7 +257,7 @@ def _envelope(t: np.ndarray, y: np.ndarray, x0: int, x1: int, t0: float, t1: flo
     return xs, ys
 
 
-def render_opencv(data: PlotData, size: tuple[int, int] = (1400, 1000)) -> np.ndarray:
+def render_opencv(data: PlotData, size: tuple[int, int] = (1400, 1000)) -> np.ndarray:  # noqa: C901 - issue 15: the second renderer is to go (one plot model, matplotlib)
     """The figure as an HxWx3 uint8 RGB image."""
     import cv2
 

@@ -308,7 +308,7 @@ def _quat_from_matrix(R: np.ndarray) -> list[float]:
 # ----------------------------------------------------------------------- rendering one sequence
 
 
-def render_sequence(
+def render_sequence(  # noqa: C901 - issue 15: the scene setup moves to the pybullet backend
     spec: SequenceSpec,
     out_dir: Path,
     cell_path: Path = DEFAULT_CELL,
