@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from pickfsm.engine import ContextView, Event, EventLike, State, action, keys
+from pickfsm.engine import Action, ContextView, Event, EventLike, State, action, keys
 
 from .services import CellServices
 
@@ -41,7 +41,7 @@ class SafeStop(State):
         return None
 
 
-def raise_grasp_force(services: CellServices):  # type: ignore[no-untyped-def]
+def raise_grasp_force(services: CellServices) -> Action:
     """Pick-up failure: retry with a firmer grip (seed 000 §4.3.3: 4 N, then 8 N)."""
     policy = services.settings.grasp
 
@@ -52,7 +52,7 @@ def raise_grasp_force(services: CellServices):  # type: ignore[no-untyped-def]
     return raise_force
 
 
-def next_object(services: CellServices):  # type: ignore[no-untyped-def]
+def next_object(services: CellServices) -> Action:
     """After a placement: the next object starts again from the initial force."""
     policy = services.settings.grasp
 

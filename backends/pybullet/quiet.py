@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import os
 import sys
+from typing import Any
 
 
-def _import_quietly():  # type: ignore[no-untyped-def]
+def _import_quietly() -> Any:  # pybullet has no type stubs: its module is Any
     sys.stdout.flush()
     sys.stderr.flush()
     try:

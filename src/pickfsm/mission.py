@@ -52,7 +52,7 @@ def chart_for_inspection(config: MissionConfig) -> Chart:
         "planner",
     )
     services = CellServices(
-        **{n: _Unavailable(n) for n in names},  # type: ignore[arg-type]
+        **{n: _Unavailable(n) for n in names},
         bins=bins_from_config(config),
         settings=config,
     )

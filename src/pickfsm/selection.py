@@ -130,7 +130,12 @@ class RandomSelector:
         self.s_min = params.s_min
         self.rng = rng
 
-    def select(self, candidates, plans, neighbours=None) -> int | None:  # type: ignore[no-untyped-def]
+    def select(
+        self,
+        candidates: Sequence[Candidate],
+        plans: Sequence[PickPlacePlan],
+        neighbours: np.ndarray | None = None,
+    ) -> int | None:
         return int(self.rng.integers(len(candidates))) if candidates else None
 
 
@@ -140,7 +145,12 @@ class ConfidenceSelector:
     def __init__(self, params: SelectorParams) -> None:
         self.s_min = params.s_min
 
-    def select(self, candidates, plans, neighbours=None) -> int | None:  # type: ignore[no-untyped-def]
+    def select(
+        self,
+        candidates: Sequence[Candidate],
+        plans: Sequence[PickPlacePlan],
+        neighbours: np.ndarray | None = None,
+    ) -> int | None:
         return int(np.argmax([c.score for c in candidates])) if candidates else None
 
 
@@ -150,7 +160,12 @@ class NearestSelector:
     def __init__(self, params: SelectorParams) -> None:
         self.s_min = params.s_min
 
-    def select(self, candidates, plans, neighbours=None) -> int | None:  # type: ignore[no-untyped-def]
+    def select(
+        self,
+        candidates: Sequence[Candidate],
+        plans: Sequence[PickPlacePlan],
+        neighbours: np.ndarray | None = None,
+    ) -> int | None:
         if not candidates:
             return None
         d = [float(np.linalg.norm(pl.key_positions[2] - pl.key_positions[0])) for pl in plans]

@@ -32,7 +32,7 @@ class YamlProblem(ValueError):
     """The text is not YAML pickfsm accepts; the message is one line."""
 
 
-class _Loader(_BaseLoader):  # type: ignore[misc, valid-type]
+class _Loader(_BaseLoader):
     """The safe loader with YAML 1.2 core scalars and unique keys."""
 
     yaml_implicit_resolvers: dict[str, list[tuple[str, re.Pattern[str]]]] = {}

@@ -54,7 +54,7 @@ def _constructors() -> dict[str, tuple[str, Callable[[], Any] | None]]:
             owner = legacy if mod == "legacy" else cv2
             fn = getattr(owner, attr, None) if owner is not None else None
             if fn is not None:
-                return fn  # type: ignore[no-any-return]
+                return fn
         return None
 
     return {
