@@ -19,8 +19,8 @@ from pathlib import Path
 from pickfsm.config import load_mission, mission_from_data
 from pickfsm.mission import MissionRun
 from pickfsm.recording.recorder import McapRecorder
-from pickfsm.recording.replay import replay_log, replay_proprio
 from pickfsm.registry import load_registry
+from pickfsm.replay import replay_log, replay_proprio
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -213,7 +213,7 @@ class SdkBackend:
 def make_sdk_backend(params: FakeBackendParams, build: Any) -> SdkBackend:
     cell = build.mission.cell
     cam = cell.camera
-    K = np.array([[cam.fx, 0.0, cam.cx], [0.0, cam.fy, cam.cy], [0.0, 0.0, 1.0]])
+    K = cam.K
     world = FakeWorld(
         build.scenario,
         params,

@@ -14,7 +14,7 @@ from .services import CellServices
 
 
 class _ArmMotion(State):
-    outcomes = ("arrived", "unreachable")
+    outcomes: tuple[str, ...] = ("arrived", "unreachable")
 
     def __init__(self, services: CellServices) -> None:
         self.s = services

@@ -21,6 +21,8 @@ a placement refills them all.
 
 from __future__ import annotations
 
+from typing import TypedDict
+
 from pickfsm.engine import Chart, ChartBuilder, Transition
 
 from .context import CellContext
@@ -36,10 +38,17 @@ BUDGETS = ("relocate", "grasp", "pick", "reset")
 FAILURE_PHASE = {"moved": 1, "lost": 1, "grasp_failed": 2, "contact_lost": 3}
 
 
+class _TimeLimit(TypedDict):
+    """A state's time limit, as `Scope.state` keywords."""
+
+    timeout: float | None
+    timeout_event: str
+
+
 def build_pick_place_chart(s: CellServices) -> Chart:
     cfg = s.settings
     mon = cfg.monitors
-    motion = {"timeout": mon.motion_timeout_s, "timeout_event": "motion_timeout"}
+    motion: _TimeLimit = {"timeout": mon.motion_timeout_s, "timeout_event": "motion_timeout"}
 
     b = ChartBuilder(
         "Cell",

@@ -12,7 +12,8 @@ from pickfsm.config import mission_from_data
 from pickfsm.mission import MissionRun
 from pickfsm.recording.log import LogError, inspect_log, read_log
 from pickfsm.recording.recorder import McapRecorder
-from pickfsm.recording.replay import assert_log_replays, replay_log, replay_proprio
+from pickfsm.replay import assert_log_replays, replay_log, replay_proprio
+from pickfsm.states import FAILURE_PHASE
 
 from conftest import CUBOID, M6, ROOT, fake_mission
 
@@ -62,7 +63,7 @@ def test_a_changed_threshold_changes_the_decision(registry, tmp_path):
 
 
 def test_inspect_lists_channels_transitions_and_failures(registry):
-    info = inspect_log(LOGS / "fake_failures.mcap")
+    info = inspect_log(LOGS / "fake_failures.mcap", FAILURE_PHASE)
     assert info["mission"] == "fake_failures" and info["final_state"] == "Done"
     assert {"/camera/image", "/proprio", "/arm/command", "/pickfsm/transition", "/estimates/contact"} <= set(
         info["channels"]
@@ -154,5 +155,5 @@ def test_record_and_replay_a_short_pybullet_mission(registry, tmp_path):
     # Every component runs again on the recorded RGB-D frames and pressures.
     assert report.replayed_components == {}
     assert report.identical, report.first_divergence
-    info = inspect_log(path)
+    info = inspect_log(path, FAILURE_PHASE)
     assert info["channels"]["/camera/depth"]["messages"] == info["channels"]["/camera/image"]["messages"] > 10

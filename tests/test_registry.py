@@ -8,8 +8,18 @@ from typing import Any
 import pytest
 from pydantic import BaseModel
 
+import pickfsm.fusion as fusion_module
 import pickfsm.registry as registry_module
-from pickfsm.registry import ENTRY_POINT_GROUP, KINDS, NoParams, Registry, UnknownComponent, load_registry
+from pickfsm import proprioception
+from pickfsm.registry import (
+    ENTRY_POINT_GROUP,
+    KINDS,
+    NoParams,
+    RegistrationError,
+    Registry,
+    UnknownComponent,
+    load_registry,
+)
 
 
 class ThresholdParams(BaseModel):
@@ -126,8 +136,9 @@ def test_load_registry_picks_up_plugins_and_records_broken_ones(monkeypatch):
     def fake_entry_points(*, group: str):
         groups.append(group)
         return [
-            # pickfsm's own entry point is skipped (its components are already in).
-            FakeEntryPoint("builtin", "pickfsm.builtin_components:register", lambda r: r.add("detector", "x", factory)),
+            # pickfsm's own entry points register its components the same way.
+            FakeEntryPoint("fusion", "pickfsm.fusion:register", fusion_module.register),
+            FakeEntryPoint("proprioception", "pickfsm.proprioception:register", proprioception.register),
             FakeEntryPoint("mycell", "mycell.pickfsm_plugin:register", _register_mycell),
             FakeEntryPoint("broken", "broken.plugin:register", _register_broken),
             FakeEntryPoint("missing", "missing.module:register", ModuleNotFoundError("No module named 'missing'")),
@@ -140,7 +151,7 @@ def test_load_registry_picks_up_plugins_and_records_broken_ones(monkeypatch):
     assert groups == [ENTRY_POINT_GROUP] == ["pickfsm"]
     info = r.get("detector", "mycell_detector")
     assert (info.source, info.summary) == ("mycell", "plugin detector")
-    assert ("detector", "x") not in r
+    assert r.get("failure_fusion", "paper").source == "pickfsm"
     assert r.load_errors == [
         "plugin 'broken' (broken.plugin:register): needs a GPU",
         "plugin 'missing' (missing.module:register): No module named 'missing'",
@@ -150,9 +161,43 @@ def test_load_registry_picks_up_plugins_and_records_broken_ones(monkeypatch):
     assert "quasistatic" in r.names("contact_estimator")
 
 
-def test_load_registry_without_plugins_does_not_read_entry_points(monkeypatch):
-    def boom(**_: Any):
-        raise AssertionError("entry points read")
+def test_load_registry_without_plugins_loads_only_pickfsms_own_entry_points(monkeypatch):
+    def fake_entry_points(*, group: str):
+        return [
+            FakeEntryPoint("fusion", "pickfsm.fusion:register", fusion_module.register),
+            FakeEntryPoint("mycell", "mycell.pickfsm_plugin:register", AssertionError("plugin loaded")),
+        ]
 
-    monkeypatch.setattr(registry_module, "entry_points", boom)
-    assert "paper" in load_registry(plugins=False).names("failure_fusion")
+    monkeypatch.setattr(registry_module, "entry_points", fake_entry_points)
+    r = load_registry(plugins=False)
+    assert r.names("failure_fusion") == ["paper"]
+    assert r.names("detector") == [] and r.load_errors == []
+
+
+def test_a_broken_entry_point_of_pickfsms_own_raises_and_a_missing_install_is_named(monkeypatch):
+    def broken(*, group: str):
+        return [FakeEntryPoint("fusion", "pickfsm.fusion:register", ImportError("cannot import name 'PaperFusion'"))]
+
+    monkeypatch.setattr(registry_module, "entry_points", broken)
+    with pytest.raises(RegistrationError, match=r"entry point 'fusion' \(pickfsm.fusion:register\): cannot import"):
+        load_registry(plugins=False)
+    monkeypatch.setattr(registry_module, "entry_points", lambda *, group: [])
+    with pytest.raises(RegistrationError, match="not registered.*reinstall"):
+        load_registry()
+
+
+def test_every_package_with_a_register_function_is_an_entry_point():
+    """No central list: what registers, registers through pyproject's entry points."""
+    import tomllib
+
+    from conftest import ROOT
+
+    declared = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["entry-points"]["pickfsm"]
+    registering = set()
+    for root, package in ((ROOT / "src" / "pickfsm", "pickfsm"), (ROOT / "backends", "pickfsm.backends")):
+        for path in root.rglob("*.py"):
+            if "def register(registry" in path.read_text():
+                parts = path.relative_to(root).with_suffix("").parts
+                parts = parts[:-1] if parts[-1] == "__init__" else parts
+                registering.add(".".join((package, *parts)) + ":register")
+    assert registering == set(declared.values())

@@ -1,5 +1,5 @@
 """Replay compares within tolerances fitted to each quantity, at every proprio rate, up to the end of a
-truncated log (recording/codec.py, recording/replay.py, backends/replay)."""
+truncated log (recording/codec.py, replay.py, backends/replay)."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from pickfsm.backends.replay import ReplayBackend
 from pickfsm.recording import codec
 from pickfsm.recording.log import ENVIRONMENT_KEYS, read_log
 from pickfsm.recording.recorder import cpu_model
-from pickfsm.recording.replay import assert_log_replays, replay_log, same_reason, same_transition
+from pickfsm.replay import assert_log_replays, replay_log, same_reason, same_transition
 
 from conftest import FAKE_CELL, M6, fake_mission
 

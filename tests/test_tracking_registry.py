@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
+from pickfsm.datasets.tracking import plan_sequences
 from pickfsm.registry import Registry
 from pickfsm.tracking import make_tracker_factory, register, tracker_registry
-from pickfsm.tracking.dataset import plan_sequences
 from pickfsm.tracking.opencv_peers import OpenCVTracker, available, missing
 from pickfsm.types import TrackResult
 

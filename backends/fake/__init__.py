@@ -25,7 +25,7 @@ __all__ = ["FakeBackend", "FakeOracle", "FakeScenario", "FakeWorld", "make_backe
 def make_backend(params: FakeBackendParams, build: Any) -> FakeBackend:
     cell = build.mission.cell
     cam = cell.camera
-    K = np.array([[cam.fx, 0.0, cam.cx], [0.0, cam.fy, cam.cy], [0.0, 0.0, 1.0]])
+    K = cam.K
     start_q = cell.robot.camera_q or GantryPlannerParams().camera_q
     if len(start_q) != 4:
         raise ValueError(f"cell.robot.camera_q: the fake gantry has 4 joints (x, y, z, yaw), got {len(start_q)}")
@@ -53,8 +53,7 @@ def _detector(params: Any, build: Any) -> FakeDetector:
 
 
 def _tracker(params: FakeTrackerParams, build: Any) -> FakeTracker:
-    cam = build.mission.cell.camera
-    K = np.array([[cam.fx, 0.0, cam.cx], [0.0, cam.fy, cam.cy], [0.0, 0.0, 1.0]])
+    K = build.mission.cell.camera.K
     return FakeTracker(_world(build, "tracker"), K, params, build.rng("fake-tracker"))
 
 

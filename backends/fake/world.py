@@ -172,10 +172,10 @@ class FakeWorld:
     def on_table(self) -> list[WorldObject]:
         return [o for o in self.objects if o.state == "table"]
 
-    def in_window(self, kind: type, t: float | None = None) -> bool:
+    def in_window(self, kind: type[CameraDropout | ProprioNaN], t: float | None = None) -> bool:
         t = self.t if t is None else t
         for f in self.failures:
-            if isinstance(f, kind) and f.start_s <= t < f.start_s + f.duration_s:  # type: ignore[attr-defined]
+            if isinstance(f, kind) and f.start_s <= t < f.start_s + f.duration_s:
                 return True
         return False
 

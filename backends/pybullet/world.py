@@ -123,10 +123,15 @@ class PybulletWorld:
         pb.setPhysicsEngineParameter(numSolverIterations=p.solver_iterations, physicsClientId=c)
         self._renderer = pb.ER_TINY_RENDERER
         if p.renderer == "egl":
+            import importlib.abc
             import pkgutil
 
+            # The plugin is an extension module: its loader (an ExtensionFileLoader) knows its file.
             egl = pkgutil.get_loader("eglRenderer")
-            if egl is None or pb.loadPlugin(egl.get_filename(), "_eglRendererPlugin", physicsClientId=c) < 0:
+            if (
+                not isinstance(egl, importlib.abc.ExecutionLoader)
+                or pb.loadPlugin(egl.get_filename("eglRenderer"), "_eglRendererPlugin", physicsClientId=c) < 0
+            ):
                 raise ValueError("backend.renderer: the EGL renderer plugin could not be loaded; use 'tiny'")
             self._renderer = pb.ER_BULLET_HARDWARE_OPENGL
         # Table: top at z = 0.
@@ -180,7 +185,7 @@ class PybulletWorld:
         # Camera mount (the true one; the frames report the nominal, they are equal here).
         self.T_flange_cam = np.array(cell.camera.T_flange_cam, dtype=float)
         cam = cell.camera
-        self.K = np.array([[cam.fx, 0.0, cam.cx], [0.0, cam.fy, cam.cy], [0.0, 0.0, 1.0]])
+        self.K = cam.K
         self.size = (cam.width, cam.height)
         self._check_camera_view()
         # Gripper with its true (mismatched) parameters.

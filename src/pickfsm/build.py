@@ -33,6 +33,6 @@ class BuildContext:
 
 def bins_from_config(mission: MissionConfig) -> tuple[BinSpec, ...]:
     return tuple(
-        BinSpec(name, np.array(b.position_m, dtype=float), tuple(b.categories), tuple(b.size_m), b.wall_m)
+        BinSpec(name, np.array(b.position_m, dtype=float), tuple(b.categories), b.size_m, b.wall_m)
         for name, b in mission.bins.items()
     )

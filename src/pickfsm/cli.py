@@ -38,10 +38,6 @@ from pickfsm.safeio import FileProblem, check_output, describe_os_error, write_a
 from pickfsm.signals import NAMES, Interrupted, StopSignals
 
 
-def _fail(problems: list[str], where: str | None = None) -> NoReturn:
-    fail(problems, where)
-
-
 def _fail_config(exc: ConfigError, path: str) -> NoReturn:
     fail(exc.problems, None if exc.located else path)
 
@@ -243,7 +239,7 @@ def _run(
     except ConfigError as exc:
         _fail_config(exc, file)
     except (ValueError, OSError) as exc:
-        _fail([f"{file}: cannot set up the cell: {exc}"])
+        fail([f"{file}: cannot set up the cell: {exc}"])
     signals.attach(mission.request_stop)
     if log_format != "off" and not quiet:
         logger = make_logger(fmt=log_format, mission=loaded.config.name, seed=seed)
@@ -289,7 +285,7 @@ def _check_outputs(outputs: dict[str, str | None], loaded: LoadedMission) -> Non
             problems.append(f"{label} {path}: the same file as {other}")
         seen[label] = path
     if problems:
-        _fail(problems)
+        fail(problems)
 
 
 def _same_path(a: str, b: str) -> bool:
@@ -310,7 +306,7 @@ def _attach_outputs(mission: Any, outputs: dict[str, str | None], quiet: bool) -
         except (OSError, ValueError) as exc:
             mission.backend.close()
             why = describe_os_error(exc) if isinstance(exc, OSError) else str(exc)
-            _fail([f"--record {record_path}: {why}"])
+            fail([f"--record {record_path}: {why}"])
         recorder.attach(mission)
         mission.closing.append(recorder.close)
         mission.recorder = recorder
@@ -471,16 +467,16 @@ def graph(file: str, fmt: str, active: tuple[str, ...], out: str | None) -> None
     chart = chart_for_inspection(loaded.config)
     unknown = [a for a in active if a not in chart.by_name]
     if unknown:
-        _fail([f"--active {a!r}: no such state (states: {', '.join(chart.state_names())})" for a in unknown])
+        fail([f"--active {a!r}: no such state (states: {', '.join(chart.state_names())})" for a in unknown])
     text = chart.to_mermaid(active=active) if fmt == "mermaid" else chart.to_dot(active=active)
     if out:
         try:
             check_output(out, "--out", inputs=[file])
             write_atomic(out, text)
         except FileProblem as exc:
-            _fail([str(exc)])
+            fail([str(exc)])
         except OSError as exc:
-            _fail([f"--out {out}: not written: {describe_os_error(exc)}"])
+            fail([f"--out {out}: not written: {describe_os_error(exc)}"])
     else:
         click.echo(text, nl=False)
 
@@ -515,16 +511,16 @@ def schema(what: str, name: str | None) -> None:
         model: Any = MissionConfig if what == "mission" else CellConfig
     elif what == "scenario" or what in KINDS:
         if name is None:
-            _fail([f"schema {what}: give the component's name (see `pickfsm components`)"])
+            fail([f"schema {what}: give the component's name (see `pickfsm components`)"])
         try:
             info = registry.get("backend" if what == "scenario" else what, name)
         except UnknownComponent as exc:
-            _fail([str(exc)])
+            fail([str(exc)])
         model = info.scenario if what == "scenario" else info.params
         if model is None:
-            _fail([f"backend {name!r} takes no scenario"])
+            fail([f"backend {name!r} takes no scenario"])
     else:
-        _fail([f"schema {what!r}: give mission, cell, scenario BACKEND or one of: {', '.join(KINDS)}"])
+        fail([f"schema {what!r}: give mission, cell, scenario BACKEND or one of: {', '.join(KINDS)}"])
     click.echo(json.dumps(model.model_json_schema(), indent=2, ensure_ascii=False))
 
 

@@ -9,7 +9,6 @@ it was asked to place still in the cell; 128 + N stopped by signal N
 
 from __future__ import annotations
 
-import sys
 from typing import Any, NoReturn
 
 import click
@@ -22,12 +21,25 @@ EXIT_BAD_INPUT = 2
 EXIT_INCOMPLETE = 3
 
 
-def fail(problems: list[str] | str, where: str | None = None, code: int = EXIT_BAD_INPUT) -> NoReturn:
-    """Print one `error:` line per problem and exit (2 unless told otherwise)."""
-    for line in [problems] if isinstance(problems, str) else problems:
-        text = printable(f"{where}: {line}" if where else line)
-        click.echo(f"error: {text}", err=True)
-    sys.exit(code)
+class CommandError(click.ClickException):
+    """What every command reports for a bad file, flag or output: one `error:` line per
+    problem on stderr and exit 2, shown by click like any of its own usage errors."""
+
+    exit_code = EXIT_BAD_INPUT
+
+    def __init__(self, problems: list[str] | str, where: str | None = None) -> None:
+        lines = [problems] if isinstance(problems, str) else list(problems)
+        self.lines = [printable(f"{where}: {line}" if where else line) for line in lines]
+        super().__init__("; ".join(self.lines))
+
+    def show(self, file: Any = None) -> None:
+        for line in self.lines:
+            click.echo(f"error: {line}", err=True)
+
+
+def fail(problems: list[str] | str, where: str | None = None) -> NoReturn:
+    """Stop the command with `CommandError`: one `error:` line per problem, exit 2."""
+    raise CommandError(problems, where)
 
 
 def load_registry_with_warnings() -> Registry:

@@ -41,6 +41,7 @@ from pickfsm.params import (
 from pickfsm.proprioception.gripper_model import GripperModel
 from pickfsm.registry import ComponentInfo, Registry, UnknownComponent
 from pickfsm.safeio import FileProblem, read_input
+from pickfsm.types import CameraIntrinsics
 from pickfsm.yamlfile import YamlProblem, load_yaml
 
 # Mission slot -> registry kind, and the component used when nobody names one.
@@ -138,6 +139,14 @@ class CameraConfig(Strict):
         if problem:
             raise ValueError(f"T_flange_cam: {problem}")
         return self
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        return CameraIntrinsics(self.width, self.height, self.fx, self.fy, self.cx, self.cy)
+
+    @property
+    def K(self) -> np.ndarray:  # noqa: N802 - the conventional name
+        return self.intrinsics.K
 
 
 def rigid_transform_problem(T: Matrix4) -> str | None:

@@ -17,10 +17,14 @@ defaults below weigh both cues equally and call a failure past even odds.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 from pydantic import Field, StrictFloat
 
 from pickfsm.params import MAX_GAIN, Params
+
+if TYPE_CHECKING:
+    from pickfsm.registry import Registry
 
 
 class FusionParams(Params):
@@ -75,3 +79,14 @@ class PaperFusion:
     def failed(self, mu_star: float) -> bool:
         """Eq. 16."""
         return mu_star > self.mu0
+
+
+def register(registry: Registry) -> None:
+    """The failure fusion (the `pickfsm` entry point `fusion`)."""
+    registry.add(
+        "failure_fusion",
+        "paper",
+        lambda params, build: PaperFusion(params),
+        FusionParams,
+        "μ* = (1−λ)μ_p + λμ_v > μ0 (seed 000 eq. 13–16)",
+    )

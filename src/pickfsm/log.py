@@ -9,14 +9,14 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Callable
-from typing import IO, Any
+from typing import Any, TextIO
 
 import structlog
 
 from pickfsm.engine import Chart, TransitionRecord
 
 
-def make_logger(stream: IO[str] | None = None, fmt: str = "auto", **bind: Any) -> Any:
+def make_logger(stream: TextIO | None = None, fmt: str = "auto", **bind: Any) -> Any:
     stream = stream or sys.stderr
     if fmt == "auto":
         fmt = "console" if getattr(stream, "isatty", lambda: False)() else "json"

@@ -113,7 +113,9 @@ class ContactEstimator(Protocol):
     """Fingertip force F_g from the gripper's pressures and finger position,
     with contact (eq. 11) and contact-loss (eq. 12) decisions."""
 
-    sigma_n: float
+    sigma_n: float  # contact threshold σ (eq. 11)
+    delta_n: float  # contact-loss threshold Δ (eq. 12)
+    k: int  # contact-loss difference interval, in samples (eq. 12)
 
     def reset(self) -> None: ...
 

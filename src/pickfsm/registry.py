@@ -1,9 +1,9 @@
 """The one registry through which a mission file names every pluggable component.
 
 A mission can name only components registered here; nothing in a file is ever
-imported or evaluated. pickfsm registers its own components; other packages
-add theirs through the `pickfsm` entry-point group, whose entries point at a
-function `register(registry: Registry) -> None`:
+imported or evaluated. Every component registers beside its own code, pickfsm's
+and other packages' alike, through the `pickfsm` entry-point group, whose
+entries point at a function `register(registry: Registry) -> None`:
 
     [project.entry-points.pickfsm]
     mycell = "mycell.pickfsm_plugin:register"
@@ -25,6 +25,8 @@ from pydantic import BaseModel
 from pickfsm.params import Params
 
 ENTRY_POINT_GROUP = "pickfsm"
+# Entry points whose target is in pickfsm itself are its own components, not plugins.
+OWN_PREFIX = "pickfsm."
 
 # Kinds of components, and the key each is configured under in a mission file.
 KINDS: dict[str, str] = {
@@ -111,18 +113,34 @@ class Registry:
         return key in self._items
 
 
-def load_registry(*, plugins: bool = True) -> Registry:
-    """pickfsm's own components plus those of installed plugins."""
-    from pickfsm import builtin_components
+class RegistrationError(RuntimeError):
+    """pickfsm's own components could not be registered: a broken install."""
 
+
+def load_registry(*, plugins: bool = True) -> Registry:
+    """pickfsm's own components plus (unless `plugins=False`) those of installed plugins.
+
+    Both register the same way, through the `pickfsm` entry-point group (pickfsm's
+    own entries are in its pyproject.toml, one per package that has components), so
+    there is no central list. A broken plugin is recorded in `load_errors`; a broken
+    entry of pickfsm's own is a bug and raises."""
     registry = Registry()
-    builtin_components.register(registry)
-    if plugins:
-        for ep in entry_points(group=ENTRY_POINT_GROUP):
-            if ep.value == "pickfsm.builtin_components:register":
-                continue
+    own = 0
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        if ep.value.startswith(OWN_PREFIX):
+            own += 1
+            try:
+                ep.load()(registry)
+            except Exception as exc:
+                raise RegistrationError(f"pickfsm's entry point {ep.name!r} ({ep.value}): {exc}") from exc
+        elif plugins:
             try:
                 ep.load()(registry)
             except Exception as exc:  # noqa: BLE001 - a broken plugin must not stop the CLI
                 registry.load_errors.append(f"plugin {ep.name!r} ({ep.value}): {exc}")
+    if own == 0:
+        raise RegistrationError(
+            "pickfsm's components are not registered: its install metadata has no `pickfsm` entry points; "
+            'reinstall it (pip install -e ".[dev]")'
+        )
     return registry

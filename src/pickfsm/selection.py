@@ -17,13 +17,16 @@ detected objects (σ_r = 25 mm). Default weights are the paper's (0.20, 0.15,
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pydantic import Field, StrictFloat
 
 from pickfsm.params import CELL_M, MAX_GAIN, Params
 from pickfsm.types import Candidate, PickPlacePlan
+
+if TYPE_CHECKING:
+    from pickfsm.registry import Registry
 
 
 class SelectorParams(Params):
@@ -170,3 +173,35 @@ class NearestSelector:
             return None
         d = [float(np.linalg.norm(pl.key_positions[2] - pl.key_positions[0])) for pl in plans]
         return int(np.argmin(d))
+
+
+def register(registry: Registry) -> None:
+    """The target selectors (the `pickfsm` entry point `selection`): seed 001 §3.3 and Table 6's baselines."""
+    registry.add(
+        "target_selector",
+        "optimization",
+        lambda params, build: OptimizationSelector(params),
+        OptimizationParams,
+        "min J_i over feasible candidates (seed 001 §3.3)",
+    )
+    registry.add(
+        "target_selector",
+        "random",
+        lambda params, build: RandomSelector(params, build.rng("random-selector")),
+        SelectorParams,
+        "random feasible (Table 6 baseline)",
+    )
+    registry.add(
+        "target_selector",
+        "confidence",
+        lambda params, build: ConfidenceSelector(params),
+        SelectorParams,
+        "highest confidence first (Table 6 baseline)",
+    )
+    registry.add(
+        "target_selector",
+        "nearest",
+        lambda params, build: NearestSelector(params),
+        SelectorParams,
+        "nearest target first (Table 6 baseline)",
+    )

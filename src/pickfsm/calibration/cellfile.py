@@ -96,7 +96,7 @@ def write_T_flange_cam(path: str | Path, T: np.ndarray) -> bool:
             kept = load_yaml(edited) == wanted
         except YamlProblem:
             kept = False
-    if not kept:
+    if edited is None or not kept:  # (kept implies edited is not None)
         edited = yaml.safe_dump(wanted, sort_keys=False, default_flow_style=None)
     try:
         write_atomic(path, edited)

@@ -7,13 +7,14 @@ Mount with `main.add_command(calibrate)`. Exit codes: 0 success, 2 bad input
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NoReturn
+from typing import TYPE_CHECKING, Any
 
 import click
 import numpy as np
 import yaml
+
+from pickfsm.cliutil import fail
 
 if TYPE_CHECKING:
     from pickfsm.calibration.handeye import HandEyeCalibration
@@ -23,14 +24,6 @@ if TYPE_CHECKING:
 METHODS = ("tsai", "park", "horaud", "andreff", "daniilidis", "refined")
 REFINED = "refined"
 
-EXIT_BAD_INPUT = 2
-
-
-def _fail(problems: list[str] | str) -> NoReturn:
-    for line in [problems] if isinstance(problems, str) else problems:
-        click.echo(f"error: {line}", err=True)
-    sys.exit(EXIT_BAD_INPUT)
-
 
 def _check_writable(path: str | Path | None) -> None:
     """Refuse a --write target that cannot be updated, before any work is done."""
@@ -39,7 +32,7 @@ def _check_writable(path: str | Path | None) -> None:
     try:
         check_output(str(path), "--write")
     except FileProblem as exc:
-        _fail(str(exc))
+        fail(str(exc))
 
 
 def _problems(exc: Exception) -> list[str]:
@@ -53,9 +46,9 @@ def _parse_dist(text: str | None) -> np.ndarray | None:
     try:
         values = [float(v) for v in text.replace(" ", "").split(",") if v]
     except ValueError:
-        _fail(f"--dist {text!r}: expected comma-separated numbers k1,k2,p1,p2[,k3...]")
+        fail(f"--dist {text!r}: expected comma-separated numbers k1,k2,p1,p2[,k3...]")
     if len(values) not in (4, 5, 8, 12, 14) or not np.all(np.isfinite(values)):
-        _fail(f"--dist {text!r}: OpenCV takes 4, 5, 8, 12 or 14 finite coefficients, got {len(values)}")
+        fail(f"--dist {text!r}: OpenCV takes 4, 5, 8, 12 or 14 finite coefficients, got {len(values)}")
     return np.array(values)
 
 
@@ -193,21 +186,21 @@ def handeye(  # noqa: C901 - issue 15: to become a workflow that returns its res
     from pickfsm.types import CameraIntrinsics
 
     if write and not cell_path:
-        _fail("--write needs --cell FILE (the cell config to update)")
+        fail("--write needs --cell FILE (the cell config to update)")
     if write:
         _check_writable(cell_path)
     try:
         board = Checkerboard.parse(board_text, square_m)
     except ValueError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     dist = _parse_dist(dist_text)
     intrinsics_source = intrinsics_path or cell_path
     try:
         intrinsics = read_intrinsics(intrinsics_source) if intrinsics_source else None
     except CellFileError as exc:
-        _fail(exc.problems)
+        fail(exc.problems)
     if cell_path and not Path(cell_path).is_file():
-        _fail(f"{cell_path}: no such file")
+        fail(f"{cell_path}: no such file")
 
     truth: SyntheticDataset | None = None
     notes: list[str] = []
@@ -216,7 +209,7 @@ def handeye(  # noqa: C901 - issue 15: to become a workflow that returns its res
     observations: BoardObservations | None = None
     if synthetic:
         if poses_path or images_dir:
-            _fail("--synthetic generates the stations: leave out --poses and --images")
+            fail("--synthetic generates the stations: leave out --poses and --images")
         try:
             spec = SyntheticSpec(
                 n_poses=poses_count,
@@ -230,7 +223,7 @@ def handeye(  # noqa: C901 - issue 15: to become a workflow that returns its res
             )
             truth = make_synthetic(spec)
         except (ValueError, BoardDetectionError) as exc:
-            _fail(f"synthetic: {exc}")
+            fail(f"synthetic: {exc}")
         T_base_flange = truth.T_base_flange
         K = truth.K
         if export_dir:
@@ -245,18 +238,18 @@ def handeye(  # noqa: C901 - issue 15: to become a workflow that returns its res
         robot_mm = noise_trans_mm if robot_sigma_mm is None else robot_sigma_mm
     else:
         if render or export_dir:
-            _fail("--render and --export only apply with --synthetic")
+            fail("--render and --export only apply with --synthetic")
         if not poses_path or not images_dir:
-            _fail("give --poses FILE and --images DIR (or --synthetic)")
+            fail("give --poses FILE and --images DIR (or --synthetic)")
         if intrinsics is None:
-            _fail("the camera intrinsics are needed: --intrinsics CELL.yaml or --cell CELL.yaml")
+            fail("the camera intrinsics are needed: --intrinsics CELL.yaml or --cell CELL.yaml")
         try:
             T_base_flange = read_flange_poses(poses_path, pose_unit)
             files = list_images(Path(images_dir))
         except (PoseFileError, ValueError) as exc:
-            _fail(str(exc))
+            fail(str(exc))
         if len(files) != len(T_base_flange):
-            _fail(
+            fail(
                 f"{len(T_base_flange)} poses in {poses_path} but {len(files)} images in {images_dir}: "
                 "one image per pose, in sorted file-name order"
             )
@@ -276,11 +269,12 @@ def handeye(  # noqa: C901 - issue 15: to become a workflow that returns its res
                 truth = _subset(truth, seen.kept)
         methods = list(METHODS) if method == "all" else [method]
         noise = NoiseModel(pixel_sigma, robot_deg, robot_mm)
+        assert T_cam_board is not None  # from the synthetic stations or the detected boards
         result = calibrate_handeye(
             T_base_flange, T_cam_board, observations=observations, methods=methods, noise=noise, board=board
         )
     except (HandEyeError, BoardDetectionError) as exc:
-        _fail(_problems(exc))
+        fail(_problems(exc))
 
     chosen = REFINED if method == "all" else method
     estimate = result.estimates[chosen]
@@ -290,7 +284,7 @@ def handeye(  # noqa: C901 - issue 15: to become a workflow that returns its res
         try:
             kept = write_T_flange_cam(cell_path, estimate.T_flange_cam)
         except (CellFileError, OSError) as exc:
-            _fail(_problems(exc))
+            fail(_problems(exc))
         written = f"wrote camera.T_flange_cam ({chosen}) to {cell_path}" + (
             "" if kept else " (rewritten with yaml.safe_dump: its comments were not preserved)"
         )
@@ -347,7 +341,7 @@ def _export(directory: Path, ds: SyntheticDataset) -> None:
             yaml.safe_dump(truth, sort_keys=False, default_flow_style=None), encoding="utf-8"
         )
     except OSError as exc:
-        _fail(f"--export {directory}: {exc}")
+        fail(f"--export {directory}: {exc}")
 
 
 def _errors(result: HandEyeCalibration, truth: SyntheticDataset | None) -> dict[str, tuple[float, float]]:

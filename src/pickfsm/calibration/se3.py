@@ -8,6 +8,7 @@ order, unless a name says otherwise.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 _SMALL = 1e-12
 
@@ -17,7 +18,7 @@ def skew(w: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
-def so3_exp(w: np.ndarray) -> np.ndarray:
+def so3_exp(w: ArrayLike) -> np.ndarray:
     """Rotation matrix of a rotation vector (Rodrigues)."""
     w = np.asarray(w, dtype=np.float64)
     theta = float(np.linalg.norm(w))
@@ -52,7 +53,7 @@ def rotation_angle(R: np.ndarray) -> float:
     return float(np.linalg.norm(so3_log(R)))
 
 
-def make_T(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+def make_T(R: np.ndarray, t: ArrayLike) -> np.ndarray:
     T = np.eye(4)
     T[:3, :3] = R
     T[:3, 3] = np.asarray(t, dtype=np.float64).reshape(3)

@@ -17,9 +17,11 @@ Everything comes from one seeded numpy Generator.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import cast
 
 import cv2
 import numpy as np
+import numpy.typing as npt
 
 from pickfsm.calibration.board import Checkerboard, board_pose, board_texture
 from pickfsm.calibration.se3 import inv_T, look_at, make_T, random_rotation, so3_exp
@@ -160,7 +162,8 @@ def render_view(
         borderValue=background,
     )
     img = cv2.resize(big, (width, height), interpolation=cv2.INTER_AREA).astype(np.float64)
-    img = cv2.GaussianBlur(img, (0, 0), 0.6)
+    # GaussianBlur keeps its input's depth: float64 in, float64 out (OpenCV's stubs say any number type).
+    img = cast(npt.NDArray[np.float64], cv2.GaussianBlur(img, (0, 0), 0.6))
     if rng is not None and noise > 0:
         img += rng.normal(0.0, noise, size=img.shape)
     gray = np.clip(np.round(img), 0, 255).astype(np.uint8)

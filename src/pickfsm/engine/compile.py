@@ -9,22 +9,8 @@ from __future__ import annotations
 
 import difflib
 from collections.abc import Callable, Iterable, Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from pickfsm.engine.chart import (
-    ALWAYS,
-    DONE,
-    MAX_DEPTH,
-    MAX_STATES,
-    Chart,
-    ChartBuilder,
-    ChartError,
-    CompiledTransition,
-    Kind,
-    Node,
-    _Decl,
-    done_event,
-)
 from pickfsm.engine.context import (
     ContextSchema,
     ContextView,
@@ -34,7 +20,22 @@ from pickfsm.engine.context import (
     make_view_class,
     type_name,
 )
-from pickfsm.engine.state import NO_KEYS, Action, Guard, KeySpec, Transition, overrides
+from pickfsm.engine.model import (
+    ALWAYS,
+    DONE,
+    MAX_DEPTH,
+    MAX_STATES,
+    Chart,
+    ChartError,
+    CompiledTransition,
+    Decl,
+    Node,
+    done_event,
+)
+from pickfsm.engine.state import NO_KEYS, Action, Guard, KeySpec, Kind, Transition, overrides
+
+if TYPE_CHECKING:
+    from pickfsm.engine.chart import ChartBuilder
 
 
 def compile_chart(b: ChartBuilder) -> Chart:
@@ -77,9 +78,9 @@ def compile_chart(b: ChartBuilder) -> Chart:
     return Chart(tuple(nodes), schema, b._events, b._budgets, abort, tuple(compiled), initial_entry)
 
 
-def _check_names(decls: list[_Decl]) -> list[str]:
+def _check_names(decls: list[Decl]) -> list[str]:
     problems: list[str] = []
-    names: dict[str, _Decl] = {}
+    names: dict[str, Decl] = {}
     for d in decls:
         if d.name in names:
             problems.append(
@@ -93,18 +94,18 @@ def _check_names(decls: list[_Decl]) -> list[str]:
     return problems
 
 
-def _parent_name(d: _Decl) -> str:
+def _parent_name(d: Decl) -> str:
     return d.parent.name if d.parent is not None else "<root>"
 
 
 # --------------------------------------------------------------------------- nodes
 
 
-def _make_nodes(root: _Decl, problems: list[str]) -> tuple[list[Node], dict[int, _Decl]]:
+def _make_nodes(root: Decl, problems: list[str]) -> tuple[list[Node], dict[int, Decl]]:
     """Nodes in pre-order (ids give document order), built without recursion."""
     nodes: list[Node] = []
-    decl_of: dict[int, _Decl] = {}
-    stack: list[tuple[_Decl, Node | None]] = [(root, None)]
+    decl_of: dict[int, Decl] = {}
+    stack: list[tuple[Decl, Node | None]] = [(root, None)]
     while stack:
         d, parent = stack.pop()
         n = _new_node(d, parent, len(nodes))
@@ -132,7 +133,7 @@ def _child_ids(n: Node, nodes: list[Node]) -> Iterable[int]:
         i = nodes[i].last + 1
 
 
-def _new_node(d: _Decl, parent: Node | None, nid: int) -> Node:
+def _new_node(d: Decl, parent: Node | None, nid: int) -> Node:
     n = Node()
     n.id, n.last = nid, nid
     n.name, n.kind, n.parent, n.behaviour = d.name, d.kind, parent, d.behaviour
@@ -157,7 +158,7 @@ def _new_node(d: _Decl, parent: Node | None, nid: int) -> Node:
     return n
 
 
-def _check_node(n: Node, d: _Decl, problems: list[str]) -> None:
+def _check_node(n: Node, d: Decl, problems: list[str]) -> None:
     if n.kind is Kind.COMPOSITE and not n.children:
         problems.append(f"state {n.name!r}: composite with no children")
     if n.kind is Kind.PARALLEL:
@@ -186,7 +187,7 @@ def _targets_of(spec: Any) -> tuple[str, ...]:
 
 def _resolve_initial(
     n: Node,
-    d: _Decl,
+    d: Decl,
     by_name: Mapping[str, Node],
     schema: ContextSchema,
     views: _ViewClasses,
@@ -349,7 +350,7 @@ def _normalise(spec: Any, where: str, problems: list[str]) -> list[Transition]:
 
 def _compile_node_transitions(
     n: Node,
-    d: _Decl,
+    d: Decl,
     by_name: Mapping[str, Node],
     schema: ContextSchema,
     views: _ViewClasses,

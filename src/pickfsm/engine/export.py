@@ -5,10 +5,10 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
-from pickfsm.engine.chart import Kind, Node
+from pickfsm.engine.state import Kind
 
 if TYPE_CHECKING:
-    from pickfsm.engine.chart import Chart, CompiledTransition
+    from pickfsm.engine.model import Chart, CompiledTransition, Node
 
 
 def _edge_label(t: CompiledTransition) -> str:

@@ -48,10 +48,10 @@ from collections.abc import Callable, Iterable, Mapping
 from threading import get_ident
 from typing import Any, NamedTuple
 
-from pickfsm.engine.chart import ALWAYS, Chart, CompiledTransition, Kind, Node
 from pickfsm.engine.compile import EntrySet
 from pickfsm.engine.context import RETRIES_KEY, ContextError, ContextView, _runtime_types
-from pickfsm.engine.state import Event, EventLike
+from pickfsm.engine.model import ALWAYS, Chart, CompiledTransition, Node
+from pickfsm.engine.state import Event, EventLike, Kind
 
 SNAPSHOT_FORMAT = "pickfsm.snapshot/2"
 ONLY_ENTRY_AND_TICK = "only on_entry and on_tick raise events"

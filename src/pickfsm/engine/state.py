@@ -14,6 +14,7 @@ and stops it in `on_halt`.
 
 from __future__ import annotations
 
+import enum
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -21,6 +22,17 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from pickfsm.engine.context import ContextView
+
+
+class Kind(enum.Enum):
+    """What a declared state is."""
+
+    LEAF = "leaf"
+    COMPOSITE = "composite"
+    PARALLEL = "parallel"
+    FINAL = "final"
+    HISTORY = "history"
+
 
 # A key declaration: name -> expected type, or None for "whatever the schema says".
 KeySpec = Mapping[str, Any]

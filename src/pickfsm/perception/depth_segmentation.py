@@ -164,6 +164,8 @@ class DepthSegmenter:
 
     def points_in(self, frame: Frame, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
         """Base-frame 3D points of the given pixels."""
+        if frame.depth is None:
+            raise ValueError("depth segmentation needs a depth image (the camera gave none)")
         rays = self._camera_rays(frame.K, frame.width, frame.height)[ys, xs]
         pc = rays.astype(np.float64) * frame.depth[ys, xs, None]
         return pc @ frame.T_base_cam[:3, :3].T + frame.T_base_cam[:3, 3]

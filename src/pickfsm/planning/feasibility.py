@@ -58,11 +58,11 @@ def _rot_z(psi: float) -> np.ndarray:
 
 
 def box_obstacle(name: str, size: Sequence[float], center: np.ndarray, yaw: float = 0.0) -> Obstacle:
-    size = np.asarray(size, dtype=float)
+    dims = np.asarray(size, dtype=float)
     R = _rot_z(yaw)
-    half = np.abs(R) @ (size / 2.0)
+    half = np.abs(R) @ (dims / 2.0)
     c = np.asarray(center, dtype=float)
-    return Obstacle(name, coal.Box(*size), _pose(R, c), c - half, c + half)
+    return Obstacle(name, coal.Box(*dims), _pose(R, c), c - half, c + half)
 
 
 def cylinder_obstacle(name: str, radius: float, height: float, base_center: np.ndarray) -> Obstacle:
@@ -217,5 +217,5 @@ class ClearanceChecker:
         if worst_table[n] <= worst_obs[n]:
             b = int(np.argmin(margin_table[n]))
             return Violation(n, self.links[b], "the table", float(table[n, b]), float(th_table[n, b]))
-        b, o = np.unravel_index(int(np.argmin(margin_obs[n])), margin_obs.shape[1:])
+        b, o = (int(i) for i in np.unravel_index(int(np.argmin(margin_obs[n])), margin_obs.shape[1:]))
         return Violation(n, self.links[b], obstacles[o].name, float(clear[n, b, o]), float(th_obs[n, b, o]))

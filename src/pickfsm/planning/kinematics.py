@@ -143,8 +143,10 @@ class ArmModel:
         # Chain description for the batch FK.
         self._parents = [int(model.parents[i]) for i in range(model.njoints)]
         self._joint_M = [_se3(model.jointPlacements[i]) for i in range(model.njoints)]
-        self._axes = [None] + [_joint_axis(model.joints[i]) for i in range(1, model.njoints)]
-        self._q_index = [None] + [model.joints[i].idx_q for i in range(1, model.njoints)]
+        # Joint 0 is the universe: it has no axis and no coordinate.
+        self._axes: list[tuple[np.ndarray, bool] | None] = [None]
+        self._axes += [_joint_axis(model.joints[i]) for i in range(1, model.njoints)]
+        self._q_index: list[int | None] = [None] + [model.joints[i].idx_q for i in range(1, model.njoints)]
         tool = model.frames[self.tool_id]
         self._tool_joint, self._tool_M = int(tool.parentJoint), _se3(tool.placement)
 
@@ -207,8 +209,10 @@ class ArmModel:
         n = Q.shape[0]
         out = [np.broadcast_to(np.eye(4), (n, 4, 4))]
         for i in range(1, len(self._parents)):
-            axis, revolute = self._axes[i]
-            qi = Q[:, self._q_index[i]]
+            joint_axis, q_index = self._axes[i], self._q_index[i]
+            assert joint_axis is not None and q_index is not None  # only joint 0, the universe, has neither
+            axis, revolute = joint_axis
+            qi = Q[:, q_index]
             motion = np.tile(np.eye(4), (n, 1, 1))
             if revolute:
                 motion[:, :3, :3] = _rotation_batch(axis, qi)

@@ -2,19 +2,36 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from pickfsm.registry import Registry
+
+
+def _quasistatic(params: Any, build: Any) -> Any:
+    from .contact import QuasiStaticContactEstimator
+
+    return QuasiStaticContactEstimator(params, build.mission.cell.gripper)
 
 
 def _momentum_observer(params: Any, build: Any) -> Any:
-    from pickfsm.proprioception.observer import MomentumObserverEstimator
+    from .observer import MomentumObserverEstimator
 
     return MomentumObserverEstimator(params, build.mission.cell.gripper)
 
 
-def register(registry: Any) -> None:
-    """The proprioception components: the momentum-observer contact estimator."""
-    from pickfsm.proprioception.observer import MomentumObserverParams
+def register(registry: Registry) -> None:
+    """The contact estimators (the `pickfsm` entry point `proprioception`)."""
+    from .contact import ContactThresholds
+    from .observer import MomentumObserverParams
 
+    registry.add(
+        "contact_estimator",
+        "quasistatic",
+        _quasistatic,
+        ContactThresholds,
+        "F_g from the static gripper balance; contact (eq. 11) and loss (eq. 12)",
+    )
     registry.add(
         "contact_estimator",
         "momentum_observer",

@@ -171,9 +171,10 @@ def calibrate_contact(
     before = None
     if estimator == "momentum_observer" and fit_damping:
         assert isinstance(params, MomentumObserverParams)
+        observer = params  # the narrowed type, for the closure (params is reassigned below)
 
         def with_damping(b: float) -> np.ndarray:
-            p = params.model_copy(update={"damping_n_s_per_m": b})
+            p = observer.model_copy(update={"damping_n_s_per_m": b})
             return estimator_forces(make_estimator(estimator, p, model), log)
 
         f0, f1 = with_damping(0.0), with_damping(1.0)
@@ -311,7 +312,7 @@ def write_contact_params(path: str | Path, values: dict[str, Any], default_name:
             kept = load_yaml(edited) == wanted
         except YamlProblem:
             kept = False
-    if not kept:
+    if edited is None or not kept:  # (kept implies edited is not None)
         edited = yaml.safe_dump(wanted, sort_keys=False, default_flow_style=None, allow_unicode=True)
     try:
         write_atomic(path, edited)

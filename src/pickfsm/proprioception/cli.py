@@ -8,37 +8,20 @@ Mount with `calibrate.add_command(calibrate_contact)` (it is named
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 import click
 
+from pickfsm.cliutil import fail, load_registry_with_warnings
 from pickfsm.safeio import FileProblem, check_output
 
-EXIT_BAD_INPUT = 2
 # An object the scenario needs, far from the gripper, for a cell file given alone.
 PLACEHOLDER_SCENARIOS: dict[str, dict[str, Any]] = {
     "pybullet": {"parts": [{"shape": "cuboid", "category": "calibration", "position_m": [0.45, -0.3]}]},
     "fake": {"objects": [{"category": "calibration", "position_m": [0.45, -0.3]}]},
 }
 PLACEHOLDER_BIN = {"position_m": [0.35, 0.42, 0.0], "categories": ["calibration"]}
-
-
-def _fail(problems: list[str] | str) -> NoReturn:
-    for line in [problems] if isinstance(problems, str) else problems:
-        click.echo(f"error: {line}", err=True)
-    sys.exit(EXIT_BAD_INPUT)
-
-
-def _registry() -> Any:
-    from pickfsm.proprioception import register
-    from pickfsm.registry import load_registry
-
-    registry = load_registry()
-    if "momentum_observer" not in registry.names("contact_estimator"):
-        register(registry)  # until the built-in components include it
-    return registry
 
 
 def _load_target(path: Path, registry: Any) -> tuple[Any, Path | None, dict[str, Any]]:
@@ -48,9 +31,9 @@ def _load_target(path: Path, registry: Any) -> tuple[Any, Path | None, dict[str,
     try:
         data = read_yaml(path)
     except ConfigError as exc:
-        _fail(exc.problems)
+        fail(exc.problems)
     if not isinstance(data, dict):
-        _fail(f"{path}: the top level must be a mapping")
+        fail(f"{path}: the top level must be a mapping")
     cell_path: Path | None
     own: dict[str, Any] = {}
     if "cell" in data:  # a mission
@@ -69,14 +52,14 @@ def _load_target(path: Path, registry: Any) -> tuple[Any, Path | None, dict[str,
             "bins": {"calibration": PLACEHOLDER_BIN},
         }
     else:
-        _fail(f"{path}: neither a mission (no `cell:`) nor a cell config (no `backend:`)")
+        fail(f"{path}: neither a mission (no `cell:`) nor a cell config (no `backend:`)")
     try:
         loaded = mission_from_data(mission, registry, path=path)
     except ConfigError as exc:
         lines = exc.problems if exc.located else [f"{path}: {p}" for p in exc.problems]
         if "cell" not in data:
             lines.append(f"{path}: a cell given alone needs a scenario for its backend; give a mission file instead")
-        _fail(lines)
+        fail(lines)
     return loaded, cell_path, own if isinstance(own, dict) else {}
 
 
@@ -158,35 +141,35 @@ def calibrate_contact(  # noqa: C901 - issue 15: to become a workflow that retur
     from pickfsm.proprioception.recording import ProprioLogError, load_proprio_log
 
     if cycles < 1:
-        _fail("--cycles must be at least 1")
+        fail("--cycles must be at least 1")
     if from_log is not None and save_log is not None:
-        _fail("--from-log reads free motions; --save-log records them: give one of the two")
+        fail("--from-log reads free motions; --save-log records them: give one of the two")
     if margin_n < 0:
-        _fail("--margin-n must be >= 0")
-    registry = _registry()
+        fail("--margin-n must be >= 0")
+    registry = load_registry_with_warnings()
     loaded, cell_path, own = _load_target(mission_or_cell, registry)
     model = loaded.config.cell.gripper
     configured = loaded.components.get("contact")
     configured_name = configured.info.name if configured is not None else "quasistatic"
     name = estimator or configured_name
     if name not in ("quasistatic", "momentum_observer"):
-        _fail(
+        fail(
             f"components.contact.name is {name!r}; calibration knows quasistatic and momentum_observer "
             "(pick one with --estimator)"
         )
     values = configured.params.model_dump() if configured is not None and configured.info.name == name else {}
     if write:
         if cell_path is None:
-            _fail(f"{mission_or_cell}: the mission holds its cell inline; --write needs a cell file")
+            fail(f"{mission_or_cell}: the mission holds its cell inline; --write needs a cell file")
         if name != configured_name:
-            _fail(
+            fail(
                 f"--write: the cell uses the {configured_name!r} contact estimator; calibrate that one, or set "
                 f"components.contact.name: {name} in {cell_path} first"
             )
         try:
             check_output(cell_path, "--write")
         except FileProblem as exc:
-            _fail(str(exc))
+            fail(str(exc))
     try:
         params = estimator_params(name, values)
         if from_log is not None:
@@ -197,7 +180,7 @@ def calibrate_contact(  # noqa: C901 - issue 15: to become a workflow that retur
             try:
                 backend = loaded.backend.info.factory(loaded.backend.params, build)
             except (ValueError, OSError) as exc:
-                _fail(f"{mission_or_cell}: cannot set up the cell: {exc}")
+                fail(f"{mission_or_cell}: cannot set up the cell: {exc}")
             try:
                 log = record_free_motions(backend, model, cycles=cycles, forces_n=forces or (4.0, 8.0))
             finally:
@@ -207,7 +190,7 @@ def calibrate_contact(  # noqa: C901 - issue 15: to become a workflow that retur
                 log.save(save_log)
         cal = run_calibration(log, model, name, params, margin_n=margin_n, fit_damping=fit_damping)
     except (CalibrationError, ProprioLogError) as exc:
-        _fail(getattr(exc, "problems", None) or [str(exc)])
+        fail(getattr(exc, "problems", None) or [str(exc)])
     result = cal.as_dict()
     result["current_sigma_n"] = params.sigma_n
     notes: list[str] = []
@@ -219,7 +202,7 @@ def calibrate_contact(  # noqa: C901 - issue 15: to become a workflow that retur
         try:
             kept = write_contact_params(cell_path, updates, default_name=configured_name)
         except CalibrationError as exc:
-            _fail(exc.problems)
+            fail(exc.problems)
         result["written"] = str(cell_path)
         notes.append(
             f"wrote {', '.join(f'{k} = {v}' for k, v in updates.items())} into {cell_path} "
@@ -288,12 +271,12 @@ def plot_proprio(
         if not (200 <= w <= 10000 and 200 <= h <= 10000):
             raise ValueError
     except ValueError:
-        _fail(f"--size {size!r}: expected WxH, each 200 to 10000 pixels")
+        fail(f"--size {size!r}: expected WxH, each 200 to 10000 pixels")
     if t0 is not None and t1 is not None and t1 <= t0:
-        _fail(f"--t1 ({t1}) must be after --t0 ({t0})")
+        fail(f"--t1 ({t1}) must be after --t0 ({t0})")
     try:
         log = load_proprio_log(log_path)
         path = draw(log, out, t_range=(t0, t1), estimator=estimator, title=title, renderer=renderer, size=(w, h))
     except (ProprioLogError, PlotError) as exc:
-        _fail(str(exc))
+        fail(str(exc))
     click.echo(f"wrote {path}")

@@ -317,8 +317,8 @@ def render_opencv(data: PlotData, size: tuple[int, int] = (1400, 1000)) -> np.nd
             cv2.line(img, (tx(tt), y_top), (tx(tt), y_bot), (235, 235, 235), 1)
         if extra:  # σ
             yy = int(round(float(ty(extra[0]))))
-            for xs in range(x0, x1, 14):
-                cv2.line(img, (xs, yy), (min(xs + 8, x1), yy), SIGMA_RGB, 1, cv2.LINE_AA)
+            for xd in range(x0, x1, 14):  # dashed
+                cv2.line(img, (xd, yy), (min(xd + 8, x1), yy), SIGMA_RGB, 1, cv2.LINE_AA)
             text(f"sigma = {extra[0]:g} N", (x1 - 4, yy - int(10 * scale * 2)), SIGMA_RGB, anchor="right")
         for series, colour, _ in curves:
             xs, ys = _envelope(data.t, series, x0, x1, t0, t1)
@@ -330,8 +330,8 @@ def render_opencv(data: PlotData, size: tuple[int, int] = (1400, 1000)) -> np.nd
             for tt, ev in data.events:
                 colour, label = EVENT_STYLE[ev]
                 xx = tx(tt)
-                for ys in range(y_top, y_bot, 10):
-                    cv2.line(img, (xx, ys), (xx, min(ys + 5, y_bot)), colour, 1)
+                for yd in range(y_top, y_bot, 10):  # dashed
+                    cv2.line(img, (xx, yd), (xx, min(yd + 5, y_bot)), colour, 1)
                 width = int(cv2.getTextSize(label, font, scale * 0.85, thick)[0][0])
                 row = next((i for i, end in enumerate(label_ends) if end < xx), len(label_ends))
                 if row == len(label_ends):

@@ -19,7 +19,7 @@ from typing import Any
 
 import click
 
-from pickfsm.cliutil import EXIT_BAD_INPUT, fail, load_registry_with_warnings, parse_sets, printable
+from pickfsm.cliutil import fail, load_registry_with_warnings, parse_sets, printable
 from pickfsm.config import ConfigError
 
 SHOWN_PROBLEMS = 100  # on a terminal; --json lists them all
@@ -67,7 +67,7 @@ def replay(log: str, sets: tuple[str, ...], proprio_only: bool, exact: bool, as_
     bad --set.
     """
     from pickfsm.recording.log import LogError
-    from pickfsm.recording.replay import replay_log, replay_proprio
+    from pickfsm.replay import replay_log, replay_proprio
 
     overrides = parse_sets(sets) or None
     try:
@@ -158,9 +158,10 @@ def inspect(log: str, as_json: bool) -> None:
     2 also when the file is not a pickfsm log at all.
     """
     from pickfsm.recording.log import LogError, inspect_log
+    from pickfsm.states import FAILURE_PHASE
 
     try:
-        info = inspect_log(log)
+        info = inspect_log(log, FAILURE_PHASE)
     except LogError as exc:
         fail(_problem_lines(exc.problems))
     except Exception as exc:  # noqa: BLE001 - the promise is no traceback: say what broke, as a bug
@@ -170,7 +171,7 @@ def inspect(log: str, as_json: bool) -> None:
     else:
         _print_inspection(info)
     if info["problems"]:
-        fail(_problem_lines(info["problems"]), code=EXIT_BAD_INPUT)
+        fail(_problem_lines(info["problems"]))
 
 
 def _print_inspection(info: dict[str, Any]) -> None:

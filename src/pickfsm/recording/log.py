@@ -25,6 +25,7 @@ import json
 import struct
 import zlib
 from collections import Counter, defaultdict
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -530,26 +531,27 @@ def _decompress(chunk: Chunk) -> bytes:
 # ----------------------------------------------------------------------- inspect
 
 
-def inspect_log(path: str | Path) -> dict[str, Any]:
-    """Channels, rates, duration, transitions, failures, the recording machine and the problems of a log."""
+def inspect_log(path: str | Path, failure_phase: Mapping[str, int]) -> dict[str, Any]:
+    """Channels, rates, duration, transitions, failures, the recording machine and the problems of a log.
+
+    `failure_phase` maps the chart's failure events to their detection phase
+    (`pickfsm.states.FAILURE_PHASE` for the mission chart): the log knows no chart."""
     log = read_log(path)
     channels = {}
     for topic, msgs in sorted(log.topics.items()):
         span = msgs[-1][0] - msgs[0][0] if len(msgs) > 1 else 0.0
         channels[topic] = {"messages": len(msgs), "rate_hz": round(len(msgs) / span, 2) if span > 0 else None}
     transitions = [m for _, m in log.messages("/pickfsm/transition")]
-    from pickfsm.states import FAILURE_PHASE
-
     failures = [
         {
             "t": tr["t"],
-            "phase": FAILURE_PHASE[tr["event"]],
+            "phase": failure_phase[tr["event"]],
             "event": tr["event"],
             "state": tr["from"],
             "reason": tr["reason"],
         }
         for tr in transitions
-        if tr["event"] in FAILURE_PHASE
+        if tr["event"] in failure_phase
     ]
     summary = log.messages("/pickfsm/summary")
     return {

@@ -9,18 +9,22 @@ Trackers, all behind `pickfsm.protocols.Tracker` (`init(rgb, box)`,
 - `csrt`, `kcf`, `mil`, `boosting`, `tld`, `medianflow`, `mosse`: OpenCV's,
   where the installed OpenCV has them (`tracking.opencv_peers`).
 
-`tracking.evaluation` is the OTB one-pass evaluation, `tracking.dataset` the
-simulated occlusion dataset, `tracking.cli` their commands.
+`tracking.evaluation` is the OTB one-pass evaluation (`pickfsm.datasets.tracking` renders the
+simulated occlusion dataset), `tracking.cli` the commands.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol, cast
 
 from pickfsm.registry import Registry
 
 __all__ = ["register", "make_tracker_factory"]
+
+
+class _Seeded(Protocol):
+    seed: int
 
 
 def _dcf(params: Any, build: Any) -> Any:
@@ -68,13 +72,10 @@ def register(registry: Registry) -> None:
 
 
 def tracker_registry() -> Registry:
-    """pickfsm's registry, with this package's trackers added if the build does not register them yet."""
+    """pickfsm's own registry (no plugins), where the trackers are looked up by name."""
     from pickfsm.registry import load_registry
 
-    reg = load_registry(plugins=False)
-    if ("tracker", "partcf") not in reg:
-        register(reg)
-    return reg
+    return load_registry(plugins=False)
 
 
 def make_tracker_factory(name: str, params: dict[str, Any] | None = None) -> Callable[..., Any]:
@@ -86,7 +87,9 @@ def make_tracker_factory(name: str, params: dict[str, Any] | None = None) -> Cal
 
     def make(run: int = 0) -> Any:
         if run and "seed" in type(p).model_fields:
-            return info.factory(p.model_copy(update={"seed": p.seed + run}), None)
+            # A model with a `seed` field has it as an attribute (the trackers' seeds are StrictInt).
+            seed = cast(_Seeded, p).seed
+            return info.factory(p.model_copy(update={"seed": seed + run}), None)
         return info.factory(p, None)
 
     return make

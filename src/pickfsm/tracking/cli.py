@@ -203,7 +203,7 @@ def dataset() -> None:
 )
 def dataset_tracking(out_dir: Path, sequences: int, seed: int, cell_path: Path | None, rate_hz: float) -> None:
     """Render eye-in-hand approach-and-grasp sequences with partial occlusion in the pybullet cell (OTB layout)."""
-    from .dataset import DEFAULT_CELL, generate
+    from pickfsm.datasets.tracking import DEFAULT_CELL, SequenceInfo, generate
 
     cell = cell_path or DEFAULT_CELL
     if not cell.is_file():
@@ -211,22 +211,17 @@ def dataset_tracking(out_dir: Path, sequences: int, seed: int, cell_path: Path |
     if out_dir.exists() and not out_dir.is_dir():
         fail(f"--out: {out_dir} exists and is not a folder")
     prog = _Progress(sequences, "sequences")
+
+    def on_sequence(i: SequenceInfo) -> None:
+        prog.advance(i.spec.name)
+        prog.say(
+            f"{i.spec.name}: {i.frames} frames, max covered {100 * i.max_occlusion:.0f}%, "
+            f"{i.band_frames} frames 30-70% covered, mount yaw {i.spec.mount_yaw_deg:+.1f}°"
+        )
+
     try:
         with prog.run():
-            infos = generate(
-                out_dir,
-                sequences,
-                seed,
-                cell,
-                rate_hz,
-                on_sequence=lambda i: (
-                    prog.advance(i.spec.name),
-                    prog.say(
-                        f"{i.spec.name}: {i.frames} frames, max covered {100 * i.max_occlusion:.0f}%, "
-                        f"{i.band_frames} frames 30-70% covered, mount yaw {i.spec.mount_yaw_deg:+.1f}°"
-                    ),
-                ),
-            )
+            infos = generate(out_dir, sequences, seed, cell, rate_hz, on_sequence=on_sequence)
     except Exception as exc:  # noqa: BLE001 - the simulator's own errors become one line
         from pickfsm.config import ConfigError
 

@@ -374,7 +374,9 @@ class DCFTracker:
         self._size = np.array([w, h])
         self._scale, self._grid_scale, self._bad = 1.0, gs, 0
         rng = np.random.default_rng(self.p.seed)
-        self.filter.train(perturbed_spectra(self.filter, grey, *self._c, gs, self.p.init_perturbations, rng))
+        self.filter.train(
+            perturbed_spectra(self.filter, grey, self._c[0], self._c[1], gs, self.p.init_perturbations, rng)
+        )
 
     def box(self) -> Box:
         w, h = self._size * self._scale
@@ -390,7 +392,7 @@ class DCFTracker:
         best: tuple[float, float, Detection] | None = None
         for k in factors:
             s = self._grid_scale * self._scale * k
-            det = f.detect(f.spectrum(f.sample(grey, *self._c, s)))
+            det = f.detect(f.spectrum(f.sample(grey, self._c[0], self._c[1], s)))
             score = det.peak * (1.0 if k == 1.0 else 0.99)
             if best is None or score > best[0]:
                 best = (score, k, det)
@@ -405,7 +407,7 @@ class DCFTracker:
         self._move(det, k)
         if det.psr >= self.p.psr_update and self.p.learning_rate > 0:
             s = self._grid_scale * self._scale
-            f.train([f.spectrum(f.sample(grey, *self._c, s))], self.p.learning_rate)
+            f.train([f.spectrum(f.sample(grey, self._c[0], self._c[1], s))], self.p.learning_rate)
         return TrackResult(self.box(), det.psr)
 
     def _move(self, det: Detection, k: float) -> None:

@@ -309,8 +309,8 @@ def first_box_problem(row: np.ndarray, size: tuple[int, int]) -> str | None:
         return f"{where} has {iw:g}x{ih:g} px inside it; {need}"
     share = iw * ih / (w * h)
     if share < MIN_FIRST_BOX_INSIDE:
-        need = 100 * MIN_FIRST_BOX_INSIDE
-        return f"{where} has only {100 * share:.0f}% of its area inside it; at least {need:.0f}% must be"
+        need_pct = 100 * MIN_FIRST_BOX_INSIDE
+        return f"{where} has only {100 * share:.0f}% of its area inside it; at least {need_pct:.0f}% must be"
     return None
 
 
@@ -466,14 +466,14 @@ class Scores:
     def precision20(self) -> float:
         return float(self.precision[20])
 
-    def as_json(self) -> dict[str, float]:
+    def as_json(self) -> dict[str, float | None]:
         def num(v: float) -> float | None:
             return None if not math.isfinite(v) else round(float(v), 6)
 
         return {
             "op50": num(self.op50),
             "cle": num(self.cle),
-            "precision20": num(self.precision20),  # type: ignore[dict-item]
+            "precision20": num(self.precision20),
             "auc": num(self.auc),
             "fps": num(self.fps),
         }

@@ -341,7 +341,7 @@ class PartCFTracker:
         self._log_rate = 0.0  # log of the predicted scale change per frame
         self._spin = 0.0  # predicted rotation per frame
         self._occluded_frames = 0
-        self._before_redetect = None
+        self._before_redetect: tuple[np.ndarray, np.ndarray] | None = None
         self._hidden_frames = 0  # frames in a row with most of the target hidden
         self._searching = False  # lost: the image is searched until the target is seen well again
         self._search_tick = 0
@@ -538,7 +538,7 @@ class PartCFTracker:
         grey = to_grey(rgb)
         H, W = grey.shape
         full_occlusion = self._occluded_frames > 0
-        self._before_redetect: tuple[np.ndarray, np.ndarray] | None = None
+        self._before_redetect = None
         if full_occlusion:
             # A tentative move: kept only if the parts then agree there.
             self._before_redetect = (self._c.copy(), self._axes.copy())

@@ -103,7 +103,7 @@ def plan_sequences(n: int, seed: int) -> list[SequenceSpec]:
     out = []
     for i in range(n):
         fail = failures[i % 4]
-        target = "box" if (i // 2) % 2 == 0 else "bolt"
+        target: Literal["bolt", "box"] = "box" if (i // 2) % 2 == 0 else "bolt"
         # A pushed target leaves the gripper's path, so its sequence always has the occluding object too.
         occluder = i % 3 == 1 or fail == "displace"
         yaw = float(rng.uniform(34.0, 46.0)) * (1 if rng.random() < 0.5 else -1)
@@ -193,7 +193,10 @@ def _add_box_target(world: Any, rng: np.random.Generator, texture: Path) -> int:
         ([[-hx, hy, -hz], [-hx, hy, hz], [hx, hy, hz], [hx, hy, -hz]], [0, 1, 0], False),
         ([[-hx, -hy, -hz], [hx, -hy, -hz], [hx, -hy, hz], [-hx, -hy, hz]], [0, -1, 0], False),
     ]
-    verts, norms, uvs, idx = [], [], [], []
+    verts: list[list[float]] = []
+    norms: list[list[int]] = []
+    uvs: list[list[float]] = []
+    idx: list[int] = []
     for quad, n, top in faces:
         base = len(verts)
         verts += quad
