@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from pickfsm.engine import ContextView, Event, EventLike, State, keys
+from pickfsm.engine import ContextView, Event, EventLike, keys
 from pickfsm.types import ContactReading, PlacedRecord, box_center
 
-from .services import CellServices
+from .services import CellState
 
 
 def grasp_reading(ctx: ContextView) -> ContactReading | None:
@@ -25,7 +25,7 @@ def grasp_reading(ctx: ContextView) -> ContactReading | None:
     return r
 
 
-class Close(State):
+class Close(CellState):
     """Close with the commanded force; contact when F_g > σ (eq. 11).
 
     Full closure (x_f at the collision point) without contact is a grasp
@@ -36,24 +36,20 @@ class Close(State):
     reads = keys("contact", "track", "target", "grasp_force_n")
     writes = keys("f_max_n", "track_box0")
 
-    def __init__(self, services: CellServices) -> None:
-        self.s = services
-
     def on_entry(self, ctx: ContextView) -> EventLike:
-        self.s.contact.reset()
+        self.cell.contact.reset()
         ctx.f_max_n = 0.0
         track = ctx.track
         ctx.track_box0 = track.box if track is not None and track.box is not None else ctx.target.detection.box
-        self.s.gripper.close(ctx.grasp_force_n)
+        self.cell.gripper.close(ctx.grasp_force_n)
         return None
 
     def on_tick(self, ctx: ContextView) -> EventLike:
         r = grasp_reading(ctx)
         if r is None:
             return None
-        sigma = self.s.contact.sigma_n
-        # Checked first: fingers that meet press on each other, which reads as force too.
-        if r.x_f_m <= self.s.settings.cell.gripper.closed_x_f_m:
+        sigma = self.cell.contact.sigma_n
+        if r.fingers_closed(self.closed_x_f_m):
             return Event(
                 "grasp_failed", f"fingers closed (x_f {1000 * r.x_f_m:.1f} mm) without contact: nothing between them"
             )
@@ -62,7 +58,7 @@ class Close(State):
         return None
 
 
-class Verify(State):
+class Verify(CellState):
     """Phase 2: did the grasp hold? Contact loss (eq. 12), or μ* > μ0 (eq. 13–16).
 
     From `monitors.verify_s` after contact μ* is evaluated every tick: above
@@ -74,21 +70,18 @@ class Verify(State):
     reads = keys("contact", "track", "track_box0", "grasp_force_n")
     writes = keys("f_max_n", "mu_star")
 
-    def __init__(self, services: CellServices) -> None:
-        self.s = services
-
     def on_tick(self, ctx: ContextView) -> EventLike:
         r = grasp_reading(ctx)
         if r is None:
             return None
-        c = self.s.contact
+        c = self.cell.contact
         if r.contact_lost:
             return Event(
                 "grasp_failed", f"contact lost while grasping: ΔF_g({c.k}T) = {r.delta_min_n:.2f} N < -Δ {c.delta_n} N"
             )
-        if r.x_f_m <= self.s.settings.cell.gripper.closed_x_f_m:
+        if r.fingers_closed(self.closed_x_f_m):
             return Event("grasp_failed", f"fingers closed (x_f {1000 * r.x_f_m:.1f} mm): the part slipped out")
-        mon = self.s.settings.monitors
+        mon = self.cell.settings.monitors
         elapsed = ctx.elapsed
         if elapsed < mon.verify_s:
             return None
@@ -98,18 +91,18 @@ class Verify(State):
             moved = float("inf")  # the target left the tracker: the visual cue says failure
         else:
             moved = float(np.linalg.norm(box_center(track.box) - box_center(box0)))
-        mu = self.s.fusion.probability(r.f_g_n, ctx.f_max_n, moved, (box0[2], box0[3]))
+        mu = self.cell.fusion.probability(r.f_g_n, ctx.f_max_n, moved, (box0[2], box0[3]))
         ctx.mu_star = mu
         detail = f"μ* {mu:.2f} (F_g {r.f_g_n:.2f} of F_max {ctx.f_max_n:.2f} N, moved {moved:.0f} px)"
-        if mu > self.s.fusion.mu0:
-            return Event("grasp_failed", f"{detail} > μ0 {self.s.fusion.mu0}")
+        if mu > self.cell.fusion.mu0:
+            return Event("grasp_failed", f"{detail} > μ0 {self.cell.fusion.mu0}")
         settled = r.f_g_n >= mon.force_settle_fraction * ctx.grasp_force_n
         if not settled and elapsed < mon.verify_max_s:
             return None
-        return Event("verified", f"{detail} <= μ0 {self.s.fusion.mu0}")
+        return Event("verified", f"{detail} <= μ0 {self.cell.fusion.mu0}")
 
 
-class HoldMonitor(State):
+class HoldMonitor(CellState):
     """Phase 3: while lifting and moving, a sudden drop of F_g (eq. 12) is a pick-up failure;
     so are fingers that have closed completely (the part slipped out slowly)."""
 
@@ -117,20 +110,17 @@ class HoldMonitor(State):
     reads = keys("contact", "grasp_force_n")
     writes = keys("last_position")
 
-    def __init__(self, services: CellServices) -> None:
-        self.s = services
-
     def on_tick(self, ctx: ContextView) -> EventLike:
         r = ctx.contact
         if r is None or not r.valid:
             return None
-        closed = r.x_f_m <= self.s.settings.cell.gripper.closed_x_f_m
+        closed = r.fingers_closed(self.closed_x_f_m)
         if not r.contact_lost and not closed:
             return None
-        tool = self.s.planner.forward(self.s.arm.joint_state().q)[:3, 3]
+        tool = self.cell.planner.forward(self.cell.arm.joint_state().q)[:3, 3]
         # The object falls from under the hand: look for it there.
         ctx.last_position = np.array([tool[0], tool[1], 0.0])
-        c = self.s.contact
+        c = self.cell.contact
         if r.contact_lost:
             why = f"ΔF_g({c.k}T) = {r.delta_min_n:.2f} N < -Δ {c.delta_n} N"
         else:  # a slow slip that eq. 12 does not see ends with the fingers closed
@@ -138,23 +128,20 @@ class HoldMonitor(State):
         return Event("contact_lost", f"{why} with {ctx.grasp_force_n:.1f} N commanded")
 
 
-class Release(State):
+class Release(CellState):
     """Open over the bin; the release is verified when F_g falls below σ."""
 
     outcomes = ("released",)
     reads = keys("contact", "target", "plan", "cycle_start_s", "attempts")
     writes = keys("placed")
 
-    def __init__(self, services: CellServices) -> None:
-        self.s = services
-
     def on_entry(self, ctx: ContextView) -> EventLike:
-        self.s.gripper.open()
+        self.cell.gripper.open()
         return None
 
     def on_tick(self, ctx: ContextView) -> EventLike:
         r = ctx.contact
-        if r is None or not r.valid or r.f_g_n >= self.s.contact.sigma_n:
+        if r is None or not r.valid or r.f_g_n >= self.cell.contact.sigma_n:
             return None
         target = ctx.target
         start = ctx.cycle_start_s if ctx.cycle_start_s is not None else ctx.now

@@ -6,18 +6,15 @@ on_tick = onRunning, on_halt = onHalted (a monitor fired, or the mission aborted
 
 from __future__ import annotations
 
-from pickfsm.engine import ContextView, Event, EventLike, State, keys
+from pickfsm.engine import ContextView, Event, EventLike, keys
 from pickfsm.protocols import PlanningError
 from pickfsm.types import Trajectory
 
-from .services import CellServices
+from .services import CellServices, CellState
 
 
-class _ArmMotion(State):
+class _ArmMotion(CellState):
     outcomes: tuple[str, ...] = ("arrived", "unreachable")
-
-    def __init__(self, services: CellServices) -> None:
-        self.s = services
 
     def trajectory(self, ctx: ContextView) -> Trajectory:
         raise NotImplementedError
@@ -27,16 +24,16 @@ class _ArmMotion(State):
             traj = self.trajectory(ctx)
         except PlanningError as exc:
             return Event("unreachable", str(exc))
-        self.s.arm.execute(traj)
+        self.cell.arm.execute(traj)
         return None
 
     def on_tick(self, ctx: ContextView) -> EventLike:
-        if not self.s.arm.is_moving():
+        if not self.cell.arm.is_moving():
             return "arrived"
         return None
 
     def on_halt(self, ctx: ContextView) -> None:
-        self.s.arm.stop()
+        self.cell.arm.stop()
 
 
 class FollowSegment(_ArmMotion):
@@ -62,8 +59,8 @@ class MoveToCamera(_ArmMotion):
     """Reset: back to the image-acquisition pose (joint space)."""
 
     def trajectory(self, ctx: ContextView) -> Trajectory:
-        q = self.s.arm.joint_state().q
-        return self.s.planner.plan_joint_move(q, self.s.planner.camera_configuration())
+        q = self.cell.arm.joint_state().q
+        return self.cell.planner.plan_joint_move(q, self.cell.planner.camera_configuration())
 
 
 class Retreat(_ArmMotion):
@@ -72,9 +69,9 @@ class Retreat(_ArmMotion):
     outcomes = ("arrived", "unreachable")
 
     def on_entry(self, ctx: ContextView) -> EventLike:
-        self.s.gripper.open()
+        self.cell.gripper.open()
         return super().on_entry(ctx)
 
     def trajectory(self, ctx: ContextView) -> Trajectory:
-        q = self.s.arm.joint_state().q
-        return self.s.planner.plan_retreat(q, self.s.settings.monitors.relocate_view_height_m)
+        q = self.cell.arm.joint_state().q
+        return self.cell.planner.plan_retreat(q, self.cell.settings.monitors.relocate_view_height_m)

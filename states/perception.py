@@ -6,25 +6,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pickfsm.engine import ContextView, Event, EventLike, State, keys
-from pickfsm.perception.table_plane import pixel_ray
-from pickfsm.protocols import PlanningError
-from pickfsm.types import Candidate, Frame, PickPlacePlan, box_center
+from pickfsm.engine import ContextView, Event, EventLike, keys
+from pickfsm.perception.projection import anchor_point, displacement_m
+from pickfsm.types import Frame
 
-from .services import CellServices
+from .services import CellServices, CellState
 
 
-def look(s: CellServices, ctx: ContextView) -> Frame | None:
+def look(cell: CellServices, ctx: ContextView) -> Frame | None:
     """Take the camera's latest frame into the context (None: it gave none this time)."""
-    frame = s.camera.capture()
+    frame = cell.camera.capture()
     if frame is not None:
         ctx.frame = frame
     return frame
 
 
-def fresh_frame(s: CellServices, ctx: ContextView, since: float) -> Frame | None:
+def fresh_frame(cell: CellServices, ctx: ContextView, since: float) -> Frame | None:
     """The latest frame if it was taken at or after `since` (the camera pose must be current)."""
-    frame = look(s, ctx)
+    frame = look(cell, ctx)
     if frame is None or frame.stamp < since:
         return None
     return frame
@@ -35,25 +34,22 @@ class LookData:
     since: float = 0.0  # when the state was entered: older frames were taken elsewhere
 
 
-class _FreshLook(State):
+class _FreshLook(CellState):
     """Detect once, in the first frame taken after entry (so the camera is where it should be)."""
 
     writes = keys("frame", "candidates")
     scratch = LookData
-
-    def __init__(self, services: CellServices) -> None:
-        self.s = services
 
     def on_entry(self, ctx: ContextView) -> EventLike:
         ctx.local.since = ctx.now
         return None
 
     def on_tick(self, ctx: ContextView) -> EventLike:
-        frame = fresh_frame(self.s, ctx, ctx.local.since)
+        frame = fresh_frame(self.cell, ctx, ctx.local.since)
         if frame is None:
             return None
-        detections = self.s.detector.detect(frame)
-        ctx.candidates = self.s.pose.estimate(frame, detections)
+        detections = self.cell.detector.detect(frame)
+        ctx.candidates = self.cell.pose.estimate(frame, detections)
         return self.looked(ctx, len(detections))
 
     def looked(self, ctx: ContextView, detections: int) -> EventLike:
@@ -69,47 +65,18 @@ class Survey(_FreshLook):
         return Event("surveyed", f"{detections} detections, {len(ctx.candidates)} with a 3D pose")
 
 
-def plan_candidates(
-    s: CellServices, q: np.ndarray, candidates: list[Candidate], scene: list[Candidate] | None = None
-) -> tuple[list[Candidate], list[PickPlacePlan], list[str]]:
-    """The feasible candidates (seed 001 §3.3 constraints) with their plans, and why the rest are not.
-
-    `scene`: every detected object (the obstacles); defaults to the candidates."""
-    scene = candidates if scene is None else scene
-    feasible, plans, rejected = [], [], []
-    for c in candidates:
-        if c.score < s.selector.s_min:
-            rejected.append(f"#{c.id} {c.category}: confidence {c.score:.2f} < s_min {s.selector.s_min}")
-            continue
-        bin_spec = s.bin_for(c.category)
-        if bin_spec is None:
-            rejected.append(f"#{c.id} {c.category}: no bin takes this category")
-            continue
-        try:
-            others = [o for o in scene if o is not c]
-            plans.append(s.planner.plan_pick_place(q, c, bin_spec, others))
-        except PlanningError as exc:
-            rejected.append(f"#{c.id} {c.category}: {exc}")
-            continue
-        feasible.append(c)
-    return feasible, plans, rejected
-
-
-class Select(State):
+class Select(CellState):
     """Pick the next target: argmin J_i over the feasible candidates (or a baseline rule)."""
 
     outcomes = ("selected", "none_left")
     reads = keys("candidates")
     writes = keys("target", "plan", "last_position", "cycle_start_s", "attempts")
 
-    def __init__(self, services: CellServices) -> None:
-        self.s = services
-
     def on_entry(self, ctx: ContextView) -> EventLike:
-        q = self.s.arm.joint_state().q
-        feasible, plans, rejected = plan_candidates(self.s, q, ctx.candidates)
+        q = self.cell.arm.joint_state().q
+        feasible, plans, rejected = self.cell.plan_feasible(q, ctx.candidates)
         neighbours = np.array([c.position_base for c in ctx.candidates]).reshape(-1, 3)
-        i = self.s.selector.select(feasible, plans, neighbours)
+        i = self.cell.selector.select(feasible, plans, neighbours)
         if i is None:
             why = f"{len(ctx.candidates)} candidates, none feasible"
             return Event("none_left", why + (": " + "; ".join(rejected) if rejected else ""))
@@ -137,7 +104,7 @@ class FrameSeen:
     seq: int = -1
 
 
-class TargetWatch(State):
+class TargetWatch(CellState):
     """Phase 1: while approaching, has the target moved, or is it lost?
 
     The camera moves with the hand, so the tracked box is compared with where
@@ -155,30 +122,27 @@ class TargetWatch(State):
     writes = keys("frame", "track")
     scratch = WatchData
 
-    def __init__(self, services: CellServices) -> None:
-        self.s = services
-
     def on_entry(self, ctx: ContextView) -> EventLike:
         frame, target, data = ctx.frame, ctx.target, ctx.local
         data.no_frame_since = ctx.now
         if frame is None or target is None:
             return Event("lost", "no frame to start tracking from")
-        self.s.tracker.init(frame.rgb, target.detection.box)
+        self.cell.tracker.init(frame.rgb, target.detection.box)
         anchor = anchor_point(frame, target.detection.box, np.asarray(target.position_base, float))
         data.anchor = tuple(float(v) for v in anchor)
         data.seq = frame.seq
         return None
 
     def on_tick(self, ctx: ContextView) -> EventLike:
-        mon, data = self.s.settings.monitors, ctx.local
-        frame = look(self.s, ctx)
+        mon, data = self.cell.settings.monitors, ctx.local
+        frame = look(self.cell, ctx)
         if frame is None or frame.seq == data.seq:
             if ctx.now - data.no_frame_since > mon.survey_timeout_s:
                 return Event("lost", f"no camera frame for {mon.survey_timeout_s} s")
             return None
         data.seq = frame.seq
         data.no_frame_since = ctx.now
-        res = self.s.tracker.update(frame.rgb)
+        res = self.cell.tracker.update(frame.rgb)
         ctx.track = res
         if res.lost or res.box is None:
             data.lost += 1
@@ -198,37 +162,17 @@ class TargetWatch(State):
         return None
 
 
-def anchor_point(frame: Frame, box: tuple[float, float, float, float], near: np.ndarray) -> np.ndarray:
-    """The point on the ray through the box centre closest to `near` (base frame)."""
-    origin, direction = pixel_ray(frame, box_center(box))
-    return origin + max(0.0, float((near - origin) @ direction)) * direction
-
-
-def displacement_m(frame: Frame, p_base: np.ndarray, box: tuple[float, float, float, float]) -> float | None:
-    """How far (m, at the target's depth) the tracked box centre is from the projected target."""
-    expected = frame.project(p_base)
-    if expected is None:
-        return None
-    T_cam_base = np.linalg.inv(frame.T_base_cam)
-    depth = float((T_cam_base[:3, :3] @ p_base + T_cam_base[:3, 3])[2])
-    gap_px = float(np.linalg.norm(box_center(box) - expected))
-    return gap_px * depth / float(frame.K[0, 0])
-
-
-class GraspWatch(State):
+class GraspWatch(CellState):
     """Keeps the tracker on the target while the fingers close (the visual cue of phase 2)."""
 
     writes = keys("frame", "track")
     scratch = FrameSeen
 
-    def __init__(self, services: CellServices) -> None:
-        self.s = services
-
     def on_tick(self, ctx: ContextView) -> EventLike:
-        frame = look(self.s, ctx)
+        frame = look(self.cell, ctx)
         if frame is not None and frame.seq != ctx.local.seq:
             ctx.local.seq = frame.seq
-            ctx.track = self.s.tracker.update(frame.rgb)
+            ctx.track = self.cell.tracker.update(frame.rgb)
         return None
 
 
@@ -239,7 +183,7 @@ class Redetect(_FreshLook):
     writes = keys("frame", "candidates", "target", "plan", "attempts", "last_position")
 
     def looked(self, ctx: ContextView, detections: int) -> EventLike:
-        radius = self.s.settings.monitors.relocate_radius_m
+        radius = self.cell.settings.monitors.relocate_radius_m
         last = ctx.last_position
         near = [
             c for c in ctx.candidates if last is not None and np.linalg.norm((c.position_base - last)[:2]) <= radius
@@ -249,9 +193,9 @@ class Redetect(_FreshLook):
                 "not_found",
                 f"nothing within {1000 * radius:.0f} mm of the last position ({detections} detections in view)",
             )
-        q = self.s.arm.joint_state().q
+        q = self.cell.arm.joint_state().q
         near.sort(key=lambda c: float(np.linalg.norm((c.position_base - last)[:2])))
-        feasible, plans, rejected = plan_candidates(self.s, q, near, ctx.candidates)
+        feasible, plans, rejected = self.cell.plan_feasible(q, near, ctx.candidates)
         if not feasible:
             return Event("not_found", "found again but not graspable: " + "; ".join(rejected))
         ctx.target, ctx.plan = feasible[0], plans[0]

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from pickfsm.engine import Action, ContextView, Event, EventLike, State, action, keys
+from pickfsm.engine import Action, ContextView, Event, EventLike, action, keys
 
-from .services import CellServices
+from .services import CellServices, CellState
 
 
-class CellSupervisor(State):
+class CellSupervisor(CellState):
     """Runs first every tick (outermost state): the arm watchdog and proprioception.
 
     The contact estimator sees every proprioceptive sample, whatever state is
@@ -19,25 +19,19 @@ class CellSupervisor(State):
     outcomes = ("arm_fault",)
     writes = keys("contact")
 
-    def __init__(self, services: CellServices) -> None:
-        self.s = services
-
     def on_tick(self, ctx: ContextView) -> EventLike:
-        fault = self.s.arm.joint_state().fault
+        fault = self.cell.arm.joint_state().fault
         if fault:
             return Event("arm_fault", fault)
-        ctx.contact = self.s.contact.update(self.s.proprio.read())
+        ctx.contact = self.cell.contact.update(self.cell.proprio.read())
         return None
 
 
-class SafeStop(State):
+class SafeStop(CellState):
     """Aborted: stop the arm where it is. The gripper keeps its grip (opening could drop a part)."""
 
-    def __init__(self, services: CellServices) -> None:
-        self.s = services
-
     def on_entry(self, ctx: ContextView) -> EventLike:
-        self.s.arm.stop()
+        self.cell.arm.stop()
         return None
 
 

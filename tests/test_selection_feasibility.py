@@ -15,23 +15,16 @@ from pickfsm.selection import (
     OptimizationSelector,
     RandomSelector,
     SelectorParams,
+    plan_feasible,
 )
-from pickfsm.states.perception import plan_candidates
 from pickfsm.types import BinSpec, Candidate, Detection
 
 BIN = BinSpec("b", np.array([0.15, 0.42, 0.0]), ("M6",))
 PLANNER = GantryPlanner(GantryPlannerParams(workspace_max=(0.6, 0.6, 0.6)))
 
 
-class Services:
-    """Just what plan_candidates reads."""
-
-    def __init__(self, selector) -> None:  # type: ignore[no-untyped-def]
-        self.selector = selector
-        self.planner = PLANNER
-
-    def bin_for(self, category: str):  # type: ignore[no-untyped-def]
-        return BIN if category == "M6" else None
+def bin_for(category: str) -> BinSpec | None:
+    return BIN if category == "M6" else None
 
 
 candidate = st.tuples(
@@ -56,9 +49,8 @@ def test_selected_candidates_are_always_feasible(specs, which):  # type: ignore[
         NearestSelector(SelectorParams()),
         RandomSelector(SelectorParams(), np.random.default_rng(0)),
     ][which]
-    s = Services(selector)
     q = PLANNER.camera_configuration()
-    feasible, plans, rejected = plan_candidates(s, q, cands)  # type: ignore[arg-type]
+    feasible, plans, rejected = plan_feasible(PLANNER, selector.s_min, bin_for, q, cands)
     assert len(feasible) + len(rejected) == len(cands)
     i = selector.select(feasible, plans, np.array([c.position_base for c in cands]))
     if not feasible:

@@ -315,62 +315,16 @@ def load_mission(path: str | Path, registry: Registry) -> LoadedMission:
     return mission_from_data(data, registry, path=path)
 
 
-def mission_from_data(  # noqa: C901 - issue 15: to be cut into named steps (cell, scenario, components, bins)
+def mission_from_data(
     data: Any, registry: Registry, *, path: Path | None = None, overrides: dict[str, Any] | None = None
 ) -> LoadedMission:
-    if not isinstance(data, dict):
-        raise ConfigError([f"(top level): must be a mapping of keys, not {_kind(data)}"])
-    data = copy.deepcopy(data)
-    base = path.parent if path else Path.cwd()
-    cell_dir = base
-    cell = data.get("cell")
-    cell_path = None
-    if isinstance(cell, str):
-        data["cell"], cell_path = _read_cell_file(base, cell)
-        cell_dir = cell_path.parent
-    if overrides:
-        for dotted, value in overrides.items():
-            _set_dotted(data, dotted, value)
-    if isinstance(data.get("cell"), dict):
-        data["components"] = _merge_components(data["cell"].get("components") or {}, data.get("components") or {})
-    try:
-        config = MissionConfig.model_validate(data)
-    except ValidationError as exc:
-        raise ConfigError(format_errors(exc, MissionConfig)) from None
-
+    """Validate a mission's data and resolve its backend, scenario and components; every problem
+    found is reported at once (ConfigError)."""
+    config, cell_dir, cell_path = _validated(data, path, overrides)
     problems: list[str] = []
     backend = _resolve(registry, "backend", "cell.backend", config.cell.backend, problems)
-    scenario = None
-    if backend is not None:
-        model = backend.info.scenario
-        if model is not None:
-            try:
-                scenario = model.model_validate(config.scenario)
-            except ValidationError as exc:
-                problems.extend(format_errors(exc, model, prefix="scenario"))
-        elif config.scenario:
-            problems.append(f"scenario: backend {backend.info.name!r} takes no scenario")
-    components: dict[str, ResolvedComponent] = {}
-    for slot in config.components:
-        if slot not in SLOTS:
-            problems.append(_unknown_key(f"components.{slot}", slot, list(SLOTS)))
-    for slot, kind in SLOTS.items():
-        spec = config.components.get(slot)
-        if spec is None:
-            if slot in DEFAULT_COMPONENTS:
-                spec = ComponentSpec(name=DEFAULT_COMPONENTS[slot])
-            else:
-                known = ", ".join(registry.names(kind))
-                problems.append(f"components.{slot}: required (choose one of: {known})")
-                continue
-        r = _resolve(registry, kind, f"components.{slot}", spec, problems)
-        if r is not None and backend is not None and r.info.backends and backend.info.name not in r.info.backends:
-            problems.append(
-                f"components.{slot}: {r.info.name!r} runs on backend {' or '.join(r.info.backends)} "
-                f"only, not {backend.info.name!r}"
-            )
-        elif r is not None:
-            components[slot] = r
+    scenario = _scenario(config, backend, problems)
+    components = _components(config, registry, backend, problems)
     if scenario is not None and hasattr(scenario, "problems"):
         problems.extend(scenario.problems(config))
     urdf = config.cell.robot.urdf
@@ -381,6 +335,75 @@ def mission_from_data(  # noqa: C901 - issue 15: to be cut into named steps (cel
         raise ConfigError(problems)
     assert backend is not None
     return LoadedMission(path, config, backend, scenario, components, cell_dir, cell_path)
+
+
+def _validated(
+    data: Any, path: Path | None, overrides: dict[str, Any] | None
+) -> tuple[MissionConfig, Path, Path | None]:
+    """The mission model, with the cell file read in, the overrides set and the cell's components
+    merged under the mission's; and the folder relative paths of the cell are taken from."""
+    if not isinstance(data, dict):
+        raise ConfigError([f"(top level): must be a mapping of keys, not {_kind(data)}"])
+    data = copy.deepcopy(data)
+    base = path.parent if path else Path.cwd()
+    cell_dir, cell_path = base, None
+    cell = data.get("cell")
+    if isinstance(cell, str):
+        data["cell"], cell_path = _read_cell_file(base, cell)
+        cell_dir = cell_path.parent
+    for dotted, value in (overrides or {}).items():
+        _set_dotted(data, dotted, value)
+    if isinstance(data.get("cell"), dict):
+        data["components"] = _merge_components(data["cell"].get("components") or {}, data.get("components") or {})
+    try:
+        return MissionConfig.model_validate(data), cell_dir, cell_path
+    except ValidationError as exc:
+        raise ConfigError(format_errors(exc, MissionConfig)) from None
+
+
+def _scenario(config: MissionConfig, backend: ResolvedComponent | None, problems: list[str]) -> Any:
+    """The scenario section validated by the backend's own model (None if it has none)."""
+    if backend is None:
+        return None
+    model = backend.info.scenario
+    if model is None:
+        if config.scenario:
+            problems.append(f"scenario: backend {backend.info.name!r} takes no scenario")
+        return None
+    try:
+        return model.model_validate(config.scenario)
+    except ValidationError as exc:
+        problems.extend(format_errors(exc, model, prefix="scenario"))
+        return None
+
+
+def _components(
+    config: MissionConfig, registry: Registry, backend: ResolvedComponent | None, problems: list[str]
+) -> dict[str, ResolvedComponent]:
+    """Every slot's component (the default where the slot has one), each checked to run on the backend."""
+    components: dict[str, ResolvedComponent] = {}
+    for slot in config.components:
+        if slot not in SLOTS:
+            problems.append(_unknown_key(f"components.{slot}", slot, list(SLOTS)))
+    for slot, kind in SLOTS.items():
+        spec = config.components.get(slot)
+        if spec is None:
+            if slot not in DEFAULT_COMPONENTS:
+                known = ", ".join(registry.names(kind))
+                problems.append(f"components.{slot}: required (choose one of: {known})")
+                continue
+            spec = ComponentSpec(name=DEFAULT_COMPONENTS[slot])
+        r = _resolve(registry, kind, f"components.{slot}", spec, problems)
+        if r is None:
+            continue
+        if backend is not None and r.info.backends and backend.info.name not in r.info.backends:
+            problems.append(
+                f"components.{slot}: {r.info.name!r} runs on backend {' or '.join(r.info.backends)} "
+                f"only, not {backend.info.name!r}"
+            )
+        else:
+            components[slot] = r
+    return components
 
 
 def _read_cell_file(base: Path, cell: str) -> tuple[dict[str, Any], Path]:

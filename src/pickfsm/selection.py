@@ -16,17 +16,51 @@ detected objects (σ_r = 25 mm). Default weights are the paper's (0.20, 0.15,
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pydantic import Field, StrictFloat
 
 from pickfsm.params import CELL_M, MAX_GAIN, Params
-from pickfsm.types import Candidate, PickPlacePlan
+from pickfsm.protocols import MotionPlanner, PlanningError
+from pickfsm.types import BinSpec, Candidate, PickPlacePlan
 
 if TYPE_CHECKING:
     from pickfsm.registry import Registry
+
+
+def plan_feasible(
+    planner: MotionPlanner,
+    s_min: float,
+    bin_for: Callable[[str], BinSpec | None],
+    q: np.ndarray,
+    candidates: Sequence[Candidate],
+    scene: Sequence[Candidate] | None = None,
+) -> tuple[list[Candidate], list[PickPlacePlan], list[str]]:
+    """The feasible candidates (seed 001 §3.3 constraints) with their plans, and why the rest are not.
+
+    Feasible: confidence at least `s_min`, a bin that takes the category, and a pick-and-place plan
+    from `q` that avoids the other objects of `scene` (every detected object; defaults to the
+    candidates)."""
+    scene = candidates if scene is None else scene
+    feasible, plans, rejected = [], [], []
+    for c in candidates:
+        if c.score < s_min:
+            rejected.append(f"#{c.id} {c.category}: confidence {c.score:.2f} < s_min {s_min}")
+            continue
+        bin_spec = bin_for(c.category)
+        if bin_spec is None:
+            rejected.append(f"#{c.id} {c.category}: no bin takes this category")
+            continue
+        try:
+            others = [o for o in scene if o is not c]
+            plans.append(planner.plan_pick_place(q, c, bin_spec, others))
+        except PlanningError as exc:
+            rejected.append(f"#{c.id} {c.category}: {exc}")
+            continue
+        feasible.append(c)
+    return feasible, plans, rejected
 
 
 class SelectorParams(Params):

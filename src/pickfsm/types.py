@@ -195,6 +195,12 @@ class ContactReading:
     valid: bool
     gap: int = 0
 
+    def fingers_closed(self, closed_x_f_m: float) -> bool:
+        """The fingers have met (x_f at or below the gripper's closed position): nothing is between
+        them. Fingers that meet press on each other, which reads as force too, so this is decided
+        before contact is."""
+        return self.x_f_m <= closed_x_f_m
+
 
 # ----------------------------------------------------------------------- motion
 

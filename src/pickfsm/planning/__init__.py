@@ -1,6 +1,6 @@
 """Kinematics and motion planning: Pinocchio/placo IK, the five-segment trajectory, feasibility.
 
-Modules: `kinematics` (URDF model, FK, Jacobians, batch FK of the collision
+Modules: `quintic` (time scaling shared by planners), `kinematics` (URDF model, FK, Jacobians, batch FK of the collision
 bodies), `ik` (placo IK with status and residual), `segments` (quintic and
 ruckig joint segments, IK-sampled Cartesian lines), `feasibility`
 (clearance to the table, bins and other objects with coal), `planner`

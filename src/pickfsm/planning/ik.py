@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import placo
@@ -136,9 +137,18 @@ class PlacoIK:
         T_target = np.asarray(T_target, dtype=float)
         seed = np.asarray(seed, dtype=float)
         posture = seed if posture is None else np.asarray(posture, dtype=float)
-        iters = self.max_iters if max_iters is None else max_iters
         self._set_limits(limits)
         self._set_q(np.minimum(np.maximum(seed, self.arm.lower), self.arm.upper) if limits else seed)
+        solver, posture_task = self._set_targets(T_target, posture, free_yaw)
+        ep, er, k = self._iterate(
+            solver, posture_task, T_target, free_yaw, self.max_iters if max_iters is None else max_iters
+        )
+        q = self._get_q()
+        self._set_limits(True)
+        return self._result(q, ep, er, k, limits)
+
+    def _set_targets(self, T_target: np.ndarray, posture: np.ndarray, free_yaw: bool) -> tuple[Any, Any]:
+        """The solver for the task (full pose, or tool axis only) with its targets and posture set."""
         if free_yaw:
             solver, posture_task = self._axis, self._axis_posture
             self._pos_task.target_world = T_target[:3, 3]
@@ -148,10 +158,15 @@ class PlacoIK:
             self._frame_task.T_world_frame = T_target
         posture_task.set_joints(dict(zip(self.arm.joint_names, posture.tolist(), strict=True)))
         posture_task.configure("posture", "soft", self.posture_weight)
-        weighted = True
+        return solver, posture_task
 
+    def _iterate(
+        self, solver: Any, posture_task: Any, T_target: np.ndarray, free_yaw: bool, iters: int
+    ) -> tuple[float, float, int]:
+        """Solver steps until the tool is within tolerance or the budget is spent: (e_pos, e_rot, steps)."""
         robot, tool = self.robot, self.arm.tool_frame
         p_target = T_target[:3, 3]
+        weighted = True
         ep = er = np.inf
         k = 0
         for k in range(1, iters + 1):
@@ -171,8 +186,9 @@ class PlacoIK:
             if weighted and ((ep < 20 * self.tol_pos and er < 20 * self.tol_rot) or 2 * k >= iters):
                 posture_task.configure("posture", "soft", 0.0)
                 weighted = False
-        q = self._get_q()
-        self._set_limits(True)
+        return ep, er, k
+
+    def _result(self, q: np.ndarray, ep: float, er: float, k: int, limits: bool) -> IKResult:
         inside = ep <= self.tol_pos and er <= self.tol_rot
         arm = self.arm
         outside = bool(np.any(q < arm.lower - 1e-6) or np.any(q > arm.upper + 1e-6))

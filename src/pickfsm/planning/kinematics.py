@@ -76,10 +76,60 @@ def _se3(M: pin.SE3) -> np.ndarray:
     return np.asarray(M.homogeneous, dtype=float).copy()
 
 
+def _load_urdf(path: Path) -> pin.Model:
+    if not path.is_file():
+        raise ValueError(f"arm URDF {str(path)!r} does not exist")
+    try:
+        return pin.buildModelFromUrdf(str(path))
+    except (ValueError, RuntimeError) as exc:
+        raise ValueError(f"cannot load the arm URDF {str(path)!r}: {exc}") from None
+
+
+def _check_description(
+    full: pin.Model,
+    path: Path,
+    joint_names: Sequence[str],
+    locked_joints: Mapping[str, float],
+    frames: Sequence[str],
+) -> None:
+    """Every joint and frame the planner is told about exists in the robot description."""
+    movable = [full.names[i] for i in range(1, full.njoints) if full.joints[i].nq > 0]
+    unknown = [n for n in joint_names if n not in movable]
+    if unknown:
+        raise ValueError(f"unknown joint(s) {unknown} in {path.name}; joints: {movable}")
+    bad_lock = [n for n in locked_joints if n not in movable]
+    if bad_lock:
+        raise ValueError(f"cannot lock unknown joint(s) {bad_lock}; joints: {movable}")
+    for frame in frames:
+        if not full.existFrame(frame):
+            names = sorted({f.name for f in full.frames})
+            raise ValueError(f"unknown frame {frame!r} in {path.name}; frames: {names}")
+
+
+def _collision_body(model: pin.Model, g: pin.GeometryObject) -> CollisionBody:
+    """A collision body with its convex hull and bounding sphere."""
+    shape = g.geometry
+    if isinstance(shape, coal.BVHModelBase):
+        verts = np.array(shape.vertices(), dtype=float)
+        shape.buildConvexRepresentation(False)
+        convex = shape.convex
+    elif isinstance(shape, coal.ConvexBase):
+        verts, convex = np.array(shape.points(), dtype=float), shape
+    else:  # a primitive in the URDF: use its own bounding box corners as the hull
+        shape.computeLocalAABB()
+        lo, hi = np.asarray(shape.aabb_local.min_), np.asarray(shape.aabb_local.max_)
+        verts = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        convex = shape
+    center = 0.5 * (verts.min(axis=0) + verts.max(axis=0))
+    radius = float(np.linalg.norm(verts - center, axis=1).max())
+    link = model.frames[g.parentFrame].name
+    return CollisionBody(g.name, link, int(g.parentJoint), _se3(g.placement), convex, verts, center, radius)
+
+
 class ArmModel:
     """FK, Jacobians, joint limits and collision bodies of an arm (reduced Pinocchio model)."""
 
-    def __init__(  # noqa: C901 - checks of each part of the robot description, each with its own message
+    def __init__(
         self,
         urdf: str | os.PathLike[str] | None = None,
         *,
@@ -90,26 +140,34 @@ class ArmModel:
         package_dirs: Sequence[str | os.PathLike[str]] = (),
     ) -> None:
         path = Path(urdf) if urdf is not None else default_urdf()
-        if not path.is_file():
-            raise ValueError(f"arm URDF {str(path)!r} does not exist")
         self.urdf = path
-        try:
-            full = pin.buildModelFromUrdf(str(path))
-        except (ValueError, RuntimeError) as exc:
-            raise ValueError(f"cannot load the arm URDF {str(path)!r}: {exc}") from None
-        movable = [full.names[i] for i in range(1, full.njoints) if full.joints[i].nq > 0]
-        unknown = [n for n in joint_names if n not in movable]
-        if unknown:
-            raise ValueError(f"unknown joint(s) {unknown} in {path.name}; joints: {movable}")
-        bad_lock = [n for n in locked_joints if n not in movable]
-        if bad_lock:
-            raise ValueError(f"cannot lock unknown joint(s) {bad_lock}; joints: {movable}")
-        for frame in (tool_frame, flange_frame):
-            if not full.existFrame(frame):
-                names = sorted({f.name for f in full.frames})
-                raise ValueError(f"unknown frame {frame!r} in {path.name}; frames: {names}")
+        full = _load_urdf(path)
+        _check_description(full, path, joint_names, locked_joints, (tool_frame, flange_frame))
+        model, geom = self._reduce(full, path, joint_names, locked_joints, package_dirs)
+        self.model = model
+        self.data = model.createData()
+        self.geom_model = geom
+        self.joint_names = tuple(joint_names)
+        self.dof = model.nq
+        self.tool_frame, self.flange_frame = tool_frame, flange_frame
+        self.tool_id = model.getFrameId(tool_frame)
+        self.flange_id = model.getFrameId(flange_frame)
+        self.lower = np.array(model.lowerPositionLimit, dtype=float)
+        self.upper = np.array(model.upperPositionLimit, dtype=float)
+        self.velocity_limit = np.array(model.velocityLimit, dtype=float)
+        self._describe_chain()
+        self.bodies: tuple[CollisionBody, ...] = tuple(_collision_body(model, g) for g in geom.geometryObjects)
 
-        # Lock every joint that is not planned (named ones at their value, others at 0 in limits).
+    def _reduce(
+        self,
+        full: pin.Model,
+        path: Path,
+        joint_names: Sequence[str],
+        locked_joints: Mapping[str, float],
+        package_dirs: Sequence[str | os.PathLike[str]],
+    ) -> tuple[pin.Model, pin.GeometryModel]:
+        """The model of the planned joints: every other joint locked (named ones at their value,
+        others at 0 in their limits), with its collision geometry."""
         q_ref = pin.neutral(full)
         to_lock = []
         for i in range(1, full.njoints):
@@ -127,20 +185,11 @@ class ArmModel:
         order = [model.names[i] for i in range(1, model.njoints)]
         if tuple(order) != tuple(joint_names):
             raise ValueError(f"joint_names must follow the chain order {order}, got {list(joint_names)}")
+        return model, geom
 
-        self.model = model
-        self.data = model.createData()
-        self.geom_model = geom
-        self.joint_names = tuple(joint_names)
-        self.dof = model.nq
-        self.tool_frame, self.flange_frame = tool_frame, flange_frame
-        self.tool_id = model.getFrameId(tool_frame)
-        self.flange_id = model.getFrameId(flange_frame)
-        self.lower = np.array(model.lowerPositionLimit, dtype=float)
-        self.upper = np.array(model.upperPositionLimit, dtype=float)
-        self.velocity_limit = np.array(model.velocityLimit, dtype=float)
-
-        # Chain description for the batch FK.
+    def _describe_chain(self) -> None:
+        """The chain as plain arrays, for the batch FK."""
+        model = self.model
         self._parents = [int(model.parents[i]) for i in range(model.njoints)]
         self._joint_M = [_se3(model.jointPlacements[i]) for i in range(model.njoints)]
         # Joint 0 is the universe: it has no axis and no coordinate.
@@ -149,28 +198,6 @@ class ArmModel:
         self._q_index: list[int | None] = [None] + [model.joints[i].idx_q for i in range(1, model.njoints)]
         tool = model.frames[self.tool_id]
         self._tool_joint, self._tool_M = int(tool.parentJoint), _se3(tool.placement)
-
-        bodies = []
-        for g in geom.geometryObjects:
-            shape = g.geometry
-            if isinstance(shape, coal.BVHModelBase):
-                verts = np.array(shape.vertices(), dtype=float)
-                shape.buildConvexRepresentation(False)
-                convex = shape.convex
-            elif isinstance(shape, coal.ConvexBase):
-                verts, convex = np.array(shape.points(), dtype=float), shape
-            else:  # a primitive in the URDF: use its own bounding box corners as the hull
-                shape.computeLocalAABB()
-                lo, hi = np.asarray(shape.aabb_local.min_), np.asarray(shape.aabb_local.max_)
-                verts = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-                convex = shape
-            center = 0.5 * (verts.min(axis=0) + verts.max(axis=0))
-            radius = float(np.linalg.norm(verts - center, axis=1).max())
-            link = model.frames[g.parentFrame].name
-            bodies.append(
-                CollisionBody(g.name, link, int(g.parentJoint), _se3(g.placement), convex, verts, center, radius)
-            )
-        self.bodies: tuple[CollisionBody, ...] = tuple(bodies)
 
     # ------------------------------------------------------------------ single configuration
 

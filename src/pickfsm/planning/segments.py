@@ -25,11 +25,11 @@ from dataclasses import dataclass
 import numpy as np
 import ruckig
 
-from pickfsm.motion import QUINTIC_PEAK_ACC, QUINTIC_PEAK_VEL, quintic_duration, quintic_scaling, quintic_trajectory
 from pickfsm.protocols import PlanningError
 from pickfsm.types import Trajectory
 
 from .ik import PlacoIK
+from .quintic import QUINTIC_PEAK_ACC, QUINTIC_PEAK_VEL, quintic_duration, quintic_scaling, quintic_trajectory
 
 QUINTIC_PEAK_JERK = 60.0  # d³s/dτ³ of the rest-to-rest quintic peaks at τ = 0 and 1
 

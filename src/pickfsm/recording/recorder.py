@@ -180,78 +180,61 @@ class McapRecorder:
         self._camera = s.camera
         self.header(run)
         self.write("/clock", self._clock(), {"t": self._clock()})
-        wrap = self._wrap
+        self._wrap_devices(s)
+        self._wrap_perception(s)
+        self._wrap_proprioception(s)
+        self._wrap(backend, "step", lambda r, dt: self.write("/clock", self._clock(), {"t": self._clock()}))
+        run.machine.add_listener(self._on_transition)
+
+    def _at_now(self, topic: str) -> Callable[[dict[str, Any]], None]:
+        """Writes a message on `topic`, stamped with the clock's time when it is written."""
+        return lambda message: self.write(topic, self._clock(), message)
+
+    def _wrap_devices(self, s: Any) -> None:
+        """The camera, proprioception, arm and gripper: what they return and what they are told."""
+        wrap, arm, gripper = self._wrap, self._at_now("/arm/command"), self._at_now("/gripper/command")
         wrap(s.camera, "capture", self._on_capture)
         wrap(s.proprio, "read", self._on_proprio)
-        wrap(
-            s.arm,
-            "joint_state",
-            lambda r, *a: self.write("/arm/joint_state", self._clock(), codec.JOINTS.dump_python(r, mode="json")),
-        )
-        wrap(s.arm, "is_moving", lambda r, *a: self.write("/arm/moving", self._clock(), {"moving": bool(r)}))
-        wrap(s.arm, "execute", lambda r, traj: self.write("/arm/command", self._clock(), codec.trajectory(traj)))
-        wrap(s.arm, "stop", lambda r: self.write("/arm/command", self._clock(), {"kind": "stop"}))
-        wrap(
-            s.gripper,
-            "close",
-            lambda r, f: self.write("/gripper/command", self._clock(), {"kind": "close", "force_n": float(f)}),
-        )
-        wrap(s.gripper, "open", lambda r: self.write("/gripper/command", self._clock(), {"kind": "open"}))
+        joints, moving = self._at_now("/arm/joint_state"), self._at_now("/arm/moving")
+        wrap(s.arm, "joint_state", lambda r, *a: joints(codec.JOINTS.dump_python(r, mode="json")))
+        wrap(s.arm, "is_moving", lambda r, *a: moving({"moving": bool(r)}))
+        wrap(s.arm, "execute", lambda r, traj: arm(codec.trajectory(traj)))
+        wrap(s.arm, "stop", lambda r: arm({"kind": "stop"}))
+        wrap(s.gripper, "close", lambda r, f: gripper({"kind": "close", "force_n": float(f)}))
+        wrap(s.gripper, "open", lambda r: gripper({"kind": "open"}))
+
+    def _wrap_perception(self, s: Any) -> None:
+        """The detector, the pose estimator and the tracker: what each concluded."""
+        wrap, tracker = self._wrap, self._at_now("/estimates/tracker")
+        detector, pose = self._at_now("/estimates/detector"), self._at_now("/estimates/pose")
         wrap(
             s.detector,
             "detect",
-            lambda r, frame: self.write(
-                "/estimates/detector",
-                self._clock(),
-                {"seq": frame.seq, "detections": codec.DETECTIONS.dump_python(r, mode="json")},
-            ),
+            lambda r, frame: detector({"seq": frame.seq, "detections": codec.DETECTIONS.dump_python(r, mode="json")}),
         )
         wrap(
             s.pose,
             "estimate",
-            lambda r, frame, dets: self.write(
-                "/estimates/pose",
-                self._clock(),
-                {"seq": frame.seq, "candidates": codec.CANDIDATES.dump_python(r, mode="json")},
-            ),
+            lambda r, frame, dets: pose({"seq": frame.seq, "candidates": codec.CANDIDATES.dump_python(r, mode="json")}),
         )
-        wrap(
-            s.tracker,
-            "init",
-            lambda r, rgb, box: self.write("/estimates/tracker", self._clock(), {"call": "init", "box": list(box)}),
-        )
+        wrap(s.tracker, "init", lambda r, rgb, box: tracker({"call": "init", "box": list(box)}))
         wrap(
             s.tracker,
             "update",
-            lambda r, rgb: self.write(
-                "/estimates/tracker",
-                self._clock(),
-                {"call": "update", "result": codec.TRACK.dump_python(r, mode="json")},
-            ),
+            lambda r, rgb: tracker({"call": "update", "result": codec.TRACK.dump_python(r, mode="json")}),
         )
-        wrap(
-            s.contact,
-            "update",
-            lambda r, batch: self.write("/estimates/contact", self._clock(), codec.CONTACT.dump_python(r, mode="json")),
-        )
-        wrap(s.contact, "reset", lambda r: self.write("/estimates/contact", self._clock(), {"reset": True}))
-        wrap(
-            s.fusion,
-            "probability",
-            lambda r, f_g, f_max, d, wh: self.write(
-                "/estimates/fusion",
-                self._clock(),
-                {
-                    "mu_star": r,
-                    "f_g_n": f_g,
-                    "f_max_n": f_max,
-                    "displacement_px": d if math_finite(d) else None,
-                    "box_wh": list(wh),
-                },
-            ),
-        )
-        wrap(backend, "step", lambda r, dt: self.write("/clock", self._clock(), {"t": self._clock()}))
-        run.machine.add_listener(self._on_transition)
+
+    def _wrap_proprioception(self, s: Any) -> None:
+        """The contact estimator and the failure fusion: their readings and μ*."""
+        wrap, contact, fusion = self._wrap, self._at_now("/estimates/contact"), self._at_now("/estimates/fusion")
+        wrap(s.contact, "update", lambda r, batch: contact(codec.CONTACT.dump_python(r, mode="json")))
+        wrap(s.contact, "reset", lambda r: contact({"reset": True}))
+
+        def on_fusion(r: float, f_g: float, f_max: float, d: float, wh: tuple[float, float]) -> None:
+            displacement = d if math_finite(d) else None
+            fusion({"mu_star": r, "f_g_n": f_g, "f_max_n": f_max, "displacement_px": displacement, "box_wh": list(wh)})
+
+        wrap(s.fusion, "probability", on_fusion)
 
     def _wrap(self, obj: Any, name: str, after: Callable[..., None]) -> None:
         inner = getattr(obj, name)
