@@ -64,9 +64,10 @@ import sys
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import yaml
 
@@ -171,161 +172,261 @@ def _draw_kinds(rng: random.Random, n: int, backend: str) -> list[str]:
     return kinds
 
 
-def _failure(kind: str, rng: random.Random, n_objects: int, horizon_s: float) -> dict[str, Any] | None:  # noqa: C901 - one branch per failure kind it can draw
+class _Draws:
+    """The random draws a failure entry is made of, from the mission's one stream (so the order in
+    which a builder calls them is part of the campaign's seed: keep it)."""
+
+    def __init__(self, rng: random.Random, n_objects: int, horizon_s: float) -> None:
+        self.rng = rng
+        self.n_objects = n_objects
+        self.horizon_s = horizon_s
+
+    def when(self) -> float:
+        """A sim time after the start, within the mission's expected length."""
+        return _r(self.rng.uniform(1.0, self.horizon_s), 2)
+
+    def attempt(self) -> int:
+        """Which grasp attempt it strikes (1 = the first)."""
+        return self.rng.randint(1, max(1, self.n_objects))
+
+    def uniform(self, lo: float, hi: float, nd: int = 2) -> float:
+        return _r(self.rng.uniform(lo, hi), nd)
+
+
+def _camera_dropout(d: _Draws) -> dict[str, Any]:
+    return {"kind": "camera_dropout", "start_s": d.when(), "duration_s": d.uniform(0.3, 5.0)}
+
+
+def _proprio_nan(d: _Draws) -> dict[str, Any]:
+    return {"kind": "proprio_nan", "start_s": d.when(), "duration_s": d.uniform(0.05, 2.0)}
+
+
+def _arm_fault(d: _Draws) -> dict[str, Any]:
+    messages = ["joint 3 over-current", "joint 6 encoder lost", "reflex: collision detected"]
+    return {"kind": "arm_fault", "at_s": d.when(), "message": d.rng.choice(messages)}
+
+
+def _device_error(device: str, d: _Draws) -> dict[str, Any]:
+    message = f"{device} driver error (faults.py)"
+    return {"kind": "device_error", "device": device, "at_s": d.when(), "message": message}
+
+
+def _displace(d: _Draws) -> dict[str, Any]:
+    # A nudge (moved -> Relocate) mostly, sometimes a shove out of the close-range view (lost -> Reset).
+    rng = d.rng
+    r = rng.uniform(0.02, 0.06) if rng.random() < 0.75 else rng.uniform(0.09, 0.13)
+    a = rng.uniform(-math.pi, math.pi)
+    return {
+        "kind": "displace",
+        "attempt": d.attempt(),
+        "after_s": d.uniform(0.3, 1.2),
+        "offset_m": [_r(r * math.cos(a)), _r(r * math.sin(a))],
+    }
+
+
+def _squeeze_out(d: _Draws) -> dict[str, Any]:
+    return {"kind": "squeeze_out", "attempt": d.attempt(), "offset_m": [0.0, d.uniform(0.025, 0.04, 3)]}
+
+
+def _pop_out(d: _Draws) -> dict[str, Any]:
+    return {
+        "kind": "pop_out",
+        "attempt": d.attempt(),
+        "after_s": d.uniform(0.05, 0.2),
+        "offset_m": [d.uniform(0.03, 0.05, 3), 0.0],
+    }
+
+
+def _pop_out_gradual(d: _Draws) -> dict[str, Any]:
+    return {
+        "kind": "pop_out",
+        "attempt": d.attempt(),
+        "after_s": d.uniform(0.05, 0.15),
+        "over_s": d.uniform(0.15, 0.4),
+        "offset_m": [d.uniform(0.04, 0.06, 3), 0.0],
+    }
+
+
+def _drop(d: _Draws) -> dict[str, Any]:
+    return {"kind": "drop", "attempt": d.attempt(), "after_s": d.uniform(0.2, 0.8)}
+
+
+def _disturbance(d: _Draws) -> dict[str, Any]:
+    rng = d.rng
+    a = rng.uniform(-math.pi, math.pi)
+    f = rng.uniform(5.0, 20.0)
+    at, duration = d.when(), d.uniform(0.05, 0.2)
+    force = [_r(f * math.cos(a), 2), _r(f * math.sin(a), 2), d.uniform(-20.0, 0.0)]
+    return {"kind": "disturbance", "at_s": at, "duration_s": duration, "force_n": force}
+
+
+# The scenario entry of each scripted failure kind (the device errors and "slip" are `_failure`'s).
+_FAILURE_ENTRIES: dict[str, Callable[[_Draws], dict[str, Any]]] = {
+    "camera_dropout": _camera_dropout,
+    "proprio_nan": _proprio_nan,
+    "arm_fault": _arm_fault,
+    "displace": _displace,
+    "squeeze_out": _squeeze_out,
+    "pop_out": _pop_out,
+    "pop_out_gradual": _pop_out_gradual,
+    "drop": _drop,
+    "disturbance": _disturbance,
+}
+
+
+def _failure(kind: str, rng: random.Random, n_objects: int, horizon_s: float) -> dict[str, Any] | None:
     """The scenario entry of one failure kind (None for a slip: it is a heavy part, not a script)."""
-
-    def when() -> float:
-        return _r(rng.uniform(1.0, horizon_s), 2)
-
-    def attempt() -> int:
-        return rng.randint(1, max(1, n_objects))
-
-    if kind == "camera_dropout":
-        return {"kind": kind, "start_s": when(), "duration_s": _r(rng.uniform(0.3, 5.0), 2)}
-    if kind == "proprio_nan":
-        return {"kind": kind, "start_s": when(), "duration_s": _r(rng.uniform(0.05, 2.0), 2)}
-    if kind == "arm_fault":
-        return {
-            "kind": kind,
-            "at_s": when(),
-            "message": rng.choice(["joint 3 over-current", "joint 6 encoder lost", "reflex: collision detected"]),
-        }
+    draws = _Draws(rng, n_objects, horizon_s)
     if kind.startswith("device_error:"):
-        device = kind.split(":", 1)[1]
-        message = f"{device} driver error (faults.py)"
-        return {"kind": "device_error", "device": device, "at_s": when(), "message": message}
-    if kind == "displace":
-        # A nudge (moved -> Relocate) mostly, sometimes a shove out of the close-range view (lost -> Reset).
-        r = rng.uniform(0.02, 0.06) if rng.random() < 0.75 else rng.uniform(0.09, 0.13)
-        a = rng.uniform(-math.pi, math.pi)
-        return {
-            "kind": kind,
-            "attempt": attempt(),
-            "after_s": _r(rng.uniform(0.3, 1.2), 2),
-            "offset_m": [_r(r * math.cos(a)), _r(r * math.sin(a))],
-        }
-    if kind == "squeeze_out":
-        return {"kind": kind, "attempt": attempt(), "offset_m": [0.0, _r(rng.uniform(0.025, 0.04))]}
-    if kind == "pop_out":
-        return {
-            "kind": kind,
-            "attempt": attempt(),
-            "after_s": _r(rng.uniform(0.05, 0.2), 2),
-            "offset_m": [_r(rng.uniform(0.03, 0.05)), 0.0],
-        }
-    if kind == "pop_out_gradual":
-        return {
-            "kind": "pop_out",
-            "attempt": attempt(),
-            "after_s": _r(rng.uniform(0.05, 0.15), 2),
-            "over_s": _r(rng.uniform(0.15, 0.4), 2),
-            "offset_m": [_r(rng.uniform(0.04, 0.06)), 0.0],
-        }
-    if kind == "drop":
-        return {"kind": kind, "attempt": attempt(), "after_s": _r(rng.uniform(0.2, 0.8), 2)}
-    if kind == "disturbance":
-        a = rng.uniform(-math.pi, math.pi)
-        f = rng.uniform(5.0, 20.0)
-        at, duration = when(), _r(rng.uniform(0.05, 0.2), 2)
-        force = [_r(f * math.cos(a), 2), _r(f * math.sin(a), 2), _r(rng.uniform(-20.0, 0.0), 2)]
-        return {"kind": kind, "at_s": at, "duration_s": duration, "force_n": force}
+        return _device_error(kind.split(":", 1)[1], draws)
     if kind == "slip":
         return None
-    raise ValueError(f"unknown failure kind {kind!r}")
+    entry = _FAILURE_ENTRIES.get(kind)
+    if entry is None:
+        raise ValueError(f"unknown failure kind {kind!r}")
+    return entry(draws)
 
 
-def generate_mission(seed: int, index: int, backend: str = "pybullet") -> dict[str, Any]:  # noqa: C901 - one random choice per field of the mission it writes
-    """Mission `index` of the campaign `seed`: {"data": the mission YAML as a dict, "meta": what was
-    drawn (failure kinds, the signal plan, the run's seed)}. Deterministic."""
-    if backend not in CELL_LAYOUT:
-        raise ValueError(f"unknown backend {backend!r}")
-    rng = random.Random(f"pickfsm-faults:{backend}:{seed}:{index}")
-    layout = CELL_LAYOUT[backend]
-    n_objects = rng.randint(1, 3)
-    kinds = _draw_kinds(rng, rng.randint(2, 6), backend)
-    slip = "slip" in kinds
-    horizon = layout["sim_s_per_object"] * n_objects
-    positions = _positions(rng, n_objects, layout)
+def _categories(rng: random.Random, n_objects: int, layout: dict[str, Any], slip: bool) -> list[str]:
+    """Each object's category; a slip makes one of them the heavy cuboid."""
     categories = [rng.choice(layout["categories"]) for _ in range(n_objects)]
     if slip:
         categories[rng.randrange(n_objects)] = "cuboid"
-    failures = [f for f in (_failure(k, rng, n_objects, horizon) for k in kinds) if f is not None]
-    rng.shuffle(failures)
+    return categories
 
-    scenario: dict[str, Any]
+
+def _pybullet_part(rng: random.Random, pos: list[float]) -> dict[str, Any]:
+    # 0.5-0.7 kg at friction 0.5 needs 4.9-6.9 N: it slips at 4 N, holds at 8 N.
+    return {
+        "shape": "cuboid",
+        "category": "cuboid",
+        "position_m": pos,
+        "yaw_rad": _r(rng.uniform(-1.2, 1.2)),
+        "size_m": [0.05, 0.03, 0.03],
+        "mass_kg": _r(rng.uniform(0.5, 0.7), 2),
+        "friction": 0.5,
+    }
+
+
+def _pybullet_bolt(rng: random.Random, category: str, pos: list[float]) -> dict[str, Any]:
+    bolt: dict[str, Any] = {"category": category, "position_m": pos, "yaw_rad": _r(rng.uniform(-1.2, 1.2))}
+    if rng.random() < 0.3:
+        bolt["upright"] = True
+    return bolt
+
+
+def _pybullet_scenario(
+    rng: random.Random, categories: list[str], positions: list[list[float]]
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(scenario, components) of the pybullet cell: bolts, and cuboid parts with the perception
+    components that know a cuboid's template."""
+    bolts, parts = [], []
+    for cat, pos in zip(categories, positions, strict=True):
+        if cat == "cuboid":
+            parts.append(_pybullet_part(rng, pos))
+        else:
+            bolts.append(_pybullet_bolt(rng, cat, pos))
+    scenario: dict[str, Any] = {"bolts": bolts} if bolts else {}
     components: dict[str, Any] = {}
-    if backend == "pybullet":
-        bolts, parts = [], []
-        for cat, pos in zip(categories, positions, strict=True):
-            if cat == "cuboid":
-                # 0.5-0.7 kg at friction 0.5 needs 4.9-6.9 N: it slips at 4 N, holds at 8 N.
-                parts.append(
-                    {
-                        "shape": "cuboid",
-                        "category": "cuboid",
-                        "position_m": pos,
-                        "yaw_rad": _r(rng.uniform(-1.2, 1.2)),
-                        "size_m": [0.05, 0.03, 0.03],
-                        "mass_kg": _r(rng.uniform(0.5, 0.7), 2),
-                        "friction": 0.5,
-                    }
-                )
-            else:
-                bolt: dict[str, Any] = {"category": cat, "position_m": pos, "yaw_rad": _r(rng.uniform(-1.2, 1.2))}
-                if rng.random() < 0.3:
-                    bolt["upright"] = True
-                bolts.append(bolt)
-        scenario = {"bolts": bolts} if bolts else {}
-        if parts:
-            scenario["parts"] = parts
-            components = {
-                "detector": {"name": "depth_segmentation", "extra_templates": [dict(CUBOID_TEMPLATE)]},
-                "pose": {"name": "depth", "extra_templates": [dict(CUBOID_TEMPLATE)]},
-            }
-    else:
-        objects = []
-        for cat, pos in zip(categories, positions, strict=True):
-            obj: dict[str, Any] = {"category": cat, "position_m": pos, "yaw_rad": _r(rng.uniform(-1.2, 1.2))}
-            if cat == "cuboid":
-                obj |= {"size_m": [0.05, 0.03, 0.03], "hold_force_n": _r(rng.uniform(5.0, 7.0), 2)}
-            else:
-                obj["size_m"] = list(layout["sizes"][cat])
-            objects.append(obj)
-        scenario = {"objects": objects}
-    scenario["failures"] = failures
+    if parts:
+        scenario["parts"] = parts
+        components = {
+            "detector": {"name": "depth_segmentation", "extra_templates": [dict(CUBOID_TEMPLATE)]},
+            "pose": {"name": "depth", "extra_templates": [dict(CUBOID_TEMPLATE)]},
+        }
+    return scenario, components
 
+
+def _fake_scenario(
+    rng: random.Random, categories: list[str], positions: list[list[float]], layout: dict[str, Any]
+) -> dict[str, Any]:
+    """The fake cell's objects; a cuboid's hold force stands for its weight (slips at 4 N)."""
+    objects = []
+    for cat, pos in zip(categories, positions, strict=True):
+        obj: dict[str, Any] = {"category": cat, "position_m": pos, "yaw_rad": _r(rng.uniform(-1.2, 1.2))}
+        if cat == "cuboid":
+            obj |= {"size_m": [0.05, 0.03, 0.03], "hold_force_n": _r(rng.uniform(5.0, 7.0), 2)}
+        else:
+            obj["size_m"] = list(layout["sizes"][cat])
+        objects.append(obj)
+    return {"objects": objects}
+
+
+def _mission_data(
+    rng: random.Random,
+    name: str,
+    description: str,
+    backend: str,
+    scenario: dict[str, Any],
+    components: dict[str, Any],
+) -> dict[str, Any]:
+    """The mission YAML as a dict, its keys in the order a person would write them."""
     data: dict[str, Any] = {
         "version": 1,
-        "name": f"faults-{seed}-{index:04d}",
-        "description": f"fault campaign {seed}, mission {index}: {', '.join(kinds)}",
+        "name": name,
+        "description": description,
         "cell": str(CELLS[backend]),
         "scenario": scenario,
     }
     if components:
         data["components"] = components
     data |= {
-        "bins": json.loads(json.dumps(layout["bins"])),
+        "bins": json.loads(json.dumps(CELL_LAYOUT[backend]["bins"])),  # a deep copy
         "retries": {"relocate": 3, "grasp": 3, "pick": 3, "reset": 3},
         "grasp": {"initial_force_n": 4.0, "force_step_n": 4.0, "max_force_n": 12.0},
         "limits": {"max_sim_time_s": float(rng.choice([120, 150, 180])), "tick_s": 0.01},
     }
+    return data
 
-    plan: dict[str, Any] | None = None
+
+def _signal_plan(rng: random.Random, backend: str, n_objects: int) -> dict[str, Any] | None:
+    """About one mission in six gets a stop signal (SIGTERM mostly), sometimes a second one."""
+    layout = CELL_LAYOUT[backend]
     u = rng.random()
-    if u < 0.16:
-        name = "SIGTERM" if u < 0.10 else "SIGINT" if u < 0.13 else "SIGHUP"
-        lo, hi = layout["signal_delay_s"]
-        hi *= n_objects if backend == "pybullet" else 1
-        plan = {"signal": name, "delay_s": _r(rng.uniform(lo, hi), 3), "second_after_s": None}
-        if rng.random() < 0.2:  # a second one while the first is being handled
-            plan["second_after_s"] = _r(rng.uniform(*layout["second_signal_s"]), 3)
+    if u >= 0.16:
+        return None
+    name = "SIGTERM" if u < 0.10 else "SIGINT" if u < 0.13 else "SIGHUP"
+    lo, hi = layout["signal_delay_s"]
+    hi *= n_objects if backend == "pybullet" else 1
+    plan: dict[str, Any] = {"signal": name, "delay_s": _r(rng.uniform(lo, hi), 3), "second_after_s": None}
+    if rng.random() < 0.2:  # a second one while the first is being handled
+        plan["second_after_s"] = _r(rng.uniform(*layout["second_signal_s"]), 3)
+    return plan
+
+
+def generate_mission(seed: int, index: int, backend: str = "pybullet") -> dict[str, Any]:
+    """Mission `index` of the campaign `seed`: {"data": the mission YAML as a dict, "meta": what was
+    drawn (failure kinds, the signal plan, the run's seed)}. Deterministic: every draw comes from one
+    stream seeded by (backend, seed, index), in a fixed order."""
+    if backend not in CELL_LAYOUT:
+        raise ValueError(f"unknown backend {backend!r}")
+    rng = random.Random(f"pickfsm-faults:{backend}:{seed}:{index}")
+    layout = CELL_LAYOUT[backend]
+    n_objects = rng.randint(1, 3)
+    kinds = _draw_kinds(rng, rng.randint(2, 6), backend)
+    horizon = layout["sim_s_per_object"] * n_objects
+    positions = _positions(rng, n_objects, layout)
+    categories = _categories(rng, n_objects, layout, slip="slip" in kinds)
+    failures = [f for f in (_failure(k, rng, n_objects, horizon) for k in kinds) if f is not None]
+    rng.shuffle(failures)
+
+    components: dict[str, Any] = {}
+    if backend == "pybullet":
+        scenario, components = _pybullet_scenario(rng, categories, positions)
+    else:
+        scenario = _fake_scenario(rng, categories, positions, layout)
+    scenario["failures"] = failures
+    name = f"faults-{seed}-{index:04d}"
+    description = f"fault campaign {seed}, mission {index}: {', '.join(kinds)}"
+    data = _mission_data(rng, name, description, backend, scenario, components)
+
     meta = {
         "index": index,
         "seed": run_seed(seed, index),
         "backend": backend,
         "kinds": kinds,
         "objects": categories,
-        "signal": plan,
+        "signal": _signal_plan(rng, backend, n_objects),
         "script": failures,
     }
     return {"data": data, "meta": meta}
@@ -510,6 +611,25 @@ def pickfsm_command() -> list[str]:
     return [sys.executable, "-c", "from pickfsm.entry import main; main()"]
 
 
+def run_command(p: dict[str, Path], seed: int) -> list[str]:
+    """The `pickfsm run` command line of one mission, writing its outputs to the paths `p`."""
+    return [
+        *pickfsm_command(),
+        "run",
+        str(p["mission"]),
+        "--seed",
+        str(seed),
+        "--record",
+        str(p["log"]),
+        "--trace",
+        str(p["trace"]),
+        "--summary",
+        str(p["summary"]),
+        "--log-format",
+        "json",
+    ]
+
+
 class Campaign:
     def __init__(self, out: Path, timeout_s: float, keep_logs: str = "failed") -> None:
         self.out = out
@@ -544,30 +664,30 @@ class Campaign:
     def run(self, mission: dict[str, Any]) -> dict[str, Any] | None:
         """Run one generated mission and check it; None if the harness was stopped meanwhile."""
         meta = mission["meta"]
-        index = meta["index"]
-        p = self.paths(index)
+        p = self.paths(meta["index"])
         p["mission"].write_text(mission_yaml(mission["data"]))
         for k in ("log", "trace", "summary"):
-            p[k].unlink(missing_ok=True)
-        cmd = [
-            *pickfsm_command(),
-            "run",
-            str(p["mission"]),
-            "--seed",
-            str(meta["seed"]),
-            "--record",
-            str(p["log"]),
-            "--trace",
-            str(p["trace"]),
-            "--summary",
-            str(p["summary"]),
-            "--log-format",
-            "json",
-        ]
-        env = {**os.environ, "PYTHONFAULTHANDLER": "1", "PYTHONUNBUFFERED": "1"}
-        plan = meta["signal"]
-        started = threading.Event()
+            p[k].unlink(missing_ok=True)  # a rerun's outputs must be its own
         t0 = time.monotonic()
+        exit_code, hung, sent = self._execute(run_command(p, meta["seed"]), meta["signal"], p, t0)
+        wall = time.monotonic() - t0
+        if self.stopping.is_set():
+            return None
+        result = evaluate(meta, p, exit_code, hung, wall, sent)
+        passed = result["class"] not in ("crashed", "hung") and not result["failed_checks"]
+        if self.keep_logs == "failed" and passed:
+            p["log"].unlink(missing_ok=True)  # checked; ~25 MB a pybullet mission
+        result["log_kept"] = p["log"].exists()
+        return result
+
+    def _execute(
+        self, cmd: list[str], plan: dict[str, Any] | None, p: dict[str, Path], t0: float
+    ) -> tuple[int | None, bool, list[dict[str, Any]]]:
+        """Run the mission's process to its end (signalled as `plan` says, aborted at the wall-time
+        limit): (exit status, hung, the signals sent)."""
+        env = {**os.environ, "PYTHONFAULTHANDLER": "1", "PYTHONUNBUFFERED": "1"}
+        started = threading.Event()
+        sent: list[dict[str, Any]] = []
         with open(p["stdout"], "wb") as out, open(p["stderr"], "w", encoding="utf-8", errors="replace") as err:
             # Own session: a Ctrl-C at the harness's terminal is not also every mission's.
             proc = subprocess.Popen(
@@ -581,37 +701,34 @@ class Campaign:
             )
             with self._lock:
                 self._procs.add(proc)
+            # stderr goes through the harness: its first transition line is when the run has started.
             reader = threading.Thread(target=_pump, args=(proc.stderr, err, started), daemon=True)
             reader.start()
-            sent: list[dict[str, Any]] = []
-            hung = False
             try:
                 if plan is not None:
                     self._signal(proc, plan, started, t0, sent)
-                left = self.timeout_s - (time.monotonic() - t0)
-                try:
-                    proc.wait(timeout=max(0.0, left))
-                except subprocess.TimeoutExpired:
-                    hung = True
-                    proc.send_signal(signal.SIGABRT)  # faulthandler prints every thread's stack
-                    try:
-                        proc.wait(timeout=10)
-                    except subprocess.TimeoutExpired:
-                        proc.kill()
-                        proc.wait()
+                hung = self._wait_or_abort(proc, t0)
             finally:
                 with self._lock:
                     self._procs.discard(proc)
                 reader.join(timeout=30)
-        wall = time.monotonic() - t0
-        if self.stopping.is_set():
-            return None
-        result = evaluate(meta, p, proc.returncode, hung, wall, sent)
-        passed = result["class"] not in ("crashed", "hung") and not result["failed_checks"]
-        if self.keep_logs == "failed" and passed:
-            p["log"].unlink(missing_ok=True)  # checked; ~25 MB a pybullet mission
-        result["log_kept"] = p["log"].exists()
-        return result
+        return proc.returncode, hung, sent
+
+    def _wait_or_abort(self, proc: subprocess.Popen[bytes], t0: float) -> bool:
+        """Wait for the process until the wall-time limit; True if it hung there and was aborted."""
+        left = self.timeout_s - (time.monotonic() - t0)
+        try:
+            proc.wait(timeout=max(0.0, left))
+            return False
+        except subprocess.TimeoutExpired:
+            pass
+        proc.send_signal(signal.SIGABRT)  # faulthandler prints every thread's stack
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        return True
 
     def _signal(
         self,
@@ -668,56 +785,68 @@ def _load_json(path: Path) -> tuple[Any, str | None]:
         return None, f"unreadable: {exc}"
 
 
-def evaluate(
-    meta: dict[str, Any], p: dict[str, Path], exit_code: int | None, hung: bool, wall: float, sent: list[dict[str, Any]]
-) -> dict[str, Any]:
-    """The result line of a finished mission: its class and every check."""
-    stderr_text = p["stderr"].read_text(errors="replace") if p["stderr"].exists() else ""
-    summary, summary_err = _load_json(p["summary"])
-    trace: list[dict[str, Any]] | None = None
-    trace_err = None
-    if p["trace"].exists():
-        try:
-            trace = read_trace(p["trace"])
-        except (OSError, ValueError) as exc:
-            trace_err = f"unreadable: {exc}"
-    else:
-        trace_err = "missing"
-    missing = [name for name, why in (("summary", summary_err), ("trace", trace_err)) if why is not None]
-    if not p["log"].exists():
-        missing.append("log")
-    cls, why = classify(exit_code, hung, stderr_text, summary, missing)
-    checks: dict[str, dict[str, Any]] = {}
+def _load_trace(path: Path) -> tuple[list[dict[str, Any]] | None, str | None]:
+    if not path.exists():
+        return None, "missing"
+    try:
+        return read_trace(path), None
+    except (OSError, ValueError) as exc:
+        return None, f"unreadable: {exc}"
 
-    def put(name: str, problems: list[str] | None) -> None:
-        checks[name] = {"ok": None if problems is None else not problems, "problems": problems or []}
 
-    log_info = check_log(p["log"], trace, summary) if p["log"].exists() else None
-    put("log_readable", None if log_info is None else log_info["readable"])
+def _abort_checks(
+    summary: dict[str, Any] | None, trace: list[dict[str, Any]] | None, log_info: dict[str, Any] | None
+) -> tuple[list[str] | None, list[str] | None]:
+    """(abort_has_reason, arm_stopped) problems; None for both unless the summary says Aborted."""
+    if summary is None or summary.get("final_state") != ABORT_STATE:
+        return None, None
+    reason = summary.get("abort_reason")
+    has_reason = [] if isinstance(reason, str) and reason.strip() else [f"abort_reason {reason!r}"]
+    # The arm's messages come from the log: without a trace and a log read back whole, it is not known.
+    if trace is not None and log_info is not None and not log_info["readable"]:
+        return has_reason, check_arm_stopped(trace, log_info["arm_commands"], log_info["arm_moving"])
+    return has_reason, ["cannot check: " + ("no trace" if trace is None else "the log did not read back")]
+
+
+def run_checks(
+    log_path: Path, exit_code: int | None, summary: dict[str, Any] | None, trace: list[dict[str, Any]] | None
+) -> dict[str, dict[str, Any]]:
+    """Every check of a finished mission, in CHECKS's order: {"ok": True/False, or None where it
+    does not apply, "problems": [...]}."""
+    log_info = check_log(log_path, trace, summary) if log_path.exists() else None
+    matches: list[str] | None = None
     if summary is not None and trace is not None:
-        put("summary_matches_trace", check_summary_vs_trace(summary, trace) + (log_info["matches"] if log_info else []))
-    else:
-        put("summary_matches_trace", None)
-    put(
-        "exit_matches_summary",
-        check_exit_vs_summary(exit_code, summary) if summary is not None and exit_code in (0, 1, 3) else None,
-    )
-    aborted = summary is not None and summary.get("final_state") == ABORT_STATE
-    if aborted:
-        reason = summary.get("abort_reason")
-        put("abort_has_reason", [] if isinstance(reason, str) and reason.strip() else [f"abort_reason {reason!r}"])
-        if trace is not None and log_info is not None and not log_info["readable"]:
-            put("arm_stopped", check_arm_stopped(trace, log_info["arm_commands"], log_info["arm_moving"]))
-        else:
-            put("arm_stopped", ["cannot check: " + ("no trace" if trace is None else "the log did not read back")])
-    else:
-        put("abort_has_reason", None)
-        put("arm_stopped", None)
-    failed = [k for k, c in checks.items() if c["ok"] is False]
-    result: dict[str, Any] = {
+        matches = check_summary_vs_trace(summary, trace) + (log_info["matches"] if log_info else [])
+    exit_ok = check_exit_vs_summary(exit_code, summary) if summary is not None and exit_code in (0, 1, 3) else None
+    has_reason, arm_stopped = _abort_checks(summary, trace, log_info)
+    problems = {
+        "log_readable": None if log_info is None else log_info["readable"],
+        "summary_matches_trace": matches,
+        "exit_matches_summary": exit_ok,
+        "abort_has_reason": has_reason,
+        "arm_stopped": arm_stopped,
+    }
+    return {name: {"ok": None if p is None else not p, "problems": p or []} for name, p in problems.items()}
+
+
+def _result_line(
+    meta: dict[str, Any],
+    mission: Path,
+    exit_code: int | None,
+    classified: tuple[str, str],
+    summary: dict[str, Any] | None,
+    checks: dict[str, dict[str, Any]],
+    wall: float,
+    sent: list[dict[str, Any]],
+) -> dict[str, Any]:
+    def reported(key: str) -> Any:
+        return summary.get(key) if summary else None
+
+    cls, why = classified
+    return {
         "index": meta["index"],
         "seed": meta["seed"],
-        "mission": str(p["mission"]),
+        "mission": str(mission),
         "backend": meta["backend"],
         "objects": meta["objects"],
         "failures": meta["kinds"],
@@ -727,18 +856,33 @@ def evaluate(
         "exit_code": exit_code,
         "class": cls,
         "why": why,
-        "final_state": summary.get("final_state") if summary else None,
-        "reason": summary.get("abort_reason") if summary else None,
-        "placed": summary.get("placed") if summary else None,
-        "objects_left": summary.get("objects_left") if summary else None,
-        "failures_detected": summary.get("failures_detected") if summary else None,
+        "final_state": reported("final_state"),
+        "reason": reported("abort_reason"),
+        "placed": reported("placed"),
+        "objects_left": reported("objects_left"),
+        "failures_detected": reported("failures_detected"),
         "checks": checks,
-        "failed_checks": failed,
+        "failed_checks": [k for k, c in checks.items() if c["ok"] is False],
         "wall_s": _r(wall, 2),
-        "sim_time_s": summary.get("sim_time_s") if summary else None,
+        "sim_time_s": reported("sim_time_s"),
     }
-    if cls in ("crashed", "hung") or failed:
-        result["stderr_tail"] = stderr_text[-3000:]
+
+
+def evaluate(
+    meta: dict[str, Any], p: dict[str, Path], exit_code: int | None, hung: bool, wall: float, sent: list[dict[str, Any]]
+) -> dict[str, Any]:
+    """The result line of a finished mission: its class and every check."""
+    stderr_text = p["stderr"].read_text(errors="replace") if p["stderr"].exists() else ""
+    summary, summary_err = _load_json(p["summary"])
+    trace, trace_err = _load_trace(p["trace"])
+    missing = [name for name, why in (("summary", summary_err), ("trace", trace_err)) if why is not None]
+    if not p["log"].exists():
+        missing.append("log")
+    classified = classify(exit_code, hung, stderr_text, summary, missing)
+    checks = run_checks(p["log"], exit_code, summary, trace)
+    result = _result_line(meta, p["mission"], exit_code, classified, summary, checks, wall, sent)
+    if result["class"] in ("crashed", "hung") or result["failed_checks"]:
+        result["stderr_tail"] = stderr_text[-3000:]  # enough to see the traceback or the hang's stacks
     return result
 
 
@@ -856,7 +1000,7 @@ def _progress(r: dict[str, Any], n_done: int, total: int) -> str:
     )
 
 
-def main(argv: list[str] | None = None) -> int:  # noqa: C901 - argument handling, resume and the report of a command-line script
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         description=__doc__.splitlines()[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -889,21 +1033,25 @@ def main(argv: list[str] | None = None) -> int:  # noqa: C901 - argument handlin
         metavar="I,J,...",
         help="run just these mission indices (to rerun a failing one); overrides --first/--missions",
     )
-    args = ap.parse_args(argv)
-    if args.missions < 1 or args.workers < 1 or args.timeout_s <= 0 or args.first < 0:
-        ap.error("--missions and --workers must be >= 1, --timeout-s > 0, --first >= 0")
+    return ap
 
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
-    # One campaign per folder: two would overwrite each other's outputs.
-    lock = open(out / ".lock", "w")  # noqa: SIM115 - held until the process ends
+
+def _lock_folder(ap: argparse.ArgumentParser, out: Path) -> IO[str]:
+    """The folder's lock, taken: one campaign per folder (two would overwrite each other's outputs)."""
+    lock = open(out / ".lock", "w")  # noqa: SIM115 - the caller holds it while the campaign runs
     try:
         fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
         ap.error(f"{out} is in use by another fault campaign")
+    return lock
+
+
+def _record_campaign(ap: argparse.ArgumentParser, args: argparse.Namespace, results_path: Path) -> None:
+    """Write OUT/campaign.json, after making sure --resume goes on with the same campaign and a
+    fresh run does not append to another one's results."""
+    out: Path = args.out
     campaign_file = out / "campaign.json"
     settings = {"seed": args.seed, "backend": args.backend}
-    results_path = out / "results.jsonl"
     if args.resume and campaign_file.exists():
         before = json.loads(campaign_file.read_text())
         if {k: before.get(k) for k in settings} != settings:
@@ -912,24 +1060,22 @@ def main(argv: list[str] | None = None) -> int:  # noqa: C901 - argument handlin
         ap.error(f"{results_path} exists: pass --resume to go on with it, or another --out")
     campaign_file.write_text(json.dumps({**settings, "timeout_s": args.timeout_s}, indent=2) + "\n")
 
-    if args.only is not None:
-        try:
-            indices: list[int] | range = sorted({int(x) for x in args.only.split(",") if x.strip()})
-        except ValueError:
-            ap.error(f"--only {args.only!r}: a comma-separated list of mission indices")
-        if not indices or min(indices) < 0:
-            ap.error("--only: at least one index, none negative")
-    else:
-        indices = range(args.first, args.first + args.missions)
-    done = {i: r for i, r in load_results(results_path).items() if i in indices} if args.resume else {}
-    todo = [i for i in indices if i not in done]
-    campaign = Campaign(out, args.timeout_s, args.keep_logs)
-    print(
-        f"fault campaign: {len(indices)} {args.backend} missions (seed {args.seed}), {len(done)} already done, "
-        f"{len(todo)} to run, {args.workers} at a time, into {out}",
-        file=sys.stderr,
-    )
 
+def _indices(ap: argparse.ArgumentParser, args: argparse.Namespace) -> list[int] | range:
+    """The mission indices of this run: --only's, else --missions from --first."""
+    if args.only is None:
+        return range(args.first, args.first + args.missions)
+    try:
+        indices = sorted({int(x) for x in args.only.split(",") if x.strip()})
+    except ValueError:
+        ap.error(f"--only {args.only!r}: a comma-separated list of mission indices")
+    if not indices or min(indices) < 0:
+        ap.error("--only: at least one index, none negative")
+    return indices
+
+
+def _stop_on_signals() -> None:
+    """SIGINT, SIGTERM and SIGHUP stop the campaign (as a KeyboardInterrupt in the main thread)."""
     stopping: list[int] = []
 
     def on_signal(signum: int, frame: Any) -> None:
@@ -940,9 +1086,43 @@ def main(argv: list[str] | None = None) -> int:  # noqa: C901 - argument handlin
     # Installed whatever was inherited (a shell's background job ignores SIGINT).
     for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(signum, on_signal)
-    results = dict(done)
+
+
+def _record_result(
+    fut: Future[dict[str, Any] | None],
+    sink: IO[str],
+    results: dict[int, dict[str, Any]],
+    harness_errors: list[str],
+    total: int,
+) -> None:
+    """Append a finished mission's result line (synced: a stopped campaign keeps it) and say so."""
+    try:
+        r = fut.result()
+    except Exception as exc:  # noqa: BLE001 - the harness's own failure: say it, go on
+        harness_errors.append(f"{type(exc).__name__}: {exc}")
+        print(f"harness error: {harness_errors[-1]}", file=sys.stderr, flush=True)
+        return
+    if r is None:
+        return
+    sink.write(json.dumps(r) + "\n")
+    sink.flush()
+    os.fsync(sink.fileno())
+    results[r["index"]] = r
+    print(_progress(r, len(results), total), file=sys.stderr, flush=True)
+
+
+def _run_missions(
+    campaign: Campaign,
+    args: argparse.Namespace,
+    todo: list[int],
+    results: dict[int, dict[str, Any]],
+    total: int,
+) -> tuple[bool, list[str]]:
+    """Run the missions `todo`, `args.workers` at a time, into `results` and OUT/results.jsonl:
+    (interrupted, the harness's own errors)."""
     interrupted = False
     harness_errors: list[str] = []
+    results_path = args.out / "results.jsonl"
     with open(results_path, "a", encoding="utf-8") as sink, ThreadPoolExecutor(args.workers) as pool:
         pending: set[Future[dict[str, Any] | None]] = set()
         try:
@@ -951,42 +1131,69 @@ def main(argv: list[str] | None = None) -> int:  # noqa: C901 - argument handlin
             while pending:
                 finished, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for fut in finished:
-                    try:
-                        r = fut.result()
-                    except Exception as exc:  # noqa: BLE001 - the harness's own failure: say it, go on
-                        harness_errors.append(f"{type(exc).__name__}: {exc}")
-                        print(f"harness error: {harness_errors[-1]}", file=sys.stderr, flush=True)
-                        continue
-                    if r is None:
-                        continue
-                    sink.write(json.dumps(r) + "\n")
-                    sink.flush()
-                    os.fsync(sink.fileno())
-                    results[r["index"]] = r
-                    print(_progress(r, len(results), len(indices)), file=sys.stderr, flush=True)
+                    _record_result(fut, sink, results, harness_errors, total)
         except KeyboardInterrupt:
             interrupted = True
             print("stopping: the missions still running are stopped and will run again with --resume", file=sys.stderr)
             for fut in pending:
                 fut.cancel()
             campaign.stop_all()
+    return interrupted, harness_errors
+
+
+def _report(
+    args: argparse.Namespace,
+    results: dict[int, dict[str, Any]],
+    n_indices: int,
+    interrupted: bool,
+    harness_errors: list[str],
+) -> int:
+    """Write OUT/summary.json, print the Markdown table; the exit status (130 if interrupted, 1 if the
+    gate failed)."""
     ordered = [results[i] for i in sorted(results)]
     s = summarise(ordered)
     s |= {
         "seed": args.seed,
         "backend": args.backend,
         "harness_errors": harness_errors,
-        "complete": len(ordered) == len(indices) and not interrupted,
+        "complete": len(ordered) == n_indices and not interrupted,
     }
     if harness_errors:
         s["gate"] = "fail"
-    (out / "summary.json").write_text(json.dumps(s, indent=2) + "\n")
+    (args.out / "summary.json").write_text(json.dumps(s, indent=2) + "\n")
     print(markdown(s))
     if not s["complete"]:
-        print(f"incomplete: {len(ordered)} of {len(indices)} missions ran; --resume goes on")
+        print(f"incomplete: {len(ordered)} of {n_indices} missions ran; --resume goes on")
     if interrupted:
         return 130
     return 0 if s["gate"] == "pass" else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = _parser()
+    args = ap.parse_args(argv)
+    if args.missions < 1 or args.workers < 1 or args.timeout_s <= 0 or args.first < 0:
+        ap.error("--missions and --workers must be >= 1, --timeout-s > 0, --first >= 0")
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    lock = _lock_folder(ap, out)
+    results_path = out / "results.jsonl"
+    _record_campaign(ap, args, results_path)
+    indices = _indices(ap, args)
+    done = {i: r for i, r in load_results(results_path).items() if i in indices} if args.resume else {}
+    todo = [i for i in indices if i not in done]
+    campaign = Campaign(out, args.timeout_s, args.keep_logs)
+    print(
+        f"fault campaign: {len(indices)} {args.backend} missions (seed {args.seed}), {len(done)} already done, "
+        f"{len(todo)} to run, {args.workers} at a time, into {out}",
+        file=sys.stderr,
+    )
+    _stop_on_signals()
+    results = dict(done)
+    interrupted, harness_errors = _run_missions(campaign, args, todo, results, len(indices))
+    status = _report(args, results, len(indices), interrupted, harness_errors)
+    lock.close()  # the folder is free for the next campaign
+    return status
 
 
 if __name__ == "__main__":

@@ -15,6 +15,7 @@ import argparse
 import math
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -35,57 +36,59 @@ def scene(rng: np.random.Generator) -> dict:
     }
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenes", type=int, default=100)
-    ap.add_argument("--seed", type=int, default=0)
-    args = ap.parse_args()
-    registry = load_registry()
-    rng = np.random.default_rng(args.seed)
-    rows = []
-    t0 = time.perf_counter()
-    for i in range(args.scenes):
-        bolt = scene(rng)
-        data = {
-            "version": 1,
-            "name": "perception-benchmark",
-            "cell": str(ROOT / "configs" / "pybullet_cell.yaml"),
-            "scenario": {"bolts": [bolt]},
-            "bins": {"all": {"position_m": [0.15, 0.45, 0.0], "categories": list(CATEGORIES)}},
-        }
-        loaded = mission_from_data(data, registry, path=ROOT / "benchmarks" / "scene.yaml")
-        build = BuildContext(loaded.config, loaded.cell_dir, loaded.scenario, bins_from_config(loaded.config), i)
-        backend = loaded.backend.info.factory(loaded.backend.params, build)
-        try:
-            detector = loaded.components["detector"].info.factory(loaded.components["detector"].params, build)
-            pose = loaded.components["pose"].info.factory(loaded.components["pose"].params, build)
-            frame = backend.camera.capture()
-            candidates = pose.estimate(frame, detector.detect(frame))
-            truth = backend.oracle().objects()[0]
-        finally:
-            backend.close()
-        row = {"category": truth.category, "upright": truth.upright, "detected": bool(candidates)}
-        if candidates:
-            gp = truth.grasp_point
-            c = min(candidates, key=lambda c: float(np.linalg.norm(c.position_base - gp)))
-            row["correct"] = c.category == truth.category
-            row["error_mm"] = 1000 * float(np.linalg.norm(c.position_base - gp))
-            if not truth.upright:
-                axis = truth.T_base_object[:3, 2]
-                true_psi = math.atan2(axis[1], axis[0])
-                d = (math.degrees(c.psi_rad - true_psi) + 90) % 180 - 90
-                row["psi_deg"] = abs(d)
-        rows.append(row)
-        if (i + 1) % 10 == 0:
-            print(f"  {i + 1}/{args.scenes} scenes, {time.perf_counter() - t0:.0f} s", flush=True)
+def mission_data(bolt: dict) -> dict:
+    """A mission of the pybullet cell holding the one bolt (its bin takes every category)."""
+    return {
+        "version": 1,
+        "name": "perception-benchmark",
+        "cell": str(ROOT / "configs" / "pybullet_cell.yaml"),
+        "scenario": {"bolts": [bolt]},
+        "bins": {"all": {"position_m": [0.15, 0.45, 0.0], "categories": list(CATEGORIES)}},
+    }
 
-    def stats(values: list[float]) -> str:
-        if not values:
-            return "n/a"
-        return f"median {np.median(values):6.2f}  p95 {np.percentile(values, 95):6.2f}  (n={len(values)})"
 
+def observe(registry: Any, bolt: dict, seed: int) -> tuple[list, Any]:
+    """(the candidates the detector and pose estimator find in one survey frame, the oracle's bolt)."""
+    loaded = mission_from_data(mission_data(bolt), registry, path=ROOT / "benchmarks" / "scene.yaml")
+    build = BuildContext(loaded.config, loaded.cell_dir, loaded.scenario, bins_from_config(loaded.config), seed)
+    backend = loaded.backend.info.factory(loaded.backend.params, build)
+    try:
+        detector = loaded.components["detector"].info.factory(loaded.components["detector"].params, build)
+        pose = loaded.components["pose"].info.factory(loaded.components["pose"].params, build)
+        frame = backend.camera.capture()
+        candidates = pose.estimate(frame, detector.detect(frame))
+        truth = backend.oracle().objects()[0]
+    finally:
+        backend.close()
+    return candidates, truth
+
+
+def score(candidates: list, truth: Any) -> dict:
+    """One scene's row: detected, and for the candidate nearest the true grasp point, whether its
+    category is right, its grasp point error and (a lying bolt) its ψ error."""
+    row = {"category": truth.category, "upright": truth.upright, "detected": bool(candidates)}
+    if candidates:
+        gp = truth.grasp_point
+        c = min(candidates, key=lambda c: float(np.linalg.norm(c.position_base - gp)))
+        row["correct"] = c.category == truth.category
+        row["error_mm"] = 1000 * float(np.linalg.norm(c.position_base - gp))
+        if not truth.upright:
+            axis = truth.T_base_object[:3, 2]
+            true_psi = math.atan2(axis[1], axis[0])
+            d = (math.degrees(c.psi_rad - true_psi) + 90) % 180 - 90  # ψ is an axis: modulo 180°
+            row["psi_deg"] = abs(d)
+    return row
+
+
+def stats(values: list[float]) -> str:
+    if not values:
+        return "n/a"
+    return f"median {np.median(values):6.2f}  p95 {np.percentile(values, 95):6.2f}  (n={len(values)})"
+
+
+def print_report(rows: list[dict], seed: int) -> None:
     detected = [r for r in rows if r["detected"]]
-    print(f"\nperception baseline (depth segmentation), {len(rows)} single-bolt scenes, seed {args.seed}")
+    print(f"\nperception baseline (depth segmentation), {len(rows)} single-bolt scenes, seed {seed}")
     print(f"detected              {len(detected)}/{len(rows)} ({100 * len(detected) / len(rows):.1f}%)")
     print(
         f"category accuracy     {sum(r['correct'] for r in detected)}/{len(detected)} "
@@ -102,6 +105,23 @@ def main() -> None:
         sub = [r for r in rows if r["category"] == cat]
         ok = sum(r.get("correct", False) for r in sub)
         print(f"  {cat:<7} {ok}/{len(sub)} correct")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenes", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    registry = load_registry()
+    rng = np.random.default_rng(args.seed)
+    rows = []
+    t0 = time.perf_counter()
+    for i in range(args.scenes):
+        candidates, truth = observe(registry, scene(rng), i)  # scene i's simulator seed is i
+        rows.append(score(candidates, truth))
+        if (i + 1) % 10 == 0:
+            print(f"  {i + 1}/{args.scenes} scenes, {time.perf_counter() - t0:.0f} s", flush=True)
+    print_report(rows, args.seed)
 
 
 if __name__ == "__main__":

@@ -67,6 +67,7 @@ BIN = {"position_m": [0.35, 0.42, 0.0], "categories": list(PARTS)}
 HOLD_S = 0.3  # still over the bin before the drop
 POP_AFTER_S = 0.45  # after contact, plus the time the grip takes to build (F / 7.5 N/s)
 LOOKBACK = 20  # samples: a true loss is the force falling Δ below its max over this many
+SAMPLE_S = 1e-3  # the gripper publishes at 1 kHz: latencies are counted in its samples
 
 
 @dataclass
@@ -133,6 +134,7 @@ class Dataset:
             "close_tick",
         ]
         table = {f"cycle_{f}": np.array([getattr(c, f) for c in self.cycles]) for f in fields}
+        # numpy's stub takes a ** mapping for its allow_pickle flag
         np.savez_compressed(
             path,
             samples=self.samples,
@@ -143,7 +145,7 @@ class Dataset:
             true_model=self.true_model.model_dump_json(),
             timing=np.array([self.sim_s, self.wall_s]),
             meta=json.dumps(self.meta),
-            **table,
+            **table,  # type: ignore[arg-type]
         )
 
     @staticmethod
@@ -184,56 +186,56 @@ def schedule(n_rigid: int, n_soft: int, n_slip: int, n_pop: int, seed: int) -> l
     return [cycles[i] for i in order]
 
 
-def simulate(cycles: list[Cycle], seed: int, mismatch: float | None, progress: bool) -> Dataset:  # noqa: C901 - the simulated cycle's phases in order, as the paper describes them
-    from pickfsm.backends.pybullet.quiet import pb
+def _mission(registry: Any, failures: list[dict[str, Any]], mismatch: float | None, seed: int) -> tuple[Any, Any]:
+    """(loaded mission, build context) of the benchmark's cell: every part on the table, one bin,
+    the scripted `failures`. The harness drives the cell itself: the components are never built."""
     from pickfsm.build import BuildContext, bins_from_config
     from pickfsm.config import mission_from_data
+
+    scenario: dict[str, Any] = {
+        "parts": [
+            {
+                "category": name,
+                "size_m": list(SIZE_M),
+                **{k: (list(v) if isinstance(v, tuple) else v) for k, v in p.items()},
+            }
+            for name, p in PARTS.items()
+        ],
+        "failures": failures,
+    }
+    if mismatch is not None:
+        scenario["gripper_mismatch"] = mismatch
+    data = {
+        "version": 1,
+        "name": "proprio-benchmark",
+        "cell": str(CELL),
+        "scenario": scenario,
+        "components": {"pose": {"name": "table_plane"}},  # the benchmark builds no detector or tracker
+        "bins": {"all": BIN},
+    }
+    loaded = mission_from_data(data, registry, path=ROOT / "benchmarks" / "proprio.yaml")
+    build = BuildContext(loaded.config, loaded.cell_dir, loaded.scenario, bins_from_config(loaded.config), seed)
+    return loaded, build
+
+
+def _pick_place_plans(loaded: Any, build: Any, homes: dict[str, np.ndarray]) -> dict[str, Any]:
+    """One pick-and-place plan per part, from the survey pose to the bin: every cycle on a part repeats it."""
     from pickfsm.perception.table_plane import grasp_pose
     from pickfsm.planning import ArmPlannerParams, make_arm_planner
-    from pickfsm.registry import load_registry
     from pickfsm.types import Candidate, Detection
 
-    wall0 = time.perf_counter()
-    homes = {name: np.array([p["position_m"][0], p["position_m"][1], SIZE_M[2] / 2]) for name, p in PARTS.items()}
-    registry = load_registry(plugins=False)
-
-    def mission(failures: list[dict[str, Any]]) -> Any:
-        scenario: dict[str, Any] = {
-            "parts": [
-                {
-                    "category": name,
-                    "size_m": list(SIZE_M),
-                    **{k: (list(v) if isinstance(v, tuple) else v) for k, v in p.items()},
-                }
-                for name, p in PARTS.items()
-            ],
-            "failures": failures,
-        }
-        if mismatch is not None:
-            scenario["gripper_mismatch"] = mismatch
-        data = {
-            "version": 1,
-            "name": "proprio-benchmark",
-            "cell": str(CELL),
-            "scenario": scenario,
-            "components": {"detector": {"name": "fake"}, "tracker": {"name": "fake"}, "pose": {"name": "table_plane"}},
-            "bins": {"all": BIN},
-        }
-        loaded = mission_from_data(data, registry, path=ROOT / "benchmarks" / "proprio.yaml")
-        build = BuildContext(loaded.config, loaded.cell_dir, loaded.scenario, bins_from_config(loaded.config), seed)
-        return loaded, build
-
-    # Plans first (one per part: every cycle on a part repeats it), then the failures timed from them.
-    loaded, build = mission([])
     planner = make_arm_planner(ArmPlannerParams(), build)
     q_cam = np.array(loaded.config.cell.robot.camera_q)
     plans = {}
     for i, (name, home) in enumerate(homes.items()):
         cand = Candidate(i, Detection(name, 0.9, (0, 0, 10, 10)), home, 0.0, grasp_pose(home, 0.0), name)
         plans[name] = planner.plan_pick_place(q_cam, cand, build.bins[0])
-    drop_after = {
-        n: plans[n].segment("grasp_to_lift").duration + plans[n].segment("lift_to_bin").duration + HOLD_S for n in PARTS
-    }
+    return plans
+
+
+def _scripted_failures(cycles: list[Cycle], drop_after: dict[str, float]) -> list[dict[str, Any]]:
+    """The world's failures for the drop and pop cycles, each aimed at its grasp attempt of its part
+    (slips need no script: the heavy cuboid slides out by itself)."""
     failures: list[dict[str, Any]] = []
     counts: dict[str, int] = {}
     for c in cycles:
@@ -252,109 +254,167 @@ def simulate(cycles: list[Cycle], seed: int, mismatch: float | None, progress: b
                     "offset_m": [0.0, 0.04],
                 }
             )
-    loaded, build = mission(failures)
-    backend = loaded.backend.info.factory(loaded.backend.params, build)
-    world = backend.world
-    bodies = {o.category: o.body for o in world.objects}
-    batches: list[np.ndarray] = []
-    oracle = backend.oracle()
+    return failures
 
-    def tick(n: int = 1) -> None:
+
+class _Rig:
+    """The backend stepped tick by tick, keeping every batch of samples the gripper publishes."""
+
+    def __init__(self, backend: Any) -> None:
+        self.backend = backend
+        self.world = backend.world
+        self.bodies = {o.category: o.body for o in self.world.objects}
+        self.batches: list[np.ndarray] = []
+        self.oracle = backend.oracle()
+
+    def tick(self, n: int = 1) -> None:
         for _ in range(n):
-            backend.step(TICK_S)
-            b = backend.proprio.read()
-            batches.append(np.column_stack([b.stamp, b.p1_kpa, b.p2_kpa, b.x_f_m]))
+            self.backend.step(TICK_S)
+            b = self.backend.proprio.read()
+            self.batches.append(np.column_stack([b.stamp, b.p1_kpa, b.p2_kpa, b.x_f_m]))
 
-    def run(traj: Any) -> None:
-        backend.arm.execute(traj)
-        while backend.arm.is_moving():
-            tick()
+    def run(self, traj: Any) -> None:
+        """Execute a trajectory to its end."""
+        self.backend.arm.execute(traj)
+        while self.backend.arm.is_moving():
+            self.tick()
 
-    def true_force() -> float:
-        return oracle.contact_force()
+    def n_samples(self) -> int:
+        return sum(len(b) for b in self.batches)
 
-    try:
-        # Free open/close motions (nothing between the fingers) at the survey pose.
-        tick(20)
-        free0 = sum(len(b) for b in batches)
-        for f in (4.0, 8.0):
-            backend.gripper.close(f)
-            tick(70)
-            backend.gripper.open()
-            tick(50)
-        free1 = sum(len(b) for b in batches)
-        for i, c in enumerate(cycles):
-            plan = plans[c.part]
-            body = bodies[c.part]
-            # Reset: the part at home, the arm above it, the gripper open.
-            q_pre = plan.segment("cam_to_pregrasp").q[-1]
-            for j, v in zip(world.arm_joints, q_pre, strict=False):
-                pb.resetJointState(world.robot, j, float(v), 0.0, physicsClientId=world.cid)
-            backend.arm.stop()
-            pb.resetBasePositionAndOrientation(body, homes[c.part].tolist(), [0, 0, 0, 1], physicsClientId=world.cid)
-            pb.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=world.cid)
-            tick(30)
-            run(plan.segment("pregrasp_to_grasp"))
-            c.t_close, c.close_tick = world.t, len(batches)
-            backend.gripper.close(c.force_n)
-            t_limit = world.t + (3.0 if c.kind == "pop" else 1.6)
-            while world.t < t_limit:
-                tick()
-                if c.kind != "pop" and true_force() >= 0.95 * c.force_n:
-                    break
-            if c.kind == "pop":
-                c.t_inject = c.t_close
-            c.t_lift = world.t
-            if c.kind == "slip":
-                c.t_inject = c.t_lift
-            run(plan.segment("grasp_to_lift"))
-            c.t_move = world.t
-            run(plan.segment("lift_to_bin"))
-            c.t_hold = world.t
-            if c.kind == "drop":
-                c.t_inject = c.t_lift + drop_after[c.part]
-                tick(int(round((c.t_inject - world.t) / TICK_S)) + 40)
-            else:
-                tick(20)
-            c.t_open = world.t
-            backend.gripper.open()
-            tick(40)
-            c.t_end = world.t
-            if progress and (i + 1) % 10 == 0:
-                print(
-                    f"  cycle {i + 1}/{len(cycles)}  sim {world.t:7.1f} s  wall {time.perf_counter() - wall0:6.1f} s",
-                    file=sys.stderr,
-                    flush=True,
-                )
-        samples = np.concatenate(batches)
-        tick_end = np.cumsum([len(b) for b in batches])
-        log = oracle.true_force_log()
-        truth = np.full(len(samples), np.nan)
-        idx = np.searchsorted(samples[:, 0], log[:, 0])
-        ok = idx < len(samples)
-        ok[ok] = np.abs(samples[idx[ok], 0] - log[ok, 0]) < 1e-9
-        truth[idx[ok]] = log[ok, 1]
-        sim_s = world.t
-        true_model = world.gripper_model
-        meta = {
+
+def _free_motions(rig: _Rig) -> tuple[int, int]:
+    """Open/close motions with nothing between the fingers, at the survey pose: their sample range."""
+    rig.tick(20)
+    free0 = rig.n_samples()
+    for f in (4.0, 8.0):
+        rig.backend.gripper.close(f)
+        rig.tick(70)
+        rig.backend.gripper.open()
+        rig.tick(50)
+    return free0, rig.n_samples()
+
+
+def _reset_cycle(rig: _Rig, c: Cycle, plan: Any, home: np.ndarray) -> None:
+    """The part at home, the arm above it, the gripper open (the ground truth sets them)."""
+    from pickfsm.backends.pybullet.quiet import pb
+
+    world, body = rig.world, rig.bodies[c.part]
+    q_pre = plan.segment("cam_to_pregrasp").q[-1]
+    for j, v in zip(world.arm_joints, q_pre, strict=False):
+        pb.resetJointState(world.robot, j, float(v), 0.0, physicsClientId=world.cid)
+    rig.backend.arm.stop()
+    pb.resetBasePositionAndOrientation(body, home.tolist(), [0, 0, 0, 1], physicsClientId=world.cid)
+    pb.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=world.cid)
+    rig.tick(30)
+
+
+def _close_on_part(rig: _Rig, c: Cycle) -> None:
+    """Close with the cycle's force until the oracle sees 95 % of it (a pop: for 3 s, the pop-out
+    striking while the grip builds)."""
+    world = rig.world
+    c.t_close, c.close_tick = world.t, len(rig.batches)
+    rig.backend.gripper.close(c.force_n)
+    t_limit = world.t + (3.0 if c.kind == "pop" else 1.6)
+    while world.t < t_limit:
+        rig.tick()
+        if c.kind != "pop" and rig.oracle.contact_force() >= 0.95 * c.force_n:
+            break
+    if c.kind == "pop":
+        c.t_inject = c.t_close
+
+
+def _hold_and_open(rig: _Rig, c: Cycle, drop_after_s: float) -> None:
+    """Hold over the bin (through the drop, for a drop cycle), then open."""
+    world = rig.world
+    if c.kind == "drop":
+        c.t_inject = c.t_lift + drop_after_s
+        rig.tick(int(round((c.t_inject - world.t) / TICK_S)) + 40)
+    else:
+        rig.tick(20)
+    c.t_open = world.t
+    rig.backend.gripper.open()
+    rig.tick(40)
+    c.t_end = world.t
+
+
+def _run_cycle(rig: _Rig, c: Cycle, plan: Any, home: np.ndarray, drop_after_s: float) -> None:
+    """One cycle's phases in order, their times stamped on `c`: descend, close, lift, move, hold, open."""
+    world = rig.world
+    _reset_cycle(rig, c, plan, home)
+    rig.run(plan.segment("pregrasp_to_grasp"))
+    _close_on_part(rig, c)
+    c.t_lift = world.t
+    if c.kind == "slip":
+        c.t_inject = c.t_lift
+    rig.run(plan.segment("grasp_to_lift"))
+    c.t_move = world.t
+    rig.run(plan.segment("lift_to_bin"))
+    c.t_hold = world.t
+    _hold_and_open(rig, c, drop_after_s)
+
+
+def _recorded(rig: _Rig, seed: int) -> dict[str, Any]:
+    """What the run recorded, as Dataset fields: the samples, the oracle force matched to them by
+    stamp (NaN where it logged none), the simulated model and noise."""
+    samples = np.concatenate(rig.batches)
+    log = rig.oracle.true_force_log()
+    truth = np.full(len(samples), np.nan)
+    idx = np.searchsorted(samples[:, 0], log[:, 0])
+    ok = idx < len(samples)
+    ok[ok] = np.abs(samples[idx[ok], 0] - log[ok, 0]) < 1e-9
+    truth[idx[ok]] = log[ok, 1]
+    world = rig.world
+    return {
+        "samples": samples,
+        "tick_end": np.cumsum([len(b) for b in rig.batches]),
+        "truth": truth,
+        "true_model": world.gripper_model,
+        "sim_s": world.t,
+        "meta": {
             "finger_damping": world.params.finger_damping_n_s_per_m,
             "seed": seed,
             "pressure_noise_kpa": world.params.pressure_noise_kpa,
             "position_noise_m": world.params.position_noise_m,
-        }
+        },
+    }
+
+
+def simulate(cycles: list[Cycle], seed: int, mismatch: float | None, progress: bool) -> Dataset:
+    """Run the cycles on the pybullet cell: the free motions first, then every cycle in turn."""
+    from pickfsm.registry import load_registry
+
+    wall0 = time.perf_counter()
+    homes = {name: np.array([p["position_m"][0], p["position_m"][1], SIZE_M[2] / 2]) for name, p in PARTS.items()}
+    registry = load_registry(plugins=False)
+    # Plans first, on a cell without failures; then the failures timed from them.
+    loaded, build = _mission(registry, [], mismatch, seed)
+    plans = _pick_place_plans(loaded, build, homes)
+    drop_after = {
+        n: plans[n].segment("grasp_to_lift").duration + plans[n].segment("lift_to_bin").duration + HOLD_S for n in PARTS
+    }
+    loaded, build = _mission(registry, _scripted_failures(cycles, drop_after), mismatch, seed)
+    rig = _Rig(loaded.backend.info.factory(loaded.backend.params, build))
+    try:
+        free = _free_motions(rig)
+        for i, c in enumerate(cycles):
+            _run_cycle(rig, c, plans[c.part], homes[c.part], drop_after[c.part])
+            if progress and (i + 1) % 10 == 0:
+                wall = time.perf_counter() - wall0
+                print(
+                    f"  cycle {i + 1}/{len(cycles)}  sim {rig.world.t:7.1f} s  wall {wall:6.1f} s",
+                    file=sys.stderr,
+                    flush=True,
+                )
+        recorded = _recorded(rig, seed)
     finally:
-        backend.close()
+        rig.backend.close()
     return Dataset(
-        samples,
-        tick_end,
-        truth,
-        cycles,
-        loaded.config.cell.gripper,
-        true_model,
-        (free0, free1),
-        sim_s,
-        time.perf_counter() - wall0,
-        meta,
+        cycles=cycles,
+        nominal=loaded.config.cell.gripper,
+        free=free,
+        wall_s=time.perf_counter() - wall0,
+        **recorded,
     )
 
 
@@ -517,10 +577,8 @@ def table(title: str, header: list[str], rows: list[list[str]]) -> None:
         print("  " + "  ".join(v.rjust(w) for v, w in zip(row, widths, strict=False)))
 
 
-def report(data: Dataset, replays: list[Replay], results: list[CycleResult], params: MomentumObserverParams) -> dict:  # noqa: C901 - one table row per figure it reports
-    names = [r.name for r in replays]
-    T = 1e-3
-    summary: dict[str, Any] = {}
+def _print_setup(data: Dataset, params: MomentumObserverParams) -> None:
+    """What was simulated, how far the simulated gripper is from the model, the observer's settings."""
     print(
         f"\n{len(data.cycles)} cycles, {data.sim_s:.0f} s simulated in {data.wall_s:.0f} s "
         f"({data.sim_s / max(data.wall_s, 1e-9):.1f}x real time); samples {len(data.samples)}"
@@ -536,16 +594,22 @@ def report(data: Dataset, replays: list[Replay], results: list[CycleResult], par
         f"σ = {params.sigma_n} N, Δ = {params.delta_n} N, k = {params.k}"
     )
 
-    # RMSE while in contact
+
+def _errors(results: list[CycleResult], name: str, key: str) -> np.ndarray:
+    """Estimator `name`'s force errors `key` over the cycles, in one array."""
+    parts = [r.per_est[name][key] for r in results if key in r.per_est[name]]
+    return np.concatenate(parts) if parts else np.zeros(0)
+
+
+def _force_table(results: list[CycleResult], names: list[str]) -> dict[str, Any]:
+    summary: dict[str, Any] = {}
     rows = []
     for part in ("rigid", "soft", "heavy", "pop", "all"):
         sel = [r for r in results if part in ("all", r.part)]
         row = [part]
         for n in names:
-            es = [r.per_est[n]["err_settled"] for r in sel if "err_settled" in r.per_est[n]]
-            ea = [r.per_est[n]["err_all"] for r in sel if "err_all" in r.per_est[n]]
-            es_ = np.concatenate(es) if es else np.zeros(0)
-            ea_ = np.concatenate(ea) if ea else np.zeros(0)
+            es_ = _errors(sel, n, "err_settled")
+            ea_ = _errors(sel, n, "err_all")
             row += [f"{rms(es_):.3f}", f"{np.mean(es_) if len(es_) else math.nan:+.3f}", f"{rms(ea_):.3f}"]
             summary[f"rmse_{part}_{n}"] = rms(es_)
         rows.append(row)
@@ -556,8 +620,11 @@ def report(data: Dataset, replays: list[Replay], results: list[CycleResult], par
         hdr,
         rows,
     )
+    return summary
 
-    # False contact losses over stable grasps
+
+def _false_loss_table(results: list[CycleResult], names: list[str], params: MomentumObserverParams) -> dict[str, Any]:
+    summary: dict[str, Any] = {}
     stable = [r for r in results if r.stable]
     rows = []
     for n in names:
@@ -574,54 +641,57 @@ def report(data: Dataset, replays: list[Replay], results: list[CycleResult], par
         ["estimator", "grasps", "events", "grasps with one", "time held", "worst k-sample drop (N)"],
         rows,
     )
+    return summary
 
-    # Loss detection and latency
+
+def _loss_latencies(sel: list[CycleResult], name: str) -> tuple[np.ndarray, int, np.ndarray]:
+    """(detection latencies in samples, losses missed: not detected within 100 samples, latencies
+    of the fingers closing) of estimator `name` over the injected losses `sel`."""
+    lat = []
+    missed = 0
+    closed_lat = []
+    for r in sel:
+        e = r.per_est[name]
+        if e.get("detect_i") is None or e["detect_i"] - r.true_i > 100:
+            missed += 1
+        else:
+            lat.append(e["detect_i"] - r.true_i)
+        if e.get("closed_i") is not None:
+            closed_lat.append(e["closed_i"] - r.true_i)
+    return np.array(lat, dtype=float), missed, np.array(closed_lat, dtype=float)
+
+
+def _latency_stats(lat_a: np.ndarray) -> list[str]:
+    """Median, p95 and max in samples, and the max in ms ("-" for each without a detection)."""
+    if not len(lat_a):
+        return ["-"] * 4
+    return [
+        f"{np.median(lat_a):.0f}",
+        f"{np.percentile(lat_a, 95):.0f}",
+        f"{lat_a.max():.0f}",
+        f"{lat_a.max() * SAMPLE_S * 1e3:.0f}",
+    ]
+
+
+def _loss_table(results: list[CycleResult], names: list[str], params: MomentumObserverParams) -> dict[str, Any]:
+    summary: dict[str, Any] = {}
     rows = []
     for kind in ("drop", "slip", "pop", "all"):
         sel = [r for r in results if r.injected and kind in ("all", r.kind)]
         not_injected = [r for r in results if not r.injected and kind in ("all", r.kind)]
         for n in names:
-            lat = []
-            missed = 0
-            closed_lat = []
-            for r in sel:
-                e = r.per_est[n]
-                if e.get("detect_i") is None or e["detect_i"] - r.true_i > 100:
-                    missed += 1
-                else:
-                    lat.append(e["detect_i"] - r.true_i)
-                if e.get("closed_i") is not None:
-                    closed_lat.append(e["closed_i"] - r.true_i)
-            lat_a = np.array(lat, dtype=float)
-            cl = np.array(closed_lat, dtype=float)
-            stats = (
-                [
-                    f"{np.median(lat_a):.0f}",
-                    f"{np.percentile(lat_a, 95):.0f}",
-                    f"{lat_a.max():.0f}",
-                    f"{lat_a.max() * T * 1e3:.0f}",
-                ]
-                if len(lat_a)
-                else ["-"] * 4
-            )
+            lat_a, missed, cl = _loss_latencies(sel, n)
+            closed = f"{np.median(cl):.0f}" if len(cl) else "-"
+            detected = str(len(sel) - missed)
             rows.append(
-                [
-                    kind,
-                    n,
-                    str(len(sel)),
-                    str(len(sel) - missed),
-                    str(missed),
-                    *stats,
-                    f"{np.median(cl):.0f}" if len(cl) else "-",
-                    str(len(not_injected)),
-                ]
+                [kind, n, str(len(sel)), detected, str(missed), *_latency_stats(lat_a), closed, str(len(not_injected))]
             )
             if kind == "all":
                 summary["losses"] = len(sel)
                 summary[f"missed_{n}"] = missed
-                summary[f"latency_max_ms_{n}"] = float(lat_a.max() * T * 1e3) if len(lat_a) else math.nan
-                summary[f"latency_median_{n}"] = float(np.median(lat_a) * T * 1e3) if len(lat_a) else math.nan
-    lag = params.velocity_window / 2 + 1.0 / (params.k_o_per_s * T)
+                summary[f"latency_max_ms_{n}"] = float(lat_a.max() * SAMPLE_S * 1e3) if len(lat_a) else math.nan
+                summary[f"latency_median_{n}"] = float(np.median(lat_a) * SAMPLE_S * 1e3) if len(lat_a) else math.nan
+    lag = params.velocity_window / 2 + 1.0 / (params.k_o_per_s * SAMPLE_S)
     table(
         f"Contact-loss detection (eq. 12 within 100 ms of the true loss); latency in samples of 1 ms "
         f"(goal <= k + observer lag = {params.k} + {lag:.1f} samples, and < 10 ms)",
@@ -640,15 +710,18 @@ def report(data: Dataset, replays: list[Replay], results: list[CycleResult], par
         ],
         rows,
     )
+    return summary
 
-    # Contact detection
+
+def _contact_table(results: list[CycleResult], names: list[str]) -> dict[str, Any]:
+    summary: dict[str, Any] = {}
     rows = []
     for part in ("rigid", "soft", "heavy", "pop"):
         sel = [r for r in results if r.part == part and r.touch_i is not None]
         for n in names:
             lat = [r.per_est[n]["contact_i"] - r.touch_i for r in sel if r.per_est[n]["contact_i"] is not None]
             missed = len(sel) - len(lat)
-            if part in ("rigid", "soft"):
+            if part in ("rigid", "soft"):  # the goal counts the rigid and soft grasps
                 summary[f"contact_missed_{n}"] = summary.get(f"contact_missed_{n}", 0) + missed
             la = np.array(lat, dtype=float)
             rows.append(
@@ -668,8 +741,11 @@ def report(data: Dataset, replays: list[Replay], results: list[CycleResult], par
         ["part", "estimator", "grasps", "detected", "missed", "median", "min", "max"],
         rows,
     )
+    return summary
 
-    # Free motions
+
+def _free_motion_table(data: Dataset, replays: list[Replay]) -> dict[str, Any]:
+    summary: dict[str, Any] = {}
     a, b = data.free
     away = free_motion_mask(data.samples[a:b, 3], data.nominal, 1e-3, data.samples[a:b, 0], 0.025)
     rows = []
@@ -684,6 +760,19 @@ def report(data: Dataset, replays: list[Replay], results: list[CycleResult], par
         ["estimator", "μ_max", "max", "min", "σ = μ_max + 0.15"],
         rows,
     )
+    return summary
+
+
+def report(data: Dataset, replays: list[Replay], results: list[CycleResult], params: MomentumObserverParams) -> dict:
+    """Print every table; the figures the goals are judged on."""
+    names = [r.name for r in replays]
+    _print_setup(data, params)
+    summary: dict[str, Any] = {}
+    summary |= _force_table(results, names)
+    summary |= _false_loss_table(results, names, params)
+    summary |= _loss_table(results, names, params)
+    summary |= _contact_table(results, names)
+    summary |= _free_motion_table(data, replays)
     for rep in replays:
         if rep.disagreements:
             print(f"warning: {rep.name}: per-sample eq. 12 flags disagree with {rep.disagreements} tick decisions")

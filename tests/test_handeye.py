@@ -467,3 +467,21 @@ def test_the_group_mounts_and_loads_opencv_only_when_run() -> None:
     code = "import sys, pickfsm.calibration.cli; print('cv2' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"
+
+
+def test_levenberg_marquardt_reports_the_steps_it_took():
+    from pickfsm.calibration.lsq import GroupLoss, Segment, levenberg_marquardt
+
+    # A curve fit y = a·exp(b·x) from far off: several damped steps, each counted.
+    x = np.linspace(0.0, 1.0, 20)
+    y = 2.0 * np.exp(-1.5 * x)
+    result = levenberg_marquardt(
+        lambda s: s[0] * np.exp(s[1] * x) - y,
+        lambda s, d: s + d,
+        np.array([0.5, 0.5]),
+        2,
+        GroupLoss([Segment(20, 1)]),
+    )
+    assert result.converged
+    np.testing.assert_allclose(result.state, [2.0, -1.5], atol=1e-6)
+    assert 2 <= result.iterations <= 100

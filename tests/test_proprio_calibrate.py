@@ -152,7 +152,7 @@ def test_estimator_params_keep_only_the_fields_it_takes():
 
 @pytest.mark.slow
 def test_the_pybullet_cell_calibrates_both_estimators(registry):
-    from pickfsm.proprioception.cli import PLACEHOLDER_BIN, PLACEHOLDER_SCENARIOS
+    from pickfsm.proprioception.workflow import PLACEHOLDER_BIN, PLACEHOLDER_SCENARIOS
 
     data = {
         "version": 1,
@@ -319,6 +319,8 @@ def test_command_refuses_to_write_another_estimators_sigma(tmp_path):
         ([str(FAKE_CELL), "--margin-n", "-1"], ">= 0"),
         ([str(FAKE_CELL), "--from-log", "missing.npz"], "no such file"),
         ([str(FAKE_CELL), "--from-log", "a.npz", "--save-log", "b.npz"], "give one of the two"),
+        ([str(FAKE_CELL), "--save-log", "/dev/null/free.npz"], "--save-log /dev/null/free.npz"),
+        ([str(FAKE_CELL), "--save-log", "missing_folder/free.npz"], "does not exist"),
     ],
 )
 def test_command_bad_input_is_one_line_and_exit_2(args, message):

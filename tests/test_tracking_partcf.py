@@ -4,6 +4,8 @@ re-measures the target's outline as perspective changes its shape."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 
@@ -76,16 +78,16 @@ def test_covered_parts_are_flagged_and_not_learned() -> None:
     t.init(scene(x0, y0), (x0, y0, 80.0, 80.0))
     for i in range(1, 4):
         t.update(scene(x0 + 2 * i, y0))
-    assert t.reliable_share == 1.0
-    A_before = t.bank.A.copy()  # type: ignore[union-attr]
+    assert t.state.reliable_share == 1.0
+    A_before = t.state.parts.A.copy()  # type: ignore[union-attr]
     res = t.update(scene(x0 + 8, y0, cover=0.6))
     rows, cols = t.p.grid
-    share = t.reliable[: rows * cols].reshape(rows, cols)
+    share = t.state.reliable[: rows * cols].reshape(rows, cols)
     assert not share[:, 0].any(), "the covered left column must be unreliable"
     assert share[:, -1].all(), "the visible right column stays reliable"
     # The covered parts' filters did not learn from the occluder.
-    covered = np.nonzero(~t.reliable[: rows * cols])[0]
-    assert np.array_equal(t.bank.A[covered], A_before[covered])  # type: ignore[index]
+    covered = np.nonzero(~t.state.reliable[: rows * cols])[0]
+    assert np.array_equal(t.state.parts.A[covered], A_before[covered])  # type: ignore[index]
     assert res.box is not None and centre_error(res, x0 + 8, y0) < 5.0
 
 
@@ -187,9 +189,10 @@ def _squeezed_out(
         t.update(scene(x0, y0))
     for _i in range(15):
         t.update(covered)
-    t._axes = t._axes * run_off
+    st = t.state
+    st.pose = replace(st.pose, axes=st.pose.axes * run_off)
     if forget_seen:
-        t._seen_axes = t._axes.copy()
+        st.seen_axes = st.pose.axes.copy()
     small = cv2.resize(TARGET, None, fx=0.6, fy=0.6, interpolation=cv2.INTER_AREA)
     nx, ny = 400, 300
     img = cv2.cvtColor(covered, cv2.COLOR_RGB2GRAY)
@@ -243,8 +246,8 @@ def test_search_with_a_target_larger_than_the_image_does_not_fail() -> None:
     grey = to_grey(scene(160.0, 160.0, cover=1.6))
     # Windows far larger than the image at every search scale (a run-off scale): the lattice keeps
     # one, at the image's centre (it was empty, and the search raised).
-    assert isinstance(t._search_image(grey, np.full(2, 500.0)), bool)
-    assert np.isfinite(t._c).all()
+    found = t._search_image(grey, replace(t.state.pose, axes=np.full(2, 500.0)))
+    assert found is None or np.isfinite(found.centre).all()
 
 
 def test_outline_measured_up_to_the_image_border_keeps_the_prediction_beyond_it() -> None:

@@ -11,7 +11,8 @@ Modules: `handeye` (input checks, OpenCV's five closed forms, our refinement),
 `board` (checkerboard model, detection, PnP), `synthetic` (seeded stations,
 optional rendered images), `posefile` / `cellfile` (reading poses, writing
 camera.T_flange_cam), `lsq` (the robust Levenberg–Marquardt solver), `se3`,
-and `cli` (`pickfsm calibrate handeye`).
+`workflow` (stations read or generated, then calibrated: the command's work,
+returning its result) and `cli` (`pickfsm calibrate handeye`, which prints it).
 """
 
 from __future__ import annotations

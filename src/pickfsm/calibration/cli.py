@@ -12,17 +12,16 @@ from typing import TYPE_CHECKING, Any
 
 import click
 import numpy as np
-import yaml
 
 from pickfsm.cliutil import fail
 
 if TYPE_CHECKING:
     from pickfsm.calibration.handeye import HandEyeCalibration
     from pickfsm.calibration.synthetic import SyntheticDataset
+    from pickfsm.calibration.workflow import HandEyeRun
 
 # The calibration modules (and OpenCV) load when the command runs, not when it is mounted.
 METHODS = ("tsai", "park", "horaud", "andreff", "daniilidis", "refined")
-REFINED = "refined"
 
 
 def _check_writable(path: str | Path | None) -> None:
@@ -33,11 +32,6 @@ def _check_writable(path: str | Path | None) -> None:
         check_output(str(path), "--write")
     except FileProblem as exc:
         fail(str(exc))
-
-
-def _problems(exc: Exception) -> list[str]:
-    lines = getattr(exc, "problems", None)
-    return list(lines) if lines else [str(exc) or type(exc).__name__]
 
 
 def _parse_dist(text: str | None) -> np.ndarray | None:
@@ -133,30 +127,14 @@ calibrate = click.Group("calibrate", help="Calibrate the cell: hand-eye (camera 
     "--write", is_flag=True, help="write the result (refined with --method all) into the cell's camera.T_flange_cam"
 )
 @click.option("--json", "as_json", is_flag=True, help="print the results as JSON instead of a table")
-def handeye(  # noqa: C901 - issue 15: to become a workflow that returns its result, with a thin command
-    poses_path: str | None,
-    pose_unit: str | None,
-    images_dir: str | None,
+def handeye(
     board_text: str,
     square_m: float,
-    intrinsics_path: str | None,
     dist_text: str | None,
-    skip_bad_images: bool,
-    synthetic: bool,
-    poses_count: int,
-    noise_px: float,
-    noise_rot_deg: float,
-    noise_trans_mm: float,
-    seed: int,
-    render: bool,
-    export_dir: str | None,
-    method: str,
-    pixel_sigma: float | None,
-    robot_sigma_deg: float | None,
-    robot_sigma_mm: float | None,
     cell_path: str | None,
     write: bool,
     as_json: bool,
+    **options: Any,  # the fields of HandEyeRequest and SyntheticOptions, by the same names
 ) -> None:
     """Solve AX = XB for X = T_flange_cam (eye-in-hand, seed 001 §3.2.1).
 
@@ -172,18 +150,11 @@ def handeye(  # noqa: C901 - issue 15: to become a workflow that returns its res
     the result in camera.T_flange_cam, keeping the file's other content
     (comments too, when the layout allows; it says when it could not).
     """
-    from pickfsm.calibration.board import BoardDetectionError, Checkerboard, list_images
-    from pickfsm.calibration.cellfile import CellFileError, read_intrinsics, write_T_flange_cam
-    from pickfsm.calibration.handeye import (
-        BoardObservations,
-        HandEyeError,
-        NoiseModel,
-        calibrate_handeye,
-        observe_images,
-    )
-    from pickfsm.calibration.posefile import PoseFileError, read_flange_poses
-    from pickfsm.calibration.synthetic import SyntheticSpec, make_synthetic
-    from pickfsm.types import CameraIntrinsics
+    from dataclasses import fields
+
+    from pickfsm.calibration.board import Checkerboard
+    from pickfsm.calibration.handeye import HandEyeError
+    from pickfsm.calibration.workflow import HandEyeRequest, SyntheticOptions, problem_lines, run_handeye
 
     if write and not cell_path:
         fail("--write needs --cell FILE (the cell config to update)")
@@ -194,154 +165,40 @@ def handeye(  # noqa: C901 - issue 15: to become a workflow that returns its res
     except ValueError as exc:
         fail(str(exc))
     dist = _parse_dist(dist_text)
-    intrinsics_source = intrinsics_path or cell_path
+    generate = SyntheticOptions(**{f.name: options.pop(f.name) for f in fields(SyntheticOptions)})
+    request = HandEyeRequest(board, dist, cell_path=cell_path, generate=generate, **options)
     try:
-        intrinsics = read_intrinsics(intrinsics_source) if intrinsics_source else None
-    except CellFileError as exc:
-        fail(exc.problems)
-    if cell_path and not Path(cell_path).is_file():
-        fail(f"{cell_path}: no such file")
+        run = run_handeye(request)
+    except HandEyeError as exc:
+        fail(problem_lines(exc))
+    _report(run, _write_cell(cell_path, run) if write else None, as_json)
 
-    truth: SyntheticDataset | None = None
-    notes: list[str] = []
-    images: list[Any] | None = None  # arrays or paths to detect the board in
-    T_cam_board: np.ndarray | None = None
-    observations: BoardObservations | None = None
-    if synthetic:
-        if poses_path or images_dir:
-            fail("--synthetic generates the stations: leave out --poses and --images")
-        try:
-            spec = SyntheticSpec(
-                n_poses=poses_count,
-                noise_px=noise_px,
-                noise_rot_deg=noise_rot_deg,
-                noise_trans_mm=noise_trans_mm,
-                seed=seed,
-                board=board,
-                intrinsics=intrinsics or CameraIntrinsics(640, 480, 615.0, 615.0, 320.0, 240.0),
-                render=render,
-            )
-            truth = make_synthetic(spec)
-        except (ValueError, BoardDetectionError) as exc:
-            fail(f"synthetic: {exc}")
-        T_base_flange = truth.T_base_flange
-        K = truth.K
-        if export_dir:
-            _export(Path(export_dir), truth)
-            notes.append(f"exported the stations to {export_dir}")
-        if render:
-            images = list(truth.images or [])
-        else:
-            T_cam_board = truth.T_cam_board
-            observations = BoardObservations(board.object_points(), truth.image_points, K)
-        robot_deg = noise_rot_deg if robot_sigma_deg is None else robot_sigma_deg
-        robot_mm = noise_trans_mm if robot_sigma_mm is None else robot_sigma_mm
-    else:
-        if render or export_dir:
-            fail("--render and --export only apply with --synthetic")
-        if not poses_path or not images_dir:
-            fail("give --poses FILE and --images DIR (or --synthetic)")
-        if intrinsics is None:
-            fail("the camera intrinsics are needed: --intrinsics CELL.yaml or --cell CELL.yaml")
-        try:
-            T_base_flange = read_flange_poses(poses_path, pose_unit)
-            files = list_images(Path(images_dir))
-        except (PoseFileError, ValueError) as exc:
-            fail(str(exc))
-        if len(files) != len(T_base_flange):
-            fail(
-                f"{len(T_base_flange)} poses in {poses_path} but {len(files)} images in {images_dir}: "
-                "one image per pose, in sorted file-name order"
-            )
-        K = intrinsics.K
-        images = [str(f) for f in files]
-        robot_deg = 0.01 if robot_sigma_deg is None else robot_sigma_deg
-        robot_mm = 0.05 if robot_sigma_mm is None else robot_sigma_mm
 
+def _write_cell(cell_path: str | None, run: HandEyeRun) -> str:
+    """Store the chosen estimate in the cell's camera.T_flange_cam; the line that says so."""
+    from pickfsm.calibration.cellfile import CellFileError, write_T_flange_cam
+    from pickfsm.calibration.workflow import problem_lines
+
+    assert cell_path is not None
     try:
-        if images is not None:
-            seen = observe_images(images, board, K, dist, skip_failed=skip_bad_images)
-            T_base_flange = T_base_flange[list(seen.kept)]
-            T_cam_board = seen.T_cam_board
-            observations = seen.observations
-            notes += [f"skipped: {line}" for line in seen.skipped]
-            if truth is not None:
-                truth = _subset(truth, seen.kept)
-        methods = list(METHODS) if method == "all" else [method]
-        noise = NoiseModel(pixel_sigma, robot_deg, robot_mm)
-        assert T_cam_board is not None  # from the synthetic stations or the detected boards
-        result = calibrate_handeye(
-            T_base_flange, T_cam_board, observations=observations, methods=methods, noise=noise, board=board
-        )
-    except (HandEyeError, BoardDetectionError) as exc:
-        fail(_problems(exc))
-
-    chosen = REFINED if method == "all" else method
-    estimate = result.estimates[chosen]
-    written = None
-    if write:
-        assert cell_path is not None
-        try:
-            kept = write_T_flange_cam(cell_path, estimate.T_flange_cam)
-        except (CellFileError, OSError) as exc:
-            fail(_problems(exc))
-        written = f"wrote camera.T_flange_cam ({chosen}) to {cell_path}" + (
-            "" if kept else " (rewritten with yaml.safe_dump: its comments were not preserved)"
-        )
-    if as_json:
-        click.echo(json.dumps(_as_dict(result, truth, chosen, written, notes), indent=2))
-    else:
-        _print_table(result, truth, chosen, len(T_base_flange), notes)
-        if written:
-            click.echo(written)
-    for line in result.warnings:
-        click.echo(f"warning: {line}", err=True)
-
-
-def _subset(ds: SyntheticDataset, kept: tuple[int, ...]) -> SyntheticDataset:
-    from dataclasses import replace
-
-    idx = list(kept)
-    return replace(
-        ds,
-        T_base_flange=ds.T_base_flange[idx],
-        T_base_flange_true=ds.T_base_flange_true[idx],
-        T_cam_board_true=ds.T_cam_board_true[idx],
-        T_cam_board=ds.T_cam_board[idx],
-        image_points=ds.image_points[idx],
+        kept = write_T_flange_cam(cell_path, run.estimate.T_flange_cam)
+    except (CellFileError, OSError) as exc:
+        fail(problem_lines(exc))
+    return f"wrote camera.T_flange_cam ({run.chosen}) to {cell_path}" + (
+        "" if kept else " (rewritten with yaml.safe_dump: its comments were not preserved)"
     )
 
 
-def _export(directory: Path, ds: SyntheticDataset) -> None:
-    import cv2
-
-    from pickfsm.calibration.posefile import write_flange_poses
-
-    try:
-        directory.mkdir(parents=True, exist_ok=True)
-        write_flange_poses(directory / "poses.yaml", ds.T_base_flange)
-        if ds.images is not None:
-            (directory / "images").mkdir(exist_ok=True)
-            for j, img in enumerate(ds.images):
-                cv2.imwrite(str(directory / "images" / f"{j:03d}.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
-        truth = {
-            "T_flange_cam": ds.T_flange_cam.tolist(),
-            "T_base_board": ds.T_base_board.tolist(),
-            "board": {"cols": ds.spec.board.cols, "rows": ds.spec.board.rows, "square_m": ds.spec.board.square_m},
-            "camera": {
-                "fx": float(ds.K[0, 0]),
-                "fy": float(ds.K[1, 1]),
-                "cx": float(ds.K[0, 2]),
-                "cy": float(ds.K[1, 2]),
-            },
-            "noise": {"px": ds.spec.noise_px, "rot_deg": ds.spec.noise_rot_deg, "trans_mm": ds.spec.noise_trans_mm},
-            "seed": ds.spec.seed,
-        }
-        (directory / "truth.yaml").write_text(
-            yaml.safe_dump(truth, sort_keys=False, default_flow_style=None), encoding="utf-8"
-        )
-    except OSError as exc:
-        fail(f"--export {directory}: {exc}")
+def _report(run: HandEyeRun, written: str | None, as_json: bool) -> None:
+    """The result on stdout (JSON, or a table then the line saying what was written), warnings on stderr."""
+    if as_json:
+        click.echo(json.dumps(_as_dict(run, written), indent=2))
+    else:
+        _print_table(run)
+        if written:
+            click.echo(written)
+    for line in run.calibration.warnings:
+        click.echo(f"warning: {line}", err=True)
 
 
 def _errors(result: HandEyeCalibration, truth: SyntheticDataset | None) -> dict[str, tuple[float, float]]:
@@ -352,19 +209,39 @@ def _errors(result: HandEyeCalibration, truth: SyntheticDataset | None) -> dict[
     return {m: pose_error(e.T_flange_cam, truth.T_flange_cam) for m, e in result.estimates.items()}
 
 
-def _print_table(
-    result: HandEyeCalibration, truth: SyntheticDataset | None, chosen: str, n: int, notes: list[str]
-) -> None:
-    errors = _errors(result, truth)
+def _print_table(run: HandEyeRun) -> None:
+    result = run.calibration
+    click.echo(_heading(run))
+    for line in run.notes:
+        click.echo(f"  {line}")
+    for line in _method_table(result, _errors(result, run.truth)):
+        click.echo(line)
+    for m, why in result.failures.items():
+        click.echo(f"{m}: no result ({why})")
     ref = result.refinement
-    head = f"hand-eye calibration (eye-in-hand), {n} stations"
-    if truth is not None:
-        s = truth.spec
+    if ref is not None:
+        sigma = "" if ref.pixel_sigma_px is None else f", σ_px {ref.pixel_sigma_px:.3f}"
+        click.echo(
+            f"refined: {ref.objective} objective from {ref.initial_method}, cost {ref.cost_initial:.6g} -> "
+            f"{ref.cost:.6g} in {ref.iterations} iterations ({ref.reason}){sigma}; flange corrections "
+            f"{ref.robot_correction_rms_deg:.4f}° / {ref.robot_correction_rms_mm:.4f} mm RMS"
+        )
+    click.echo(f"T_flange_cam ({run.chosen}):")
+    for row in run.estimate.T_flange_cam:
+        click.echo("  [" + ", ".join(f"{v: .9f}" for v in row) + "]")
+
+
+def _heading(run: HandEyeRun) -> str:
+    head = f"hand-eye calibration (eye-in-hand), {run.stations} stations"
+    if run.truth is not None:
+        s = run.truth.spec
         pixels = f"rendered images (grey noise {s.image_noise:g})" if s.render else f"σ_px {s.noise_px:g}"
         head += f", synthetic seed {s.seed}: {pixels}, robot {s.noise_rot_deg:g}° / {s.noise_trans_mm:g} mm"
-    click.echo(head)
-    for line in notes:
-        click.echo(f"  {line}")
+    return head
+
+
+def _method_table(result: HandEyeCalibration, errors: dict[str, tuple[float, float]]) -> list[str]:
+    """One line per method (errors against the truth when known), columns aligned."""
     cols = ["method", "reproj px", "scatter mm", "x mm", "y mm", "z mm"]
     if errors:
         cols[1:1] = ["rot err °", "trans err mm"]
@@ -384,28 +261,16 @@ def _print_table(
             row[1:1] = [f"{errors[m][0]:.4f}", f"{errors[m][1]:.4f}"]
         rows.append(row)
     widths = [max(len(c), *(len(r[i]) for r in rows)) for i, c in enumerate(cols)]
-    click.echo("  ".join(c.rjust(w) if i else c.ljust(w) for i, (c, w) in enumerate(zip(cols, widths, strict=True))))
-    for r in rows:
-        click.echo("  ".join(v.rjust(w) if i else v.ljust(w) for i, (v, w) in enumerate(zip(r, widths, strict=True))))
-    for m, why in result.failures.items():
-        click.echo(f"{m}: no result ({why})")
-    if ref is not None:
-        sigma = "" if ref.pixel_sigma_px is None else f", σ_px {ref.pixel_sigma_px:.3f}"
-        click.echo(
-            f"refined: {ref.objective} objective from {ref.initial_method}, cost {ref.cost_initial:.6g} -> "
-            f"{ref.cost:.6g} in {ref.iterations} iterations ({ref.reason}){sigma}; flange corrections "
-            f"{ref.robot_correction_rms_deg:.4f}° / {ref.robot_correction_rms_mm:.4f} mm RMS"
-        )
-    click.echo(f"T_flange_cam ({chosen}):")
-    for row in result.estimates[chosen].T_flange_cam:
-        click.echo("  [" + ", ".join(f"{v: .9f}" for v in row) + "]")
+    return [
+        "  ".join(v.rjust(w) if i else v.ljust(w) for i, (v, w) in enumerate(zip(r, widths, strict=True)))
+        for r in [cols, *rows]
+    ]
 
 
-def _as_dict(
-    result: HandEyeCalibration, truth: SyntheticDataset | None, chosen: str, written: str | None, notes: list[str]
-) -> dict[str, Any]:
+def _as_dict(run: HandEyeRun, written: str | None) -> dict[str, Any]:
+    result, truth = run.calibration, run.truth
     errors = _errors(result, truth)
-    out: dict[str, Any] = {"chosen": chosen, "methods": {}, "failures": result.failures, "notes": notes}
+    out: dict[str, Any] = {"chosen": run.chosen, "methods": {}, "failures": result.failures, "notes": list(run.notes)}
     for m, e in result.estimates.items():
         item: dict[str, Any] = {
             "T_flange_cam": e.T_flange_cam.tolist(),

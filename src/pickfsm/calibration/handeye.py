@@ -50,7 +50,7 @@ on what it minimises.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -65,7 +65,7 @@ from pickfsm.calibration.board import (
     read_gray,
     undistort_corners,
 )
-from pickfsm.calibration.lsq import GroupLoss, Segment, levenberg_marquardt
+from pickfsm.calibration.lsq import GroupLoss, LsqResult, Segment, levenberg_marquardt
 from pickfsm.calibration.se3 import inv_T, make_T, mean_pose, project_rotation, rotation_angle, so3_exp, so3_log
 
 CLOSED_FORM: dict[str, int] = {
@@ -491,7 +491,7 @@ def quality(
 # ----------------------------------------------------------------------- calibration
 
 
-def calibrate_handeye(  # noqa: C901 - input checks of each pose pair, then the solve; each check names its problem
+def calibrate_handeye(
     T_base_flange: Iterable[np.ndarray] | np.ndarray,
     T_cam_board: Iterable[np.ndarray] | np.ndarray,
     *,
@@ -520,6 +520,31 @@ def calibrate_handeye(  # noqa: C901 - input checks of each pose pair, then the 
     if unknown or not methods:
         raise HandEyeError(f"unknown method(s) {unknown or '(none)'}; choose from: {', '.join(METHODS)}")
     A, B = check_inputs(T_base_flange, T_cam_board)
+    kind = _objective_kind(objective, observations, len(A))
+    huber = _huber_scale(huber, kind)
+    points = _board_points(observations, board)
+    problem = _Problem(A, B, observations, kind, points, noise, huber if huber > 0 else None)
+
+    def estimate(method: str, X: np.ndarray, Y: np.ndarray, cost: float | None = None) -> HandEyeEstimate:
+        objective_value = problem.cost(problem.start(X, Y)) if cost is None else cost
+        return HandEyeEstimate(method, X, Y, objective_value, quality(A, B, X, Y, observations, points))
+
+    closed = [m for m in CLOSED_FORM if m in methods or REFINED in methods]
+    results, failures = _closed_forms(A, B, closed, estimate)
+    refinement = None
+    if REFINED in methods:
+        start = min(results.values(), key=lambda e: e.objective)
+        refinement, lsq = _refine(problem, start, max_iterations)
+        X, Y, _ = lsq.state
+        results[REFINED] = estimate(REFINED, X, Y, lsq.cost)
+    estimates = {m: results[m] for m in METHODS if m in methods and m in results}
+    return HandEyeCalibration(estimates, refinement, failures, _warnings(estimates))
+
+
+def _objective_kind(
+    objective: Objective, observations: BoardObservations | None, n: int
+) -> Literal["reprojection", "poses"]:
+    """The objective to refine on ("auto": reprojection when there are corners), checked."""
     kind: Literal["reprojection", "poses"]
     if objective == "auto":
         kind = "reprojection" if observations is not None else "poses"
@@ -530,28 +555,33 @@ def calibrate_handeye(  # noqa: C901 - input checks of each pose pair, then the 
     if kind == "reprojection":
         if observations is None:
             raise HandEyeError("the reprojection objective needs the board corners (observations)")
-        _check_observations(observations, len(A))
+        _check_observations(observations, n)
+    return kind
+
+
+def _huber_scale(huber: float | None, kind: str) -> float:
+    """The Huber scale in the objective's unit (pixels or metres); 0 disables it."""
     if huber is None:
         huber = 3.0 if kind == "reprojection" else 0.005
     if not np.isfinite(huber) or huber < 0:
         raise HandEyeError(f"huber {huber!r}: must be a finite number >= 0 (0 disables it)")
-    points = (
-        np.asarray(observations.object_points, dtype=np.float64)
-        if observations is not None
-        else board.object_points()
-        if board is not None
-        else _virtual_points(0.1)
-    )
-    problem = _Problem(A, B, observations, kind, points, noise, huber if huber > 0 else None)
+    return huber
 
-    def estimate(method: str, X: np.ndarray, Y: np.ndarray, cost: float | None = None) -> HandEyeEstimate:
-        objective_value = problem.cost(problem.start(X, Y)) if cost is None else cost
-        return HandEyeEstimate(method, X, Y, objective_value, quality(A, B, X, Y, observations, points))
 
-    closed = [m for m in CLOSED_FORM if m in methods or REFINED in methods]
+def _board_points(observations: BoardObservations | None, board: Checkerboard | None) -> np.ndarray:
+    """Points spanning the board: its corners, else the board's, else a 0.1 m square."""
+    if observations is not None:
+        return np.asarray(observations.object_points, dtype=np.float64)
+    return board.object_points() if board is not None else _virtual_points(0.1)
+
+
+def _closed_forms(
+    A: np.ndarray, B: np.ndarray, methods: list[str], estimate: Callable[[str, np.ndarray, np.ndarray], HandEyeEstimate]
+) -> tuple[dict[str, HandEyeEstimate], dict[str, str]]:
+    """The estimate of each closed-form method, and why each one that failed gave none."""
     results: dict[str, HandEyeEstimate] = {}
     failures: dict[str, str] = {}
-    for method in closed:
+    for method in methods:
         try:
             X = solve_closed_form(A, B, method)
         except (cv2.error, HandEyeError) as exc:
@@ -560,42 +590,41 @@ def calibrate_handeye(  # noqa: C901 - input checks of each pose pair, then the 
         results[method] = estimate(method, X, board_in_base(A, B, X))
     if not results:
         raise HandEyeError([f"{m}: {why}" for m, why in failures.items()] or ["no closed-form method ran"])
+    return results, failures
 
-    refinement = None
-    if REFINED in methods:
-        start = min(results.values(), key=lambda e: e.objective)
-        lsq = levenberg_marquardt(
-            problem.residual,
-            problem.retract,
-            problem.start(start.T_flange_cam, start.T_base_board),
-            problem.n_params,
-            problem.loss,
-            jacobian=problem.jacobian,
-            max_iterations=max_iterations,
+
+def _refine(problem: _Problem, start: HandEyeEstimate, max_iterations: int) -> tuple[Refinement, LsqResult[State]]:
+    """Our refinement from `start`, and how far it moved the recorded flange poses."""
+    lsq = levenberg_marquardt(
+        problem.residual,
+        problem.retract,
+        problem.start(start.T_flange_cam, start.T_base_board),
+        problem.n_params,
+        problem.loss,
+        jacobian=problem.jacobian,
+        max_iterations=max_iterations,
+    )
+    A = problem.T_base_flange
+    corr = problem.flange_poses(lsq.state[2])
+    rot_rms = float(
+        np.degrees(
+            np.sqrt(np.mean([rotation_angle(a[:3, :3].T @ b[:3, :3]) ** 2 for a, b in zip(A, corr, strict=True)]))
         )
-        X, Y, D = lsq.state
-        corr = problem.flange_poses(D)
-        rot_rms = float(
-            np.degrees(
-                np.sqrt(np.mean([rotation_angle(a[:3, :3].T @ b[:3, :3]) ** 2 for a, b in zip(A, corr, strict=True)]))
-            )
-        )
-        trans_rms = float(np.sqrt(np.mean(np.sum((A[:, :3, 3] - corr[:, :3, 3]) ** 2, axis=1))) * 1000.0)
-        refinement = Refinement(
-            kind,
-            start.method,
-            lsq.cost_initial,
-            lsq.cost,
-            lsq.iterations,
-            lsq.converged,
-            lsq.reason,
-            getattr(problem, "sigma_px", None),
-            rot_rms,
-            trans_rms,
-        )
-        results[REFINED] = estimate(REFINED, X, Y, lsq.cost)
-    estimates = {m: results[m] for m in METHODS if m in methods and m in results}
-    return HandEyeCalibration(estimates, refinement, failures, _warnings(estimates))
+    )
+    trans_rms = float(np.sqrt(np.mean(np.sum((A[:, :3, 3] - corr[:, :3, 3]) ** 2, axis=1))) * 1000.0)
+    refinement = Refinement(
+        problem.objective,
+        start.method,
+        lsq.cost_initial,
+        lsq.cost,
+        lsq.iterations,
+        lsq.converged,
+        lsq.reason,
+        getattr(problem, "sigma_px", None),
+        rot_rms,
+        trans_rms,
+    )
+    return refinement, lsq
 
 
 def _check_observations(obs: BoardObservations, n: int) -> None:

@@ -120,40 +120,66 @@ def levenberg_marquardt(
         return LsqResult(state, cost0, cost0, 0, False, "non-finite residuals at the start")
     lam = 1e-3
     reason, converged, it = "iteration limit", False, 0
-    for _ in range(1, max_iterations + 1):
-        J = jac(state)
-        sw = loss.sqrt_weights(r)
-        Jw = J * sw[:, None]
-        H = Jw.T @ Jw
-        g = Jw.T @ (r * sw)
+    for _ in range(max_iterations):
+        H, g = _normal_equations(jac(state), r, loss)
         if not (np.all(np.isfinite(H)) and np.all(np.isfinite(g))):
             reason = "non-finite Jacobian"
             break
         if np.max(np.abs(g)) <= 1e-15 * max(1.0, cost):
             reason, converged = "gradient ~ 0", True
             break
-        diag = np.maximum(np.diag(H), 1e-12 * max(1e-300, float(np.max(np.diag(H)))))
-        accepted = False
-        for _ in range(12):
-            try:
-                delta = np.linalg.solve(H + lam * np.diag(diag), -g)
-            except np.linalg.LinAlgError:
-                lam *= 10.0
-                continue
-            candidate = retract(state, delta)
-            r_new = np.asarray(residual(candidate), dtype=np.float64)
-            cost_new = loss.cost(r_new)
-            if cost_new < cost:
-                accepted = True
-                break
-            lam *= 4.0
-        if not accepted:
+        step, lam = _damped_step(residual, retract, loss, state, H, g, cost, lam)
+        if step is None:
             reason, converged = "no step lowers the cost (at a minimum)", True
             break
-        improvement = cost - cost_new
-        state, r, cost = candidate, r_new, cost_new
+        improvement = cost - step.cost
+        state, r, cost = step.state, step.r, step.cost
+        it += 1  # steps taken
         lam = max(lam / 3.0, 1e-12)
-        if improvement <= rtol * max(cost, 1e-300) or np.max(np.abs(delta)) < 1e-14:
+        if improvement <= rtol * max(cost, 1e-300) or np.max(np.abs(step.delta)) < 1e-14:
             reason, converged = "cost converged", True
             break
     return LsqResult(state, float(cost0), float(cost), it, converged, reason)
+
+
+def _normal_equations(J: np.ndarray, r: np.ndarray, loss: GroupLoss) -> tuple[np.ndarray, np.ndarray]:
+    """H = JᵀWJ and g = JᵀWr with the IRLS weights of the robust loss at r."""
+    sw = loss.sqrt_weights(r)
+    Jw = J * sw[:, None]
+    return Jw.T @ Jw, Jw.T @ (r * sw)
+
+
+@dataclass(frozen=True)
+class _Step(Generic[S]):
+    state: S
+    r: np.ndarray
+    cost: float
+    delta: np.ndarray
+
+
+def _damped_step(
+    residual: Callable[[S], np.ndarray],
+    retract: Callable[[S, np.ndarray], S],
+    loss: GroupLoss,
+    state: S,
+    H: np.ndarray,
+    g: np.ndarray,
+    cost: float,
+    lam: float,
+) -> tuple[_Step[S] | None, float]:
+    """The first Marquardt-scaled step that lowers the cost, raising the damping until one
+    does (12 tries), and the damping it took; None when none did."""
+    diag = np.maximum(np.diag(H), 1e-12 * max(1e-300, float(np.max(np.diag(H)))))
+    for _ in range(12):
+        try:
+            delta = np.linalg.solve(H + lam * np.diag(diag), -g)
+        except np.linalg.LinAlgError:
+            lam *= 10.0
+            continue
+        candidate = retract(state, delta)
+        r_new = np.asarray(residual(candidate), dtype=np.float64)
+        cost_new = loss.cost(r_new)
+        if cost_new < cost:
+            return _Step(candidate, r_new, cost_new, delta), lam
+        lam *= 4.0
+    return None, lam

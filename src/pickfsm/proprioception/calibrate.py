@@ -29,7 +29,7 @@ from __future__ import annotations
 import copy
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -49,7 +49,7 @@ from pickfsm.proprioception.observer import (
 )
 from pickfsm.proprioception.recording import ProprioLog, ProprioRecorder
 from pickfsm.safeio import FileProblem, describe_os_error, read_input, write_atomic
-from pickfsm.yamledit import top_level_block
+from pickfsm.yamledit import TopLevelBlock, top_level_block
 from pickfsm.yamlfile import YamlProblem, load_yaml
 
 ESTIMATORS = ("quasistatic", "momentum_observer")
@@ -230,37 +230,15 @@ def record_free_motions(
         raise CalibrationError("--cycles must be at least 1")
     if not forces_n or any(not (f > 0 and math.isfinite(f)) for f in forces_n):
         raise CalibrationError("closing forces must be positive numbers")
-    rec = ProprioRecorder()
-    clock = backend.clock
-    last_x = [model.x_open_m]
-
-    def tick(label: str) -> None:
-        backend.step(tick_s)
-        batch = backend.proprio.read()
-        rec.record_batch(batch)
-        rec.record_tick(clock.now(), (label,), None)
-        xs = batch.x_f_m[np.isfinite(batch.x_f_m)]
-        if len(xs):
-            last_x[0] = float(xs[-1])
-
-    def run_until(label: str, done: Any, limit_s: float) -> None:
-        held = 0.0
-        t = 0.0
-        while t < limit_s - 1e-9:
-            tick(label)
-            t += tick_s
-            held = held + tick_s if done(last_x[0]) else 0.0
-            if held >= dwell_s - 1e-9:
-                break
-
+    motions = _FreeMotions(backend, model, tick_s, dwell_s)
     backend.gripper.open()
-    run_until("free_open", lambda x: x >= model.x_open_m - 1e-3, max(settle_s, max_open_s))
+    motions.run_until("free_open", motions.is_open, max(settle_s, max_open_s))
     for i in range(cycles):
         backend.gripper.close(float(forces_n[i % len(forces_n)]))
-        run_until("free_close", lambda x: x <= model.closed_x_f_m, max_close_s)
+        motions.run_until("free_close", motions.is_closed, max_close_s)
         backend.gripper.open()
-        run_until("free_open", lambda x: x >= model.x_open_m - 1e-3, max_open_s)
-    log = rec.to_log()
+        motions.run_until("free_open", motions.is_open, max_open_s)
+    log = motions.recorder.to_log()
     log.meta.update(
         {
             "kind": "free_motions",
@@ -271,6 +249,42 @@ def record_free_motions(
         }
     )
     return log
+
+
+class _FreeMotions:
+    """Steps the backend tick by tick, recording every sample read, and follows the finger position."""
+
+    def __init__(self, backend: Any, model: GripperModel, tick_s: float, dwell_s: float) -> None:
+        self.backend, self.model, self.tick_s, self.dwell_s = backend, model, tick_s, dwell_s
+        self.clock = backend.clock
+        self.recorder = ProprioRecorder()
+        self.last_x = model.x_open_m  # the last finite x_f read
+
+    def is_open(self, x: float) -> bool:
+        return x >= self.model.x_open_m - 1e-3
+
+    def is_closed(self, x: float) -> bool:
+        return x <= self.model.closed_x_f_m
+
+    def tick(self, label: str) -> None:
+        self.backend.step(self.tick_s)
+        batch = self.backend.proprio.read()
+        self.recorder.record_batch(batch)
+        self.recorder.record_tick(self.clock.now(), (label,), None)
+        xs = batch.x_f_m[np.isfinite(batch.x_f_m)]
+        if len(xs):
+            self.last_x = float(xs[-1])
+
+    def run_until(self, label: str, done: Callable[[float], bool], limit_s: float) -> None:
+        """Tick until `done(x_f)` has held for dwell_s, or for limit_s at most."""
+        held = 0.0
+        t = 0.0
+        while t < limit_s - 1e-9:
+            self.tick(label)
+            t += self.tick_s
+            held = held + self.tick_s if done(self.last_x) else 0.0
+            if held >= self.dwell_s - 1e-9:
+                break
 
 
 # ----------------------------------------------------------------------- writing σ into the cell file
@@ -332,70 +346,87 @@ def _flow(mapping: dict[str, Any]) -> str:
     return "{" + ", ".join(f"{k}: {_scalar(v)}" for k, v in mapping.items()) + "}"
 
 
-def _edit_contact(text: str, values: dict[str, Any], new_spec: dict[str, Any] | None) -> str | None:  # noqa: C901 - keeps the YAML's comments and layout: one branch per place the value can sit
+def _edit_contact(text: str, values: dict[str, Any], new_spec: dict[str, Any] | None) -> str | None:
+    """The text with components.contact edited in place, its comments and layout kept; None
+    for a layout it does not edit. `new_spec`: the entry to add when the cell has none."""
     b = top_level_block(text, "components")
     if b is None:
         return None
-    nl, lines, body, child, indent = b.newline, b.lines, b.body, b.child, b.indent
     if new_spec is not None:  # no contact entry: add one at the end of the block
-        at = body[-1] + 1
-        line = f"{' ' * child}contact: {_flow(new_spec)}{nl}"
-        prefix = "".join(lines[:at])
-        if not prefix.endswith(("\n", "\r")):
-            prefix += nl
-        return prefix + line + "".join(lines[at:])
+        return _insert(b.lines, b.body[-1] + 1, f"{' ' * b.child}contact: {_flow(new_spec)}{b.newline}", b.newline)
     key = b.child_key("contact")
     if key is None:
         return None
-    raw = lines[key].rstrip("\r\n")
-    ending = lines[key][len(raw) :]
-    after = raw.split(":", 1)[1].strip()
+    after = b.lines[key].rstrip("\r\n").split(":", 1)[1].strip()
     if after.startswith("{"):
-        depth, end = 0, -1
-        for j, ch in enumerate(after):
-            depth += ch == "{"
-            depth -= ch == "}"
-            if depth == 0:
-                end = j
-                break
-        if end < 0:
-            return None
-        try:
-            spec = yaml.safe_load(after[: end + 1])
-        except yaml.YAMLError:
-            return None
-        if not isinstance(spec, dict):
-            return None
-        spec = {**spec, **values}
-        rest = after[end + 1 :]
-        lines[key] = f"{' ' * child}contact: {_flow(spec)}{rest}{ending}"
-        return "".join(lines)
+        return _edit_flow_entry(b, key, after, values)
     if after and not after.startswith("#"):
         return None
+    return _edit_block_entry(b, key, values)
+
+
+def _insert(lines: list[str], at: int, added: str, newline: str) -> str:
+    """The lines with `added` put before line `at` (the line above it ended first, if it was not)."""
+    prefix = "".join(lines[:at])
+    if not prefix.endswith(("\n", "\r")):
+        prefix += newline
+    return prefix + added + "".join(lines[at:])
+
+
+def _edit_flow_entry(b: TopLevelBlock, key: int, after: str, values: dict[str, Any]) -> str | None:
+    """`contact: {...}` on one line: the mapping written again with the values set (what follows it kept)."""
+    end = _closing_brace(after)
+    if end < 0:
+        return None
+    try:
+        spec = yaml.safe_load(after[: end + 1])
+    except yaml.YAMLError:
+        return None
+    if not isinstance(spec, dict):
+        return None
+    ending = b.lines[key][len(b.lines[key].rstrip("\r\n")) :]
+    b.lines[key] = f"{' ' * b.child}contact: {_flow({**spec, **values})}{after[end + 1 :]}{ending}"
+    return "".join(b.lines)
+
+
+def _closing_brace(text: str) -> int:
+    """Index of the `}` that closes the `{` text starts with; -1 if none does."""
+    depth = 0
+    for j, ch in enumerate(text):
+        depth += ch == "{"
+        depth -= ch == "}"
+        if depth == 0:
+            return j
+    return -1
+
+
+def _edit_block_entry(b: TopLevelBlock, key: int, values: dict[str, Any]) -> str | None:
+    """`contact:` with its keys on the lines below: each value set on its own line (its
+    comment kept), the keys it lacks added after its last line."""
     kids = []
-    for i in body:
+    for i in b.body:
         if i <= key:
             continue
-        if indent(i) <= child:
+        if b.indent(i) <= b.child:
             break
         kids.append(i)
     if not kids:
         return None
-    grand = indent(kids[0])
+    grand = b.indent(kids[0])
     pending = dict(values)
     for i in kids:
-        if indent(i) != grand:
-            continue
-        m = re.match(r"^(\s*)([A-Za-z_][\w]*)(\s*:\s*)([^#]*?)(\s*#.*)?$", lines[i].rstrip("\r\n"))
-        if m and m.group(2) in pending:
-            end_of_line = lines[i][len(lines[i].rstrip("\r\n")) :]
-            value = _scalar(pending.pop(m.group(2)))
-            lines[i] = f"{m.group(1)}{m.group(2)}{m.group(3)}{value}{m.group(5) or ''}{end_of_line}"
-    if pending:
-        at = kids[-1] + 1
-        add = "".join(f"{' ' * grand}{k}: {_scalar(v)}{nl}" for k, v in pending.items())
-        prefix = "".join(lines[:at])
-        if not prefix.endswith(("\n", "\r")):
-            prefix += nl
-        return prefix + add + "".join(lines[at:])
-    return "".join(lines)
+        if b.indent(i) == grand:
+            _set_value(b.lines, i, pending)
+    if not pending:
+        return "".join(b.lines)
+    added = "".join(f"{' ' * grand}{k}: {_scalar(v)}{b.newline}" for k, v in pending.items())
+    return _insert(b.lines, kids[-1] + 1, added, b.newline)
+
+
+def _set_value(lines: list[str], i: int, pending: dict[str, Any]) -> None:
+    """Line i's value replaced when its key is one of `pending`, which then drops it."""
+    text = lines[i].rstrip("\r\n")
+    m = re.match(r"^(\s*)([A-Za-z_][\w]*)(\s*:\s*)([^#]*?)(\s*#.*)?$", text)
+    if m and m.group(2) in pending:
+        value = _scalar(pending.pop(m.group(2)))
+        lines[i] = f"{m.group(1)}{m.group(2)}{m.group(3)}{value}{m.group(5) or ''}{lines[i][len(text) :]}"

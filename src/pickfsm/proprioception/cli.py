@@ -9,58 +9,15 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import click
 
 from pickfsm.cliutil import fail, load_registry_with_warnings
 from pickfsm.safeio import FileProblem, check_output
 
-# An object the scenario needs, far from the gripper, for a cell file given alone.
-PLACEHOLDER_SCENARIOS: dict[str, dict[str, Any]] = {
-    "pybullet": {"parts": [{"shape": "cuboid", "category": "calibration", "position_m": [0.45, -0.3]}]},
-    "fake": {"objects": [{"category": "calibration", "position_m": [0.45, -0.3]}]},
-}
-PLACEHOLDER_BIN = {"position_m": [0.35, 0.42, 0.0], "categories": ["calibration"]}
-
-
-def _load_target(path: Path, registry: Any) -> tuple[Any, Path | None, dict[str, Any]]:
-    """(LoadedMission, the cell file to write to, the mission's own components) for a mission or a cell."""
-    from pickfsm.config import ConfigError, mission_from_data, read_yaml
-
-    try:
-        data = read_yaml(path)
-    except ConfigError as exc:
-        fail(exc.problems)
-    if not isinstance(data, dict):
-        fail(f"{path}: the top level must be a mapping")
-    cell_path: Path | None
-    own: dict[str, Any] = {}
-    if "cell" in data:  # a mission
-        cell = data["cell"]
-        cell_path = (path.parent / cell).resolve() if isinstance(cell, str) else None
-        own = data.get("components") or {}
-        mission = data
-    elif "backend" in data:  # a cell
-        cell_path = path.resolve()
-        backend = data["backend"].get("name") if isinstance(data["backend"], dict) else None
-        mission = {
-            "version": 1,
-            "name": "calibrate-contact",
-            "cell": str(cell_path),
-            "scenario": PLACEHOLDER_SCENARIOS.get(str(backend), {}),
-            "bins": {"calibration": PLACEHOLDER_BIN},
-        }
-    else:
-        fail(f"{path}: neither a mission (no `cell:`) nor a cell config (no `backend:`)")
-    try:
-        loaded = mission_from_data(mission, registry, path=path)
-    except ConfigError as exc:
-        lines = exc.problems if exc.located else [f"{path}: {p}" for p in exc.problems]
-        if "cell" not in data:
-            lines.append(f"{path}: a cell given alone needs a scenario for its backend; give a mission file instead")
-        fail(lines)
-    return loaded, cell_path, own if isinstance(own, dict) else {}
+if TYPE_CHECKING:
+    from pickfsm.proprioception.workflow import ContactRun
 
 
 @click.command("contact")
@@ -103,7 +60,7 @@ def _load_target(path: Path, registry: Any) -> tuple[Any, Path | None, dict[str,
     "--write", is_flag=True, help="write σ (and the fitted damping) into the cell config's components.contact"
 )
 @click.option("--json", "as_json", is_flag=True, help="print the result as JSON")
-def calibrate_contact(  # noqa: C901 - issue 15: to become a workflow that returns its result, with a thin command
+def calibrate_contact(
     mission_or_cell: Path,
     cycles: int,
     forces: tuple[float, ...],
@@ -130,109 +87,100 @@ def calibrate_contact(  # noqa: C901 - issue 15: to become a workflow that retur
     fitted damping into damping_n_s_per_m), keeping the file's comments when
     its layout allows (it says when it could not).
     """
-    from pickfsm.build import BuildContext, bins_from_config
-    from pickfsm.proprioception.calibrate import (
-        CalibrationError,
-        estimator_params,
-        record_free_motions,
-        write_contact_params,
-    )
-    from pickfsm.proprioception.calibrate import calibrate_contact as run_calibration
-    from pickfsm.proprioception.recording import ProprioLogError, load_proprio_log
+    from pickfsm.proprioception.calibrate import CalibrationError
+    from pickfsm.proprioception.workflow import ContactRequest, run_contact_calibration
 
+    _check_options(cycles, margin_n, from_log, save_log)
+    request = ContactRequest(
+        mission_or_cell,
+        cycles=cycles,
+        forces_n=forces,
+        margin_n=margin_n,
+        estimator=estimator,
+        fit_damping=fit_damping,
+        from_log=from_log,
+        save_log=save_log,
+        seed=seed,
+        write=write,
+    )
+    try:
+        run = run_contact_calibration(request, load_registry_with_warnings(), progress=_progress)
+    except CalibrationError as exc:
+        fail(exc.problems)
+    notes = _write_sigma(run, mission_or_cell) if write else []
+    if save_log is not None:
+        notes.append(f"saved the free motions to {save_log}")
+    _report(run, notes, written=write, as_json=as_json)
+
+
+def _check_options(cycles: int, margin_n: float, from_log: Path | None, save_log: Path | None) -> None:
     if cycles < 1:
         fail("--cycles must be at least 1")
     if from_log is not None and save_log is not None:
         fail("--from-log reads free motions; --save-log records them: give one of the two")
     if margin_n < 0:
         fail("--margin-n must be >= 0")
-    registry = load_registry_with_warnings()
-    loaded, cell_path, own = _load_target(mission_or_cell, registry)
-    model = loaded.config.cell.gripper
-    configured = loaded.components.get("contact")
-    configured_name = configured.info.name if configured is not None else "quasistatic"
-    name = estimator or configured_name
-    if name not in ("quasistatic", "momentum_observer"):
-        fail(
-            f"components.contact.name is {name!r}; calibration knows quasistatic and momentum_observer "
-            "(pick one with --estimator)"
-        )
-    values = configured.params.model_dump() if configured is not None and configured.info.name == name else {}
-    if write:
-        if cell_path is None:
-            fail(f"{mission_or_cell}: the mission holds its cell inline; --write needs a cell file")
-        if name != configured_name:
-            fail(
-                f"--write: the cell uses the {configured_name!r} contact estimator; calibrate that one, or set "
-                f"components.contact.name: {name} in {cell_path} first"
-            )
-        try:
-            check_output(cell_path, "--write")
+    if save_log is not None:
+        try:  # before the gripper moves: a log that cannot be written is refused first
+            check_output(save_log, "--save-log")
         except FileProblem as exc:
             fail(str(exc))
+
+
+def _progress(line: str) -> None:
+    click.echo(line, err=True)
+
+
+def _write_sigma(run: ContactRun, mission_or_cell: Path) -> list[str]:
+    """Write σ (and the fitted damping) into the cell's components.contact; the lines that say so."""
+    from pickfsm.proprioception.calibrate import CalibrationError, write_contact_params
+
+    assert run.cell_path is not None  # the workflow refused a mission with its cell inline
+    updates = run.updates
     try:
-        params = estimator_params(name, values)
-        if from_log is not None:
-            log = load_proprio_log(from_log)
-        else:
-            click.echo(f"closing and opening the gripper {cycles} times with nothing between the fingers ...", err=True)
-            build = BuildContext(loaded.config, loaded.cell_dir, loaded.scenario, bins_from_config(loaded.config), seed)
-            try:
-                backend = loaded.backend.info.factory(loaded.backend.params, build)
-            except (ValueError, OSError) as exc:
-                fail(f"{mission_or_cell}: cannot set up the cell: {exc}")
-            try:
-                log = record_free_motions(backend, model, cycles=cycles, forces_n=forces or (4.0, 8.0))
-            finally:
-                backend.close()
-            if save_log is not None:
-                log.meta.update({"sigma_n": params.sigma_n, "delta_n": params.delta_n, "k": params.k})
-                log.save(save_log)
-        cal = run_calibration(log, model, name, params, margin_n=margin_n, fit_damping=fit_damping)
-    except (CalibrationError, ProprioLogError) as exc:
-        fail(getattr(exc, "problems", None) or [str(exc)])
-    result = cal.as_dict()
-    result["current_sigma_n"] = params.sigma_n
-    notes: list[str] = []
-    if write:
-        assert cell_path is not None
-        updates: dict[str, Any] = {"sigma_n": cal.sigma_n}
-        if cal.damping_n_s_per_m is not None:
-            updates["damping_n_s_per_m"] = cal.damping_n_s_per_m
-        try:
-            kept = write_contact_params(cell_path, updates, default_name=configured_name)
-        except CalibrationError as exc:
-            fail(exc.problems)
-        result["written"] = str(cell_path)
+        kept = write_contact_params(run.cell_path, updates, default_name=run.configured_name)
+    except CalibrationError as exc:
+        fail(exc.problems)
+    notes = [
+        f"wrote {', '.join(f'{k} = {v}' for k, v in updates.items())} into {run.cell_path} "
+        f"(components.contact){'' if kept else '; its comments could not be kept'}"
+    ]
+    own = run.mission_contact
+    if own is not None and "sigma_n" in own:
         notes.append(
-            f"wrote {', '.join(f'{k} = {v}' for k, v in updates.items())} into {cell_path} "
-            f"(components.contact){'' if kept else '; its comments could not be kept'}"
+            f"note: {mission_or_cell} sets its own components.contact.sigma_n ({own['sigma_n']}), "
+            "which overrides the cell's"
         )
-        mission_contact = own.get("contact") if isinstance(own, dict) else None
-        if isinstance(mission_contact, dict) and "sigma_n" in mission_contact:
-            notes.append(
-                f"note: {mission_or_cell} sets its own components.contact.sigma_n "
-                f"({mission_contact['sigma_n']}), which overrides the cell's"
-            )
-    if save_log is not None:
-        notes.append(f"saved the free motions to {save_log}")
+    return notes
+
+
+def _report(run: ContactRun, notes: list[str], *, written: bool, as_json: bool) -> None:
+    """The result on stdout (JSON or a table), then the notes (on stderr with --json)."""
     if as_json:
+        result = run.as_dict()
+        if written:
+            result["written"] = str(run.cell_path)
         click.echo(json.dumps(result, indent=2, sort_keys=True))
     else:
-        click.echo(f"contact estimator   {name}")
-        click.echo(f"free samples        {cal.samples} (away from the stops)")
-        if cal.damping_n_s_per_m is not None:
-            click.echo(
-                f"fitted damping      {cal.damping_n_s_per_m:g} N·s/m  (μ_max without it: "
-                f"{cal.mu_max_without_damping_n:.3f} N)"
-            )
-        click.echo(
-            f"μ_max               {cal.mu_max_n:.3f} N  (F_g = {cal.f_at_max_n:+.3f} N at t = {cal.t_at_max_s:.3f} s)"
-        )
-        click.echo(f"ε_safe              {cal.margin_n:g} N")
-        click.echo(f"σ = μ_max + ε_safe  {cal.sigma_n:g} N  (configured: {params.sigma_n:g} N)")
+        _print_contact(run)
     for line in notes:
         click.echo(line, err=as_json)
+
+
+def _print_contact(run: ContactRun) -> None:
+    cal = run.calibration
+    click.echo(f"contact estimator   {run.estimator}")
+    click.echo(f"free samples        {cal.samples} (away from the stops)")
+    if cal.damping_n_s_per_m is not None:
+        click.echo(
+            f"fitted damping      {cal.damping_n_s_per_m:g} N·s/m  (μ_max without it: "
+            f"{cal.mu_max_without_damping_n:.3f} N)"
+        )
+    click.echo(
+        f"μ_max               {cal.mu_max_n:.3f} N  (F_g = {cal.f_at_max_n:+.3f} N at t = {cal.t_at_max_s:.3f} s)"
+    )
+    click.echo(f"ε_safe              {cal.margin_n:g} N")
+    click.echo(f"σ = μ_max + ε_safe  {cal.sigma_n:g} N  (configured: {run.configured_sigma_n:g} N)")
 
 
 @click.command("proprio")

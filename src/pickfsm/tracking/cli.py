@@ -12,15 +12,18 @@ what was written already (the scores table is printed before writing).
 from __future__ import annotations
 
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
 from pickfsm.cliutil import fail, printable
 from pickfsm.safeio import describe_os_error, writable_folder
+
+if TYPE_CHECKING:
+    from .evaluation import OTBSequence
 
 
 class _Progress:
@@ -125,9 +128,22 @@ def eval_tracking(directory: Path, trackers: str, out_dir: Path, runs: int, only
     """
     import cv2
 
-    from .evaluation import EvaluationError, ReportError, evaluate, read_dataset, write_report
-
     cv2.setNumThreads(1)
+    seqs, factories = _checked_inputs(directory, trackers, out_dir, only)
+    _note_rows_beyond_otb(seqs)
+    try:
+        out_dir.mkdir(exist_ok=True)
+    except OSError as exc:
+        fail(f"--out {out_dir}: cannot be made: {describe_os_error(exc)}")
+    _evaluate_and_report(seqs, factories, runs, out_dir)
+
+
+def _checked_inputs(
+    directory: Path, trackers: str, out_dir: Path, only: str
+) -> tuple[list[OTBSequence], dict[str, Callable[..., Any]]]:
+    """The options checked before any tracker runs: the sequences and a factory per tracker."""
+    from . import make_tracker_factory
+    from .evaluation import EvaluationError, read_dataset
 
     names = [t.strip() for t in trackers.split(",") if t.strip()]
     if not names:
@@ -137,11 +153,13 @@ def eval_tracking(directory: Path, trackers: str, out_dir: Path, runs: int, only
         fail(problem)
     try:
         seqs = read_dataset(directory, [s.strip() for s in only.split(",") if s.strip()] or None)
-        from . import make_tracker_factory
-
         factories = {n: make_tracker_factory(n) for n in names}
     except (EvaluationError, LookupError, ValueError) as exc:
         fail(str(exc))
+    return seqs, factories
+
+
+def _note_rows_beyond_otb(seqs: list[OTBSequence]) -> None:
     for seq in seqs:
         rows = seq.rows_invalid_beyond_otb()
         if rows:
@@ -153,12 +171,15 @@ def eval_tracking(directory: Path, trackers: str, out_dir: Path, runs: int, only
                 ),
                 err=True,
             )
-    try:
-        out_dir.mkdir(exist_ok=True)
-    except OSError as exc:
-        fail(f"--out {out_dir}: cannot be made: {describe_os_error(exc)}")
-    total = len(names) * len(seqs) * runs
-    prog = _Progress(total, "tracking")
+
+
+def _evaluate_and_report(
+    seqs: list[OTBSequence], factories: dict[str, Callable[..., Any]], runs: int, out_dir: Path
+) -> None:
+    """Every tracker over every sequence, the scores printed, then the report written."""
+    from .evaluation import EvaluationError, ReportError, evaluate, write_report
+
+    prog = _Progress(len(factories) * len(seqs) * runs, "tracking")
     try:
         with prog.run():
             result = evaluate(seqs, factories, runs=runs, on_run=lambda t, s: prog.advance(f"{t} {s}"))

@@ -125,8 +125,9 @@ def analyse(responses: np.ndarray, exclude: int = PSR_EXCLUSION) -> tuple[np.nda
     return dx, dy, peak, ratio
 
 
-class Detection:
-    """Where one filter found its target in one patch (template pixels, relative to the patch centre)."""
+class ResponsePeak:
+    """The peak of one filter's response to one patch: where the filter found its target (dx, dy:
+    template pixels from the patch centre), the peak's value and its PSR."""
 
     __slots__ = ("dx", "dy", "peak", "psr")
 
@@ -277,9 +278,9 @@ class CorrelationFilter:
     def respond(self, Z: np.ndarray) -> np.ndarray:
         return self.bank.respond(Z[None], np.zeros(1, int))[0]
 
-    def detect(self, Z: np.ndarray) -> Detection:
+    def detect(self, Z: np.ndarray) -> ResponsePeak:
         dx, dy, peak, ratio = analyse(self.respond(Z)[None])
-        return Detection(float(dx[0]), float(dy[0]), float(peak[0]), float(ratio[0]))
+        return ResponsePeak(float(dx[0]), float(dy[0]), float(peak[0]), float(ratio[0]))
 
 
 def perturbed_spectra(
@@ -389,30 +390,30 @@ class DCFTracker:
         grey = to_grey(rgb)
         step = self.p.scale_step
         factors = (1.0,) if step <= 1.0 else (1.0 / step, 1.0, step)
-        best: tuple[float, float, Detection] | None = None
+        best: tuple[float, float, ResponsePeak] | None = None
         for k in factors:
             s = self._grid_scale * self._scale * k
-            det = f.detect(f.spectrum(f.sample(grey, self._c[0], self._c[1], s)))
-            score = det.peak * (1.0 if k == 1.0 else 0.99)
+            found = f.detect(f.spectrum(f.sample(grey, self._c[0], self._c[1], s)))
+            score = found.peak * (1.0 if k == 1.0 else 0.99)
             if best is None or score > best[0]:
-                best = (score, k, det)
+                best = (score, k, found)
         assert best is not None
-        _, k, det = best
-        if det.psr < self.p.psr_occluded:
+        _, k, found = best
+        if found.psr < self.p.psr_occluded:
             self._bad += 1
             # The plain filter still follows its peak (MOSSE does); it only stops learning.
-            self._move(det, k)
-            return TrackResult(self.box(), det.psr, occluded=True, lost=self._bad >= self.p.lost_after)
+            self._move(found, k)
+            return TrackResult(self.box(), found.psr, occluded=True, lost=self._bad >= self.p.lost_after)
         self._bad = 0
-        self._move(det, k)
-        if det.psr >= self.p.psr_update and self.p.learning_rate > 0:
+        self._move(found, k)
+        if found.psr >= self.p.psr_update and self.p.learning_rate > 0:
             s = self._grid_scale * self._scale
             f.train([f.spectrum(f.sample(grey, self._c[0], self._c[1], s))], self.p.learning_rate)
-        return TrackResult(self.box(), det.psr)
+        return TrackResult(self.box(), found.psr)
 
-    def _move(self, det: Detection, k: float) -> None:
+    def _move(self, found: ResponsePeak, k: float) -> None:
         s = self._grid_scale * self._scale * k
-        self._c = self._c + np.array([det.dx, det.dy]) * s
+        self._c = self._c + np.array([found.dx, found.dy]) * s
         self._scale *= k
         H, W = self._shape
         self._c = np.clip(self._c, [0.0, 0.0], [W - 1.0, H - 1.0])

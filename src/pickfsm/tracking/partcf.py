@@ -56,6 +56,13 @@ Each frame:
    never re-acquired where most of its box would be outside the image:
    parts beyond the border see the image's replicated edge.
 
+In the code, `_track` is one frame: the prediction (1, `Motion.carry`), then
+`_measure` (2–3), `_locate` (4), `_advance` (4: the pose and the motion model)
+and `_learn` (5), or `_coast` (6); `update` adds the search of step 7
+(`_search_lost`). Everything a frame changes is one `TrackState`, so each
+candidate of that search is tracked from its own copy of the state before the
+frame.
+
 The reported box is, as OTB annotates, the axis-aligned extent of the
 target's outline carried by the tracked pose, clipped to the image. The
 outline is the convex hull of the pixels that differ from the target's
@@ -70,7 +77,8 @@ filters (the best one's when none agrees); `occluded` is set when fewer than
 
 from __future__ import annotations
 
-import copy
+from copy import deepcopy
+from dataclasses import dataclass, field, replace
 from typing import Annotated, Literal
 
 import cv2
@@ -319,38 +327,111 @@ def measured_outline(
     return hull
 
 
+@dataclass(frozen=True, eq=False)  # eq=False: arrays have no plain ==
+class Pose:
+    """Where the target is: its centre (image px), its scale along its own x and y axes (relative
+    to the first box) and its in-plane rotation since the first box (rad; image axes, y down).
+    Its arrays are never written in place (a new pose replaces the old), so poses can share them."""
+
+    centre: np.ndarray
+    axes: np.ndarray
+    angle: float
+
+    @property
+    def scale(self) -> float:
+        """The overall scale: the geometric mean of the two axes."""
+        return float(np.sqrt(self.axes.prod()))
+
+    def scaled(self, k: float) -> Pose:
+        return Pose(self.centre, self.axes * k, self.angle)
+
+    def turned(self, offsets: np.ndarray) -> np.ndarray:
+        """Points given in the target's frame (px at scale 1) in the image's axes, relative to the centre."""
+        return (offsets * self.axes) @ _rot(self.angle).T
+
+    def place(self, offsets: np.ndarray) -> np.ndarray:
+        """Points given in the target's frame (px at scale 1) in the image (px)."""
+        return self.centre + self.turned(offsets)
+
+
+@dataclass(frozen=True, eq=False)
+class Motion:
+    """The damped constant-velocity model, per frame: the centre's velocity (px), the log of the
+    change of scale and the rotation (rad). Like `Pose`, replaced whole, never written in place."""
+
+    velocity: np.ndarray
+    log_growth: float
+    spin: float
+
+    @staticmethod
+    def still() -> Motion:
+        return Motion(np.zeros(2), 0.0, 0.0)
+
+    def carry(self, pose: Pose) -> Pose:
+        """`pose` one frame on."""
+        axes = pose.axes * float(np.exp(self.log_growth))
+        return Pose(pose.centre + self.velocity, axes, pose.angle + self.spin)
+
+    def damped(self, factor: float) -> Motion:
+        return Motion(self.velocity * factor, self.log_growth * factor, self.spin * factor)
+
+
+@dataclass(eq=False)
+class TrackState:
+    """Everything a frame changes. The lost-mode search (step 7) tracks the frame once per
+    candidate, each from its own copy of the state before the frame, and keeps the best one."""
+
+    pose: Pose
+    motion: Motion
+    parts: FilterBank  # the parts' filters
+    whole: FilterBank | None  # the whole-target filter
+    outline: np.ndarray  # the target's outline in its own frame (px at scale 1)
+    psr_mean: np.ndarray  # running mean PSR per filter (0: none yet)
+    psr_last: np.ndarray  # each filter's PSR in the last frame, at the scale chosen
+    reliable: np.ndarray  # the filters that agreed on the centre in the last frame
+    reliable_share: float = 1.0  # the share of the parts among them (0 when the target is hidden)
+    occluded_frames: int = 0  # frames in a row with too few agreeing filters
+    hidden_frames: int = 0  # frames in a row with most of the target hidden
+    searching: bool = False  # lost: the image is searched until the target is seen well again
+    search_tick: int = 0
+    seen_axes: np.ndarray = field(default_factory=lambda: np.ones(2))  # the scale when last seen well
+
+    def copy(self) -> TrackState:
+        return deepcopy(self)
+
+
+@dataclass(frozen=True, eq=False)
+class Measurement:
+    """What the filters saw at the scale that won the search (steps 2–3)."""
+
+    fine_scale: float  # the winning factor on the predicted scale, refined by a parabola
+    psr: np.ndarray  # each filter's PSR there
+    best_psr: np.ndarray  # each filter's best PSR over the scales tried
+    filters: np.ndarray  # the reliable filters (indices)
+    found: np.ndarray  # where they found their parts (image px), a row each
+
+
 class PartCFTracker:
     """Occlusion-robust part-based tracker (seed 000 §3.2.1); see the module docstring."""
 
     def __init__(self, params: PartCFParams | None = None) -> None:
         self.p = params or PartCFParams()
-        self.bank: FilterBank | None = None  # the parts' filters
-        self.whole: FilterBank | None = None  # the whole-target filter
+        self._state: TrackState | None = None
+        # The geometry, fixed at init:
         self._offsets = np.zeros((0, 2))  # filter centre − target centre, target px at scale 1 (parts, then whole)
         self._grid_scale = np.zeros(0)  # image px per grid px at scale 1, per filter
-        self._psr_mean = np.zeros(0)  # running mean PSR per filter (0: none yet)
-        self.psr_last = np.zeros(0)
-        self.reliable = np.zeros(0, bool)
         self._n_parts = 0
-        self._c = np.zeros(2)
-        self._size = np.zeros(2)
-        self._outline = np.zeros((4, 2))
-        self._axes = np.ones(2)  # the target's scale along its own x and y (relative to the first box)
-        self._angle = 0.0  # in-plane rotation since the first box (rad, image axes: x right, y down)
-        self._v = np.zeros(2)
-        self._log_rate = 0.0  # log of the predicted scale change per frame
-        self._spin = 0.0  # predicted rotation per frame
-        self._occluded_frames = 0
-        self._before_redetect: tuple[np.ndarray, np.ndarray] | None = None
-        self._hidden_frames = 0  # frames in a row with most of the target hidden
-        self._searching = False  # lost: the image is searched until the target is seen well again
-        self._search_tick = 0
-        self._seen_axes = np.ones(2)  # the scale when the target was last seen well
-        self.reliable_share = 1.0
+        self._size = np.zeros(2)  # the first box's w, h (at least min_target_px)
 
     @property
-    def _scale(self) -> float:
-        return float(np.sqrt(self._axes.prod()))
+    def state(self) -> TrackState:
+        if self._state is None:
+            raise RuntimeError("tracker used before init()")
+        return self._state
+
+    @state.setter
+    def state(self, state: TrackState) -> None:
+        self._state = state
 
     # ------------------------------------------------------------------ set-up
 
@@ -359,16 +440,30 @@ class PartCFTracker:
         x, y, w, h = (float(v) for v in box)
         w, h = max(w, 1.0), max(h, 1.0)
         grey = to_grey(rgb)
-        self._c = np.array([x + w / 2.0, y + h / 2.0])
+        centre = np.array([x + w / 2.0, y + h / 2.0])
         half = np.array([w / 2, h / 2])
         box_corners = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * half
-        self._outline = outline_points(rgb, (x, y, w, h)) if p.outline else box_corners
+        outline = outline_points(rgb, (x, y, w, h)) if p.outline else box_corners
         self._size = np.maximum(np.array([w, h]), p.min_target_px)
+        parts, whole = self._train_filters(grey, centre)
+        n = len(self._offsets)
+        # No reference PSR yet: the PSR on a filter's own training patch is far above any later one.
+        self._state = TrackState(
+            pose=Pose(centre, np.ones(2), 0.0),
+            motion=Motion.still(),
+            parts=parts,
+            whole=whole,
+            outline=outline,
+            psr_mean=np.zeros(n),
+            psr_last=np.zeros(n),
+            reliable=np.ones(n, bool),
+        )
+
+    def _train_filters(self, grey: np.ndarray, centre: np.ndarray) -> tuple[FilterBank, FilterBank | None]:
+        """The parts' filters on a grid over the target (its size `_size`) and the whole-target
+        filter, trained on the first frame; their offsets and grid scales."""
+        p = self.p
         w, h = self._size
-        self._axes, self._angle = np.ones(2), 0.0
-        self._v, self._log_rate, self._spin, self._occluded_frames = np.zeros(2), 0.0, 0.0, 0
-        self._hidden_frames = 0
-        self._searching, self._search_tick, self._seen_axes = False, 0, np.ones(2)
         rng = np.random.default_rng(p.seed)
         rows, cols = p.grid
         cw, ch = w / cols, h / rows
@@ -379,26 +474,21 @@ class PartCFTracker:
         self._n_parts = len(offsets)
         (th, tw), gs = template_shape(pw, ph, p.part_padding, p.part_template_px)
         sigma = max(p.sigma_factor * np.sqrt((pw / gs) * (ph / gs)), 0.75)
-        self.bank = FilterBank(len(offsets), (th, tw), sigma, p.lam, p.features)
+        parts = FilterBank(len(offsets), (th, tw), sigma, p.lam, p.features)
         grid_scales = [gs] * len(offsets)
         for j, off in enumerate(offsets):
-            self._train_initial(self.bank, j, grey, self._c + off, gs, rng)
-        self.whole = None
+            self._train_initial(parts, j, grey, centre + off, gs, rng)
+        whole = None
         if p.use_whole:
             (th, tw), gw = template_shape(w, h, p.whole_padding, p.whole_template_px)
             sigma = max(p.sigma_factor * np.sqrt((w / gw) * (h / gw)), 0.75)
-            self.whole = FilterBank(1, (th, tw), sigma, p.lam, p.features)
-            self._train_initial(self.whole, 0, grey, self._c, gw, rng)
+            whole = FilterBank(1, (th, tw), sigma, p.lam, p.features)
+            self._train_initial(whole, 0, grey, centre, gw, rng)
             offsets.append(np.zeros(2))
             grid_scales.append(gw)
         self._offsets = np.array(offsets)
         self._grid_scale = np.array(grid_scales)
-        n = len(offsets)
-        # No reference PSR yet: the PSR on a filter's own training patch is far above any later one.
-        self._psr_mean = np.zeros(n)
-        self.psr_last = np.zeros(n)
-        self.reliable = np.ones(n, bool)
-        self.reliable_share = 1.0
+        return parts, whole
 
     def _train_initial(
         self, bank: FilterBank, j: int, grey: np.ndarray, c: np.ndarray, gs: float, rng: np.random.Generator
@@ -408,23 +498,23 @@ class PartCFTracker:
         spectra = np.stack(perturbed_spectra(one, grey, float(c[0]), float(c[1]), gs, self.p.init_perturbations, rng))
         bank.train(spectra, np.full(len(spectra), j))
 
-    def _outline_at(self, c: np.ndarray, axes: np.ndarray) -> np.ndarray:
-        """The target's outline (image px) at centre `c`, scale `axes` and the tracked rotation."""
-        return c + (self._outline * axes) @ _rot(self._angle).T
+    def _outline_at(self, pose: Pose) -> np.ndarray:
+        """The target's outline (image px) at `pose`."""
+        return pose.place(self.state.outline)
 
-    def _extent(self, c: np.ndarray, axes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Corners (top-left, bottom-right) of the outline's axis-aligned extent at centre `c`, scale `axes`."""
-        pts = self._outline_at(c, axes)
+    def _extent(self, pose: Pose) -> tuple[np.ndarray, np.ndarray]:
+        """Corners (top-left, bottom-right) of the outline's axis-aligned extent at `pose`."""
+        pts = self._outline_at(pose)
         return pts.min(axis=0), pts.max(axis=0)
 
     def box(self) -> Box:
         """The extent of the target's outline at the tracked pose (it may reach outside the image)."""
-        lo, hi = self._extent(self._c, self._axes)
+        lo, hi = self._extent(self.state.pose)
         return (float(lo[0]), float(lo[1]), float(hi[0] - lo[0]), float(hi[1] - lo[1]))
 
-    def _visible_share(self, c: np.ndarray, axes: np.ndarray, H: int, W: int) -> float:
-        """Share of the target's box (at centre `c`, scale `axes`) inside the image."""
-        lo, hi = self._extent(c, axes)
+    def _visible_share(self, pose: Pose, H: int, W: int) -> float:
+        """Share of the target's box at `pose` inside the image."""
+        lo, hi = self._extent(pose)
         inside = np.clip(np.minimum(hi, [W, H]) - np.maximum(lo, 0.0), 0.0, None)
         return float(inside.prod() / max((hi - lo).prod(), 1e-9))
 
@@ -438,228 +528,227 @@ class PartCFTracker:
 
     # ------------------------------------------------------------------ per frame
 
-    def _place(self, offsets: np.ndarray, c: np.ndarray, axes: np.ndarray, angle: float) -> np.ndarray:
-        return c + (offsets * axes) @ _rot(angle).T
-
-    def _detect_all(
-        self, grey: np.ndarray, c: np.ndarray, axes: np.ndarray, angle: float, factors: tuple[float, ...]
-    ) -> tuple[np.ndarray, ...]:
-        """Every filter at every scale factor: (K, n) arrays dx, dy (grid px, target frame), peak, psr."""
-        assert self.bank is not None
-        P = self._n_parts
-        scale = float(np.sqrt(axes.prod()))
-        out: list[list[np.ndarray]] = [[], [], [], []]
-        for k in factors:
-            centres = self._place(self._offsets[:P], c, axes * k, angle)
-            res = self.bank.detect(grey, centres, np.full(P, self._grid_scale[0] * scale * k), np.arange(P), angle)
-            if self.whole is not None:
-                w_res = self.whole.detect(
-                    grey, c[None], np.array([self._grid_scale[-1] * scale * k]), np.zeros(1, int), angle
-                )
-                res = tuple(np.concatenate([a, b]) for a, b in zip(res, w_res, strict=False))
-            for lst, a in zip(out, res, strict=False):
-                lst.append(a)
-        return tuple(np.stack(lst) for lst in out)
-
     def update(self, rgb: np.ndarray) -> TrackResult:
-        if self.bank is None:
-            raise RuntimeError("tracker used before init()")
-        p = self.p
+        p, st = self.p, self.state
         # Every fourth frame: a search (two rotations) costs about as much as three or four updates.
-        self._searching = self._searching or self._hidden_frames >= p.lost_after
-        search = p.image_search and self._searching and self._search_tick % 4 == 0
+        st.searching = st.searching or st.hidden_frames >= p.lost_after
+        search = p.image_search and st.searching and st.search_tick % 4 == 0
         turns = [0.0]
         if p.search_turns_deg:
-            turns.append(p.search_turns_deg[(self._search_tick // 4) % len(p.search_turns_deg)])
-        self._search_tick = self._search_tick + 1 if self._searching else 0
-        before = copy.deepcopy(self.__dict__) if search else None
-        res = self._update(rgb)
-        if before is not None and self.reliable_share < p.shape_min_share:
-            # (The whole state is swapped: each search starts from the state before this frame.)
-            # Lost (squeezed out, dropped, or followed onto something else): the target may be
-            # anywhere, and smaller (the arm lifts), at a scale relative to the tracked one or,
-            # if that ran off, to the one it had when last seen well. A candidate from the whole
-            # image is kept only if most of the parts agree there, and more than where the
-            # tracker is. It may also have turned (the wrist turns the camera while it is hidden,
-            # a pushed box turns): the search also tries it turned, by one of `search_turns_deg`.
-            here, best_share = self.__dict__, self.reliable_share
-            grey = to_grey(rgb)
-            refs = [before["_axes"]]
-            ratio = float(np.sqrt((before["_seen_axes"] / before["_axes"]).prod()))
-            if not 0.8 <= ratio <= 1.25:
-                refs.append(before["_seen_axes"])
-            for axes, turn in [(a, t) for a in refs for t in turns]:
-                self.__dict__ = copy.deepcopy(before)
-                self._angle += np.radians(turn)
-                if self._search_image(grey, axes):
-                    found = self._update(rgb)
-                    if self.reliable_share >= p.occluded_below and self.reliable_share > best_share:
-                        res, here, best_share = found, self.__dict__, self.reliable_share
-            self.__dict__ = here
-        self._hidden_frames = self._hidden_frames + 1 if self.reliable_share < p.occluded_below else 0
-        if self.reliable_share >= p.shape_min_share:
+            turns.append(p.search_turns_deg[(st.search_tick // 4) % len(p.search_turns_deg)])
+        st.search_tick = st.search_tick + 1 if st.searching else 0
+        before = st.copy() if search else None
+        res = self._track(rgb)
+        if before is not None and self.state.reliable_share < p.shape_min_share:
+            res = self._search_lost(rgb, before, turns, res)
+        st = self.state
+        st.hidden_frames = st.hidden_frames + 1 if st.reliable_share < p.occluded_below else 0
+        if st.reliable_share >= p.shape_min_share:
             # Seen well again: a re-acquisition after a loss is trusted only then (the parts can
             # agree on the gripper's edges at a wrong scale for a while).
-            self._searching = False
-            self._seen_axes = self._axes.copy()
+            st.searching = False
+            st.seen_axes = st.pose.axes.copy()
         return res
 
-    def _search_image(self, grey: np.ndarray, axes: np.ndarray) -> bool:
-        """The whole-target filter over a lattice covering the image at `search_scales` of `axes`;
-        the best clear peak moves the target there (True)."""
-        if self.whole is None:
-            return False
-        f = self.whole
-        H, W = grey.shape
-        self._axes = axes.copy()
-        gs = self._grid_scale[-1] * self._scale
-        cs, ks = [], []
-        for k in self.p.search_scales:
-            # Windows `redetect_spacing` of a window apart, at most 12 × 9 of them per scale.
-            window = np.array([f.tw, f.th], dtype=float) * gs * k
-            st = np.maximum(window * self.p.redetect_spacing, [W / 12, H / 9])
-            # (At least one window, at the image's centre, when the window is larger than the image.)
-            x0, y0 = min(st[0] / 2, W / 2), min(st[1] / 2, H / 2)
-            g = np.stack(np.meshgrid(np.arange(x0, W, st[0]), np.arange(y0, H, st[1])), axis=-1)
-            cs.append(g.reshape(-1, 2))
-            ks.append(np.full(len(cs[-1]), k))
-        found = self._whole_peak(grey, np.concatenate(cs), np.concatenate(ks), self.p.psr_confident)
-        if found is None:
-            return False
-        self._c, k = found
-        self._axes = self._axes * k
-        self._v[:] = 0.0
-        self._log_rate = self._spin = 0.0
-        self._occluded_frames = 0
-        return True
-
-    def _update(self, rgb: np.ndarray) -> TrackResult:
+    def _search_lost(self, rgb: np.ndarray, before: TrackState, turns: list[float], res: TrackResult) -> TrackResult:
+        """Step 7, once the frame has been tracked from `before` (into `res`) and the target is
+        still lost (squeezed out, dropped, or followed onto something else): it may be anywhere,
+        and smaller (the arm lifts), at a scale relative to the tracked one or, if that ran off, to
+        the one it had when last seen well. A candidate from the whole image is kept only if most
+        of the parts agree there, and more than where the tracker is. It may also have turned (the
+        wrist turns the camera while it is hidden, a pushed box turns): the search also tries it
+        turned, by each of `turns` (degrees). Each candidate is tracked from its own copy of `before`."""
         p = self.p
+        best, best_share = self.state, self.state.reliable_share
+        grey = to_grey(rgb)
+        refs = [before.pose.axes]
+        ratio = float(np.sqrt((before.seen_axes / before.pose.axes).prod()))
+        if not 0.8 <= ratio <= 1.25:
+            refs.append(before.seen_axes)
+        for axes, turn in [(a, t) for a in refs for t in turns]:
+            self.state = st = before.copy()
+            at = self._search_image(grey, replace(st.pose, axes=axes, angle=st.pose.angle + float(np.radians(turn))))
+            if at is None:
+                continue
+            st.pose, st.motion, st.occluded_frames = at, Motion.still(), 0
+            result = self._track(rgb)
+            if st.reliable_share >= p.occluded_below and st.reliable_share > best_share:
+                res, best, best_share = result, st, st.reliable_share
+        self.state = best
+        return res
+
+    def _track(self, rgb: np.ndarray) -> TrackResult:
+        """One frame (steps 1–6): predict, measure, locate, then advance and learn; or coast when
+        too few filters agree."""
+        p, st = self.p, self.state
         grey = to_grey(rgb)
         H, W = grey.shape
-        full_occlusion = self._occluded_frames > 0
-        self._before_redetect = None
-        if full_occlusion:
+        reacquiring = st.occluded_frames > 0
+        coast_from = st.pose
+        if reacquiring:
             # A tentative move: kept only if the parts then agree there.
-            self._before_redetect = (self._c.copy(), self._axes.copy())
-            self._redetect(grey, p.psr_reacquire)
-        # 1. prediction
-        c_pred = self._c + self._v
-        rate = float(np.exp(self._log_rate))
-        axes_pred = self._axes * rate
-        angle_pred = self._angle + self._spin
-        step = p.scale_step
-        half = p.scale_count // 2
-        factors = (1.0,) if step <= 1.0 else tuple(float(step**e) for e in range(-half, half + 1))
-        # 2. every filter at every scale
-        dx, dy, peak, psr_all = self._detect_all(grey, c_pred, axes_pred, angle_pred, factors)
-        n = dx.shape[1]
-        best_psr = psr_all.max(axis=0)
-        floor = p.psr_reacquire if full_occlusion else p.psr_reliable
-        # Relative to its own history, but a PSR above `psr_confident` is always reliable.
-        rel = best_psr >= np.maximum(floor, np.minimum(p.psr_relative * self._psr_mean, p.psr_confident))
-        # Scale: the factor with the strongest responses over the reliable filters.
-        weights = rel.astype(float) if rel.any() else np.ones(n)
-        scores = (peak * weights[None]).sum(axis=1)
-        i_best = int(np.argmax(scores))
-        k_best = factors[i_best]
-        k_fine = k_best
-        if 0 < i_best < len(factors) - 1:
-            a, b, c = scores[i_best - 1 : i_best + 2]
-            den = a - 2 * b + c
-            if den < 0:
-                k_fine = k_best * float(step ** float(np.clip(0.5 * (a - c) / den, -1.0, 1.0)))
-        s_det = float(np.sqrt(axes_pred.prod())) * k_best
-        # 3-4. where each reliable filter found its part
-        d_psr = psr_all[i_best]
-        self.psr_last = d_psr
-        idx = np.nonzero(rel & (d_psr >= floor))[0]
-        shift = np.stack([dx[i_best, idx], dy[i_best, idx]], axis=1) * (self._grid_scale[idx] * s_det)[:, None]
-        found = self._place(self._offsets[idx], c_pred, axes_pred * k_best, angle_pred) + shift @ _rot(angle_pred).T
-        vw = d_psr[idx]
-        axes_new = axes_pred * k_fine
-        votes = found - self._place(self._offsets[idx], np.zeros(2), axes_new, angle_pred)
-        centre, agree = self._consensus(votes, vw, float(np.sqrt(axes_new.prod())))
-        agree_idx = idx[agree] if len(agree) else np.zeros(0, int)
-        self.reliable = np.zeros(n, bool)
-        self.reliable[agree_idx] = True
-        self.reliable_share = float(self.reliable[: self._n_parts].mean())
-        if centre is None or len(agree_idx) < p.min_reliable:
-            return self._hallucinate(best_psr, H, W)
-        if full_occlusion and self._visible_share(centre, axes_new, H, W) < 0.3:
-            # Parts beyond the border see the image's replicated edge, not the target: a target is
-            # re-acquired only where it can be seen.
-            return self._hallucinate(best_psr, H, W)
-        # The pose from the agreeing parts: rotation and per-axis scale, blended into the prediction;
-        # when the whole target is in view its filter measures the rotation directly.
-        sel = agree[idx[agree] < self._n_parts]
-        angle_ref = angle_pred
-        whole_ok = self.whole is not None and bool(self.reliable[-1]) and self.reliable_share >= 0.999
-        if whole_ok and p.rotation and p.rotation_step_deg > 0:
-            angle_ref = self._search_rotation(grey, centre, float(np.sqrt(axes_new.prod())), angle_pred)
-        angle_new, axes_new = self._fit_pose(
-            found[sel], self._offsets[idx[sel]], vw[sel], angle_ref, axes_new, fit_rotation=not whole_ok
-        )
-        votes = found[agree] - self._place(self._offsets[idx[agree]], np.zeros(2), axes_new, angle_new)
-        w_ag = vw[agree]
-        centre = (votes * w_ag[:, None]).sum(axis=0) / w_ag.sum()
-        # A confident update: the velocities follow the measurement.
-        lim = p.max_scale_change
-        axes_ratio = np.clip(axes_new / self._axes, 1.0 / lim, lim)
-        if full_occlusion:
-            self._v[:] = 0.0  # re-acquired: no velocity from the jump back onto the target
-            self._log_rate = 0.0
-        elif self.reliable_share >= p.occluded_below:
-            # The motion model learns only from frames where most of the target is seen, so an
-            # occluder sliding in does not drag the coasting velocity along with it.
-            self._v = p.velocity_damping * (centre - self._c)
-            self._log_rate = p.scale_damping * float(np.log(np.sqrt(axes_ratio.prod())))
-            self._spin = p.scale_damping * _wrap(angle_new - self._angle)
-        else:
-            # Mostly covered: the motion model coasts, and the growth it predicts fades (a scale
-            # estimate from a few parts must not compound frame after frame).
-            self._v *= p.coast_damping
-            self._log_rate *= 0.5
-            self._spin *= 0.5
-        cap = float(np.log(p.max_scale_rate))
-        self._log_rate = float(np.clip(self._log_rate, -cap, cap))
-        self._c = centre
-        self._axes = self._axes * axes_ratio
-        self._angle = angle_new
-        self._occluded_frames = 0
-        pm = self._psr_mean[agree_idx]
-        self._psr_mean[agree_idx] = np.where(pm <= 0, d_psr[agree_idx], 0.9 * pm + 0.1 * d_psr[agree_idx])
-        # 5. learn from the agreeing filters only; the whole-target one only when no part is covered
-        if p.learning_rate > 0:
-            self._learn(grey, agree_idx[d_psr[agree_idx] >= p.psr_update])
-        if p.outline and p.outline_refresh and self.reliable_share >= p.occluded_below:
-            self._refresh_outline(rgb)
-        psr_out = float(np.median(d_psr[agree_idx]))
+            st.pose = self._redetect(grey, p.psr_reacquire)
+        predicted = st.motion.carry(st.pose)
+        m = self._measure(grey, predicted, p.psr_reacquire if reacquiring else p.psr_reliable)
+        st.psr_last = m.psr
+        located = self._locate(grey, m, predicted, reacquiring)
+        if located is None:
+            return self._coast(coast_from, m.best_psr, H, W)
+        self._advance(located, reacquiring)
+        agreeing = np.flatnonzero(st.reliable)
+        self._learn(grey, rgb, agreeing, m.psr)
+        psr_out = float(np.median(m.psr[agreeing]))
         box = self._visible_box(H, W)
         if box is None:
             return TrackResult(None, psr_out, occluded=False, lost=True)
-        return TrackResult(box, psr_out, occluded=self.reliable_share < p.occluded_below)
+        return TrackResult(box, psr_out, occluded=st.reliable_share < p.occluded_below)
+
+    def _measure(self, grey: np.ndarray, predicted: Pose, floor: float) -> Measurement:
+        """Steps 2–3: every filter at every scale around the prediction; the scale with the strongest
+        responses over the reliable filters (PSR at least `floor`), and where they found their parts."""
+        p = self.p
+        step, half = p.scale_step, p.scale_count // 2
+        factors = (1.0,) if step <= 1.0 else tuple(float(step**e) for e in range(-half, half + 1))
+        dx, dy, peak, psr_all = self._detect_all(grey, predicted, factors)
+        best_psr = psr_all.max(axis=0)
+        # Relative to its own history, but a PSR above `psr_confident` is always reliable.
+        rel = best_psr >= np.maximum(floor, np.minimum(p.psr_relative * self.state.psr_mean, p.psr_confident))
+        weights = rel.astype(float) if rel.any() else np.ones(len(rel))
+        i, fine = self._best_scale((peak * weights[None]).sum(axis=1), factors)
+        psr = psr_all[i]
+        idx = np.nonzero(rel & (psr >= floor))[0]
+        grid_px = self._grid_scale[idx] * (predicted.scale * factors[i])
+        shift = np.stack([dx[i, idx], dy[i, idx]], axis=1) * grid_px[:, None]
+        found = predicted.scaled(factors[i]).place(self._offsets[idx]) + shift @ _rot(predicted.angle).T
+        return Measurement(fine, psr, best_psr, idx, found)
+
+    def _best_scale(self, scores: np.ndarray, factors: tuple[float, ...]) -> tuple[int, float]:
+        """The factor with the best score (its index), and its value refined by a parabola."""
+        i = int(np.argmax(scores))
+        fine = factors[i]
+        if 0 < i < len(factors) - 1:
+            a, b, c = scores[i - 1 : i + 2]
+            den = a - 2 * b + c
+            if den < 0:
+                fine = factors[i] * float(self.p.scale_step ** float(np.clip(0.5 * (a - c) / den, -1.0, 1.0)))
+        return i, fine
+
+    def _detect_all(
+        self, grey: np.ndarray, pose: Pose, factors: tuple[float, ...]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Every filter at every scale factor: (K, n) arrays dx, dy (grid px, target frame), peak, psr."""
+        st = self.state
+        P = self._n_parts
+        out: list[list[np.ndarray]] = [[], [], [], []]
+        for k in factors:
+            centres = pose.scaled(k).place(self._offsets[:P])
+            scales = np.full(P, self._grid_scale[0] * pose.scale * k)
+            res = st.parts.detect(grey, centres, scales, np.arange(P), pose.angle)
+            if st.whole is not None:
+                whole_scale = np.array([self._grid_scale[-1] * pose.scale * k])
+                w_res = st.whole.detect(grey, pose.centre[None], whole_scale, np.zeros(1, int), pose.angle)
+                res = tuple(np.concatenate([a, b]) for a, b in zip(res, w_res, strict=False))
+            for lst, a in zip(out, res, strict=False):
+                lst.append(a)
+        dx, dy, peak, psr = (np.stack(lst) for lst in out)
+        return dx, dy, peak, psr
+
+    def _locate(self, grey: np.ndarray, m: Measurement, predicted: Pose, reacquiring: bool) -> Pose | None:
+        """Step 4: the filters that agree on the centre (flagged in the state), and the pose they give;
+        None when too few agree or, re-acquiring, where most of the target is outside the image."""
+        p, st = self.p, self.state
+        at = predicted.scaled(m.fine_scale)
+        votes = m.found - at.turned(self._offsets[m.filters])
+        centre, agree = self._consensus(votes, m.psr[m.filters], at.scale)
+        agreeing = m.filters[agree] if len(agree) else np.zeros(0, int)
+        st.reliable = np.zeros(len(m.psr), bool)
+        st.reliable[agreeing] = True
+        st.reliable_share = float(st.reliable[: self._n_parts].mean())
+        if centre is None or len(agreeing) < p.min_reliable:
+            return None
+        H, W = grey.shape
+        # Parts beyond the border see the image's replicated edge, not the target: a target is
+        # re-acquired only where it can be seen (its box at the tracked rotation).
+        if reacquiring and self._visible_share(Pose(centre, at.axes, st.pose.angle), H, W) < 0.3:
+            return None
+        return self._fit(grey, m, agree, Pose(centre, at.axes, at.angle))
+
+    def _fit(self, grey: np.ndarray, m: Measurement, agree: np.ndarray, at: Pose) -> Pose:
+        """The pose from the agreeing parts (`agree`: of `m.filters`): rotation and per-axis scale,
+        blended into `at`; when the whole target is in view its filter measures the rotation
+        directly. The centre is then their weighted mean vote at that pose."""
+        p, st = self.p, self.state
+        idx, weights = m.filters, m.psr[m.filters]
+        sel = agree[idx[agree] < self._n_parts]
+        angle_ref = at.angle
+        whole_ok = st.whole is not None and bool(st.reliable[-1]) and st.reliable_share >= 0.999
+        if whole_ok and p.rotation and p.rotation_step_deg > 0:
+            angle_ref = self._search_rotation(grey, at.centre, at.scale, at.angle)
+        angle, axes = self._fit_pose(
+            m.found[sel], self._offsets[idx[sel]], weights[sel], angle_ref, at.axes, fit_rotation=not whole_ok
+        )
+        votes = m.found[agree] - Pose(at.centre, axes, angle).turned(self._offsets[idx[agree]])
+        w = weights[agree]
+        return Pose((votes * w[:, None]).sum(axis=0) / w.sum(), axes, angle)
+
+    def _advance(self, located: Pose, reacquiring: bool) -> None:
+        """A confident frame (step 4): the pose moves to `located` (its scale by at most
+        `max_scale_change`) and the motion model follows the move."""
+        p, st = self.p, self.state
+        was, motion = st.pose, st.motion
+        lim = p.max_scale_change
+        axes_ratio = np.clip(located.axes / was.axes, 1.0 / lim, lim)
+        if reacquiring:
+            # Re-acquired: no velocity from the jump back onto the target.
+            motion = Motion(np.zeros(2), 0.0, motion.spin)
+        elif st.reliable_share >= p.occluded_below:
+            # The motion model learns only from frames where most of the target is seen, so an
+            # occluder sliding in does not drag the coasting velocity along with it.
+            motion = Motion(
+                p.velocity_damping * (located.centre - was.centre),
+                p.scale_damping * float(np.log(np.sqrt(axes_ratio.prod()))),
+                p.scale_damping * _wrap(located.angle - was.angle),
+            )
+        else:
+            # Mostly covered: the motion model coasts, and the growth it predicts fades (a scale
+            # estimate from a few parts must not compound frame after frame).
+            motion = Motion(motion.velocity * p.coast_damping, motion.log_growth * 0.5, motion.spin * 0.5)
+        cap = float(np.log(p.max_scale_rate))
+        st.motion = replace(motion, log_growth=float(np.clip(motion.log_growth, -cap, cap)))
+        st.pose = Pose(located.centre, was.axes * axes_ratio, located.angle)
+        st.occluded_frames = 0
+
+    def _learn(self, grey: np.ndarray, rgb: np.ndarray, agreeing: np.ndarray, psr: np.ndarray) -> None:
+        """Step 5: the agreeing filters' mean PSR, then those with a clear peak learn (the whole-target
+        one only when no part is covered); the outline is re-measured while most of the target is seen."""
+        p, st = self.p, self.state
+        pm = st.psr_mean[agreeing]
+        st.psr_mean[agreeing] = np.where(pm <= 0, psr[agreeing], 0.9 * pm + 0.1 * psr[agreeing])
+        if p.learning_rate > 0:
+            self._train(grey, agreeing[psr[agreeing] >= p.psr_update])
+        if p.outline and p.outline_refresh and st.reliable_share >= p.occluded_below:
+            self._refresh_outline(rgb)
 
     def _refresh_outline(self, rgb: np.ndarray) -> None:
         """The outline re-measured from the image, kept in the target's frame so the pose carries it
         through later occlusions (perspective changes its shape as the camera comes closer)."""
-        predicted = self._outline_at(self._c, self._axes)
-        found = measured_outline(rgb, predicted, self.p.outline_change)
+        st = self.state
+        found = measured_outline(rgb, self._outline_at(st.pose), self.p.outline_change)
         if found is not None:
-            self._outline = ((found - self._c) @ _rot(self._angle)) / self._axes
+            st.outline = ((found - st.pose.centre) @ _rot(st.pose.angle)) / st.pose.axes
 
-    def _learn(self, grey: np.ndarray, learn: np.ndarray) -> None:
-        assert self.bank is not None
-        p = self.p
-        scale = self._scale
+    def _train(self, grey: np.ndarray, learn: np.ndarray) -> None:
+        """Filters `learn` learn from patches at the tracked pose, in the target's frame."""
+        p, st = self.p, self.state
+        pose = st.pose
         parts = learn[learn < self._n_parts]
         if len(parts):
-            cs = self._place(self._offsets[parts], self._c, self._axes, self._angle)
-            sc = np.full(len(parts), self._grid_scale[0] * scale)
-            self.bank.train(self.bank.spectra(self.bank.sample(grey, cs, sc, self._angle)), parts, p.learning_rate)
-        if self.whole is not None and (learn == self._n_parts).any() and self.reliable_share >= 0.999:
-            patch = self.whole.sample(grey, self._c[None], np.array([self._grid_scale[-1] * scale]), self._angle)
-            self.whole.train(self.whole.spectra(patch), np.zeros(1, int), p.learning_rate)
+            cs = pose.place(self._offsets[parts])
+            sc = np.full(len(parts), self._grid_scale[0] * pose.scale)
+            st.parts.train(st.parts.spectra(st.parts.sample(grey, cs, sc, pose.angle)), parts, p.learning_rate)
+        if st.whole is not None and (learn == self._n_parts).any() and st.reliable_share >= 0.999:
+            patch = st.whole.sample(grey, pose.centre[None], np.array([self._grid_scale[-1] * pose.scale]), pose.angle)
+            st.whole.train(st.whole.spectra(patch), np.zeros(1, int), p.learning_rate)
 
     def _consensus(self, votes: np.ndarray, weights: np.ndarray, scale: float) -> tuple[np.ndarray | None, np.ndarray]:
         """PSR-weighted median of the votes, then the weighted mean of the votes near it."""
@@ -676,13 +765,12 @@ class PartCFTracker:
     def _search_rotation(self, grey: np.ndarray, c: np.ndarray, scale: float, angle: float) -> float:
         """The whole-target filter at the predicted rotation and one step either side; the best peak,
         refined by a parabola through the three."""
-        assert self.whole is not None
+        whole = self.state.whole
+        assert whole is not None
         step = np.radians(self.p.rotation_step_deg)
         peaks = []
         for a in (angle - step, angle, angle + step):
-            _, _, pk, _ = self.whole.detect(
-                grey, c[None], np.array([self._grid_scale[-1] * scale]), np.zeros(1, int), a
-            )
+            _, _, pk, _ = whole.detect(grey, c[None], np.array([self._grid_scale[-1] * scale]), np.zeros(1, int), a)
             peaks.append(float(pk[0]))
         left, m, r = peaks
         if m >= left and m >= r:
@@ -730,38 +818,67 @@ class PartCFTracker:
             axes = out
         return angle, axes
 
-    def _redetect(self, grey: np.ndarray, threshold: float) -> None:
+    def _redetect(self, grey: np.ndarray, threshold: float) -> Pose:
         """While fully occluded: look for the target around the predicted place with the whole-target
-        filter over a 3×3 lattice of windows; a clear peak moves the search there."""
-        if self.whole is None:
-            return
-        f = self.whole
-        gs = self._grid_scale[-1] * self._scale
-        c_pred = self._c + self._v
+        filter over a 3×3 lattice of windows; a clear peak moves the pose there (so that the motion
+        then predicts it at the peak)."""
+        st = self.state
+        pose, velocity = st.pose, st.motion.velocity
+        if st.whole is None:
+            return pose
+        f = st.whole
+        gs = self._grid_scale[-1] * pose.scale
+        c_pred = pose.centre + velocity
         step = np.array([f.tw, f.th], dtype=float) * gs * self.p.redetect_spacing
         lattice = np.array([[ox, oy] for oy in (-1, 0, 1) for ox in (-1, 0, 1)], dtype=float)
         # The camera keeps approaching while the target is hidden: look at larger scales too.
         scales = np.array(self.p.redetect_scales)
-        centres = np.concatenate([c_pred + (lattice * step * k) @ _rot(self._angle).T for k in scales])
-        found = self._whole_peak(grey, centres, np.repeat(scales, len(lattice)), threshold)
-        if found is not None:
-            self._c = found[0] - self._v
-            self._axes = self._axes * found[1]
+        centres = np.concatenate([c_pred + (lattice * step * k) @ _rot(pose.angle).T for k in scales])
+        found = self._whole_peak(grey, pose, centres, np.repeat(scales, len(lattice)), threshold)
+        if found is None:
+            return pose
+        at, k = found
+        return Pose(at - velocity, pose.axes * k, pose.angle)
+
+    def _search_image(self, grey: np.ndarray, pose: Pose) -> Pose | None:
+        """The whole-target filter over a lattice covering the image at `search_scales` of `pose`'s
+        scale, at its rotation: `pose` moved to the best clear peak, at that peak's scale (None
+        without one)."""
+        f = self.state.whole
+        if f is None:
+            return None
+        H, W = grey.shape
+        gs = self._grid_scale[-1] * pose.scale
+        cs, ks = [], []
+        for k in self.p.search_scales:
+            # Windows `redetect_spacing` of a window apart, at most 12 × 9 of them per scale.
+            window = np.array([f.tw, f.th], dtype=float) * gs * k
+            spacing = np.maximum(window * self.p.redetect_spacing, [W / 12, H / 9])
+            # (At least one window, at the image's centre, when the window is larger than the image.)
+            x0, y0 = min(spacing[0] / 2, W / 2), min(spacing[1] / 2, H / 2)
+            g = np.stack(np.meshgrid(np.arange(x0, W, spacing[0]), np.arange(y0, H, spacing[1])), axis=-1)
+            cs.append(g.reshape(-1, 2))
+            ks.append(np.full(len(cs[-1]), k))
+        found = self._whole_peak(grey, pose, np.concatenate(cs), np.concatenate(ks), self.p.psr_confident)
+        if found is None:
+            return None
+        at, k = found
+        return Pose(at, pose.axes * k, pose.angle)
 
     def _whole_peak(
-        self, grey: np.ndarray, centres: np.ndarray, ks: np.ndarray, threshold: float
+        self, grey: np.ndarray, pose: Pose, centres: np.ndarray, ks: np.ndarray, threshold: float
     ) -> tuple[np.ndarray, float] | None:
-        """The whole-target filter in windows at `centres` (image px) and scale factors `ks`: where
-        its best peak is and at which factor, if that peak's PSR reaches `threshold`. A target off
-        a window's centre is dimmed by the cosine window, so the three best peaks are measured
-        again in windows centred on them."""
-        assert self.whole is not None
-        gs = self._grid_scale[-1] * self._scale
-        rot = _rot(self._angle).T
+        """The whole-target filter at `pose`'s scale and rotation in windows at `centres` (image px)
+        and scale factors `ks`: where its best peak is and at which factor, if that peak's PSR
+        reaches `threshold`. A target off a window's centre is dimmed by the cosine window, so the
+        three best peaks are measured again in windows centred on them."""
+        whole = self.state.whole
+        assert whole is not None
+        gs = self._grid_scale[-1] * pose.scale
+        rot = _rot(pose.angle).T
 
         def detect(c: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            assert self.whole is not None
-            dx, dy, _, ratio = self.whole.detect(grey, c, gs * k, np.zeros(len(c), int), self._angle)
+            dx, dy, _, ratio = whole.detect(grey, c, gs * k, np.zeros(len(c), int), pose.angle)
             return c + (np.stack([dx, dy], axis=1) * (gs * k)[:, None]) @ rot, ratio
 
         at, ratio = detect(centres, ks)
@@ -772,24 +889,19 @@ class PartCFTracker:
             return None
         return at[b], float(ks[top][b])
 
-    def _hallucinate(self, best_psr: np.ndarray, H: int, W: int) -> TrackResult:
-        """Full occlusion: coast on the predicted motion, scale and rotation; learn nothing."""
-        p = self.p
-        if self._before_redetect is not None:
-            self._c, self._axes = self._before_redetect
-        self._occluded_frames += 1
-        self._c = self._c + self._v
-        self._axes = self._axes * float(np.exp(self._log_rate))
-        self._angle += self._spin
-        self._v *= p.coast_damping
-        self._log_rate *= p.coast_damping
-        self._spin *= p.coast_damping
-        self.reliable_share = 0.0
-        lost = self._occluded_frames >= p.lost_after
+    def _coast(self, pose: Pose, best_psr: np.ndarray, H: int, W: int) -> TrackResult:
+        """Full occlusion (step 6): the target coasts from `pose` on the motion, which decays; nothing
+        is learned."""
+        p, st = self.p, self.state
+        st.occluded_frames += 1
+        st.pose = st.motion.carry(pose)
+        st.motion = st.motion.damped(p.coast_damping)
+        st.reliable_share = 0.0
+        psr = float(best_psr.max(initial=0.0))
         box = self._visible_box(H, W)
         if box is None:
-            return TrackResult(None, float(best_psr.max(initial=0.0)), occluded=True, lost=True)
-        return TrackResult(box, float(best_psr.max(initial=0.0)), occluded=True, lost=lost)
+            return TrackResult(None, psr, occluded=True, lost=True)
+        return TrackResult(box, psr, occluded=True, lost=st.occluded_frames >= p.lost_after)
 
 
 def _weighted_median(x: np.ndarray, w: np.ndarray) -> float:
