@@ -6,14 +6,18 @@ that ends near an object while the gripper is open and empty is an approach,
 a close command starts a grasp, an arm motion while holding is a transport.
 `attempt` counts occurrences of that phase over the whole mission, from 1;
 with `category` set, only the occurrences on objects of that category count.
-Each backend applies them as physically as it can.
+Each backend applies them as physically as it can: `FailureScript` holds a
+mission's failures and decides when each is due; the world (a `ScriptedWorld`)
+supplies one handler per kind it simulates.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Annotated, Any, Literal
 
+import numpy as np
 from pydantic import Field, Strict, StrictFloat, StrictInt, field_validator
 
 from pickfsm.params import MAX_DURATION_S, Offset, Params, SignedForce
@@ -152,7 +156,7 @@ class PhaseWatcher:
     current: dict[str, str | None] = field(default_factory=dict)
 
     def _count(self, phase: str, category: str | None) -> None:
-        for key in (None, category):
+        for key in {None, category}:  # every occurrence, and the category's (once if it has none)
             self.counts[phase][key] = self.counts[phase].get(key, 0) + 1
         self.current[phase] = category
 
@@ -191,3 +195,83 @@ class PhaseWatcher:
 
     def in_transport(self, failure: Any) -> bool:
         return self.transport_t0 >= 0 and self.is_attempt("transport", failure)
+
+
+# A world's handler of one failure kind: applies the failure if it is due now; True when it did.
+Handler = Callable[[Any], bool]
+
+
+class FailureScript:
+    """One mission's failures, what has fired of them, and the phases that time them.
+
+    Failures timed by the world's phases and by sim time go to the world's
+    handler for their kind (`apply`, once a tick; `fire_first`, at the moment a
+    phase allows it); the windows (camera dropout, NaN samples) and the driver
+    errors are the same for every world and are decided here."""
+
+    def __init__(self, failures: Iterable[Any]) -> None:
+        self.failures = list(failures)
+        self.watch = PhaseWatcher()
+        # Each raises once: at the first use of its device from its time on.
+        self.pending_errors = {i: f for i, f in enumerate(self.failures) if isinstance(f, DeviceError)}
+
+    def apply(self, handlers: Mapping[type, Handler]) -> None:
+        """Offer each failure not fired yet to the handler of its kind (in scenario order)."""
+        for i, f in enumerate(self.failures):
+            handler = handlers.get(type(f))
+            if handler is not None and i not in self.watch.fired and handler(f):
+                self.watch.fired.add(i)
+
+    def fire_first(self, kind: type, phase: str) -> Any:
+        """The first failure of `kind` not fired yet whose attempt the current `phase` is, now fired (or None)."""
+        for i, f in enumerate(self.failures):
+            if isinstance(f, kind) and i not in self.watch.fired and self.watch.is_attempt(phase, f):
+                self.watch.fired.add(i)
+                return f
+        return None
+
+    def raise_if_due(self, device: str, t: float) -> None:
+        for i, f in list(self.pending_errors.items()):
+            if f.device == device and t >= f.at_s:
+                del self.pending_errors[i]
+                raise RuntimeError(f"{device}: {f.message}")
+
+    def in_camera_dropout(self, t: float) -> bool:
+        return any(isinstance(f, CameraDropout) and f.start_s <= t < f.start_s + f.duration_s for f in self.failures)
+
+    def blank_proprio(self, samples: np.ndarray) -> None:
+        """NaN the readings (not the stamps) of the (t, P1, P2, x_f) rows that fall in a dropout, in place."""
+        t = samples[:, 0]
+        for f in self.failures:
+            if isinstance(f, ProprioNaN):
+                samples[(t >= f.start_s) & (t < f.start_s + f.duration_s), 1:] = np.nan
+
+
+class ScriptedWorld:
+    """What every simulated world shares: its failure script, and the arm fault that stops its arm."""
+
+    t: float
+
+    def __init__(self, failures: Iterable[Any]) -> None:
+        self.script = FailureScript(failures)
+        # The script's parts, under the names the worlds have always had.
+        self.failures, self.watch = self.script.failures, self.script.watch
+        self.pending_errors = self.script.pending_errors
+        self.arm_fault: str | None = None  # from the fault on, the arm ignores commands and reports it
+
+    def stop(self) -> None:
+        raise NotImplementedError
+
+    def raise_if_due(self, device: str) -> None:
+        """A driver error of `device` due now raises (once)."""
+        self.script.raise_if_due(device, self.t)
+
+    def in_camera_dropout(self) -> bool:
+        return self.script.in_camera_dropout(self.t)
+
+    def _on_arm_fault(self, f: ArmFault) -> bool:
+        if self.t < f.at_s:
+            return False
+        self.arm_fault = f.message
+        self.stop()
+        return True

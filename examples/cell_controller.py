@@ -24,7 +24,7 @@ from __future__ import annotations
 import argparse
 import sys
 import threading
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -314,20 +314,27 @@ class LightCurtain(threading.Thread):
         super().__init__(name="light-curtain", daemon=True)
         self.run_, self.trip_after_s, self.tripped = run, trip_after_s, threading.Event()
         self.stopped = threading.Event()
+        self.tripped_at_s: float | None = None  # the cell's time when it tripped
 
     def run(self) -> None:
         clock = self.run_.backend.clock
         while not self.stopped.wait(0.001):
-            if self.trip_after_s is not None and clock.now() >= self.trip_after_s:
+            now = clock.now()
+            if self.trip_after_s is not None and now >= self.trip_after_s:
+                self.tripped_at_s = now
                 self.tripped.set()
                 self.run_.request_stop("light curtain interrupted", "safety_stop")
                 return
 
 
-def run_cell(
-    seed: int = 0, trip_after_s: float | None = None, out: Any = sys.stdout
-) -> tuple[dict[str, Any], MissionRun]:
-    """Runs the mission once; returns its summary and the run (its backend, trace, listeners)."""
+class CellRun(NamedTuple):
+    summary: dict[str, Any]
+    run: MissionRun  # its backend, trace and listeners
+    curtain: LightCurtain
+
+
+def run_cell(seed: int = 0, trip_after_s: float | None = None, out: Any = sys.stdout) -> CellRun:
+    """Runs the mission once; returns its summary, the run and the light curtain."""
     registry = load_registry()
     registry.add(
         "backend",
@@ -346,7 +353,7 @@ def run_cell(
     finally:
         curtain.stopped.set()
         curtain.join(5.0)
-    return summary, run
+    return CellRun(summary, run, curtain)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -354,7 +361,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--trip-after", type=float, default=None, help="trip the light curtain at this sim time (s)")
     args = parser.parse_args(argv)
-    s, _ = run_cell(args.seed, args.trip_after)
+    s = run_cell(args.seed, args.trip_after).summary
     print(
         f"{s['final_state']}: {s['placed']} of {s['objects']} placed, {s.get('correct_bin')} in the right bin, "
         f"{s['sim_time_s']:.1f} s"

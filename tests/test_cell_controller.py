@@ -23,7 +23,7 @@ def cell_controller():
 
 def test_the_sdk_cell_places_every_part_in_its_bin_and_the_display_shows_each_transition(cell_controller):
     out = io.StringIO()
-    summary, run = cell_controller.run_cell(seed=0, out=out)
+    summary, run, _ = cell_controller.run_cell(seed=0, out=out)
     assert summary["final_state"] == "Done"
     assert summary["placed"] == summary["objects"] == 3
     assert summary["correct_bin"] == 3
@@ -35,12 +35,15 @@ def test_the_sdk_cell_places_every_part_in_its_bin_and_the_display_shows_each_tr
 
 def test_the_light_curtain_thread_aborts_the_run_and_the_arm_is_stopped(cell_controller):
     out = io.StringIO()
-    summary, run = cell_controller.run_cell(seed=0, trip_after_s=5.0, out=out)
+    summary, run, curtain = cell_controller.run_cell(seed=0, trip_after_s=5.0, out=out)
     assert summary["final_state"] == "Aborted"
     assert summary["abort_reason"] == "light curtain interrupted"
     last = run.machine.trace[-1]
     assert (last.event, last.target) == ("safety_stop", "Aborted")
-    assert 5.0 <= last.t < 5.5  # the next tick after the trip, not the end of the move
+    # The cell runs faster than real time, so the thread sees the clock late on a loaded machine;
+    # from the moment it trips, the machine aborts at its next tick, not at the end of the move.
+    assert curtain.tripped_at_s is not None and 5.0 <= curtain.tripped_at_s < 20.0
+    assert curtain.tripped_at_s <= last.t <= curtain.tripped_at_s + 0.5
     assert not run.backend.sdk.busy()  # tripped while moving to the bin: the motion was stopped
     assert summary["placed"] < summary["objects"]
 

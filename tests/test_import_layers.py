@@ -39,7 +39,6 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
             "pickfsm.proprioception",
             "pickfsm.fusion",
             "pickfsm.selection",
-            "pickfsm.motion",
             "pickfsm.planning",
             "pickfsm.tracking",
             "pickfsm.calibration",
@@ -56,14 +55,7 @@ APPLICATION = ("pickfsm.entry", "pickfsm.__main__", "pickfsm.log")
 
 # Edges that break a rule, each with why it stands; the test fails when one of them is gone too,
 # so this list only shrinks.
-KNOWN: dict[tuple[str, str], str] = {
-    ("pickfsm.replay", "pickfsm.backends.replay"): (
-        "issue 15: the replay backend is built from the log in hand, not yet through the registry"
-    ),
-    ("pickfsm.datasets.tracking", "pickfsm.backends.pybullet.world"): (
-        "issue 15: the sequences add their target and occluder bodies to the pybullet world itself"
-    ),
-}
+KNOWN: dict[tuple[str, str], str] = {}
 
 
 def _package_modules() -> dict[str, Path]:

@@ -14,8 +14,8 @@ from collections.abc import Sequence
 import numpy as np
 from pydantic import Field, StrictFloat, model_validator
 
-from pickfsm.motion import quintic_duration, quintic_trajectory
 from pickfsm.params import CELL_M, Angle, Coordinate, Params, PositiveReal
+from pickfsm.planning.quintic import quintic_duration, quintic_trajectory
 from pickfsm.protocols import PlanningError
 from pickfsm.types import BinSpec, Candidate, PickPlacePlan, Trajectory
 

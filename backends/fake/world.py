@@ -19,17 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pickfsm.backends.failures import (
-    ArmFault,
-    CameraDropout,
-    DeviceError,
-    Displace,
-    Drop,
-    PhaseWatcher,
-    PopOut,
-    ProprioNaN,
-    SqueezeOut,
-)
+from pickfsm.backends.failures import ArmFault, Displace, Drop, Handler, PopOut, ScriptedWorld, SqueezeOut
 from pickfsm.proprioception.gripper_model import GripperModel
 from pickfsm.types import BinSpec, Trajectory
 
@@ -112,7 +102,9 @@ class GripperSim:
         return max(0.0, self.model.x_open_m - self.model.r_x_m_per_rad * self.theta)
 
 
-class FakeWorld:
+class FakeWorld(ScriptedWorld):
+    joint_names = GANTRY_JOINTS
+
     def __init__(
         self,
         scenario: FakeScenario,
@@ -123,6 +115,7 @@ class FakeWorld:
         start_q: np.ndarray,
         rng: np.random.Generator,
     ) -> None:
+        super().__init__(scenario.failures)
         self.params = params
         self.rng = rng
         self.t = 0.0
@@ -130,7 +123,6 @@ class FakeWorld:
             WorldObject(i, o, np.array(o.position_m, dtype=float), yaw=o.yaw_rad)
             for i, o in enumerate(scenario.objects)
         ]
-        self.failures = list(scenario.failures)
         self.bins = bins
         self.T_tool_cam = np.asarray(T_tool_cam, dtype=float)
         mismatch = scenario.gripper_mismatch
@@ -150,16 +142,18 @@ class FakeWorld:
         self.qd = np.zeros(4)
         self.traj: Trajectory | None = None
         self.traj_t0 = 0.0
-        self.arm_fault: str | None = None
-        self.schedule = PhaseWatcher()
+        self._handlers: dict[type, Handler] = {
+            Displace: self._on_displace,
+            PopOut: self._on_pop_out,
+            Drop: self._on_drop,
+            ArmFault: self._on_arm_fault,
+        }
         # Proprioception buffer (samples since the last read)
         self._samples: list[np.ndarray] = []
         self._truth: list[np.ndarray] = []
         self._sample_period = 1.0 / params.proprio_rate_hz
         self._next_sample_t = 0.0
         self._slip_at = -1.0
-        self._squeeze_offset: tuple[float, float] = (0.0, 0.03)
-        self.pending_errors = {i: f for i, f in enumerate(self.failures) if isinstance(f, DeviceError)}
 
     # ------------------------------------------------------------------ queries
 
@@ -172,18 +166,8 @@ class FakeWorld:
     def on_table(self) -> list[WorldObject]:
         return [o for o in self.objects if o.state == "table"]
 
-    def in_window(self, kind: type[CameraDropout | ProprioNaN], t: float | None = None) -> bool:
-        t = self.t if t is None else t
-        for f in self.failures:
-            if isinstance(f, kind) and f.start_s <= t < f.start_s + f.duration_s:
-                return True
-        return False
-
-    def raise_if_due(self, device: str) -> None:
-        for i, f in list(self.pending_errors.items()):
-            if f.device == device and self.t >= f.at_s:
-                del self.pending_errors[i]
-                raise RuntimeError(f"{device}: {f.message}")
+    def arm_state(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.q.copy(), self.qd.copy()
 
     # ------------------------------------------------------------------ commands
 
@@ -196,7 +180,7 @@ class FakeWorld:
         g = self.gripper
         holding = g.mode == HOLDING and g.obj is not None
         if holding:
-            if self.schedule.transport(self.t, g.obj.spec.category) and g.f_cmd < g.obj.spec.hold_force_n:  # type: ignore[union-attr]
+            if self.watch.transport(self.t, g.obj.spec.category) and g.f_cmd < g.obj.spec.hold_force_n:  # type: ignore[union-attr]
                 # Too weak a grip for this object: it slips as soon as it is lifted.
                 self._slip_at = self.t + 0.05
             return
@@ -205,7 +189,7 @@ class FakeWorld:
             near = [o for o in self.on_table() if np.linalg.norm(o.xy - end_xy) < 0.03]
             if near:
                 target = min(near, key=lambda o: float(np.linalg.norm(o.xy - end_xy)))
-        self.schedule.approach(target, self.t, target.spec.category if target is not None else None)
+        self.watch.approach(target, self.t, target.spec.category if target is not None else None)
 
     def stop(self) -> None:
         if self.traj is not None:
@@ -222,7 +206,7 @@ class FakeWorld:
             return
         g.mode = CLOSING
         g.obj = self._object_between_fingers()
-        self.schedule.grasp(g.obj.spec.category if g.obj is not None else None)
+        self.watch.grasp(g.obj.spec.category if g.obj is not None else None)
 
     def open_gripper(self) -> None:
         g = self.gripper
@@ -232,7 +216,7 @@ class FakeWorld:
         g.slide = None
         g.force = 0.0
         g.mode = OPENING
-        self.schedule.released()
+        self.watch.released()
 
     def _object_between_fingers(self) -> WorldObject | None:
         tool = self.q[:3]
@@ -268,7 +252,7 @@ class FakeWorld:
         g.obj = None
         g.slide = None
         g.mode = CLOSING
-        self.schedule.released()
+        self.watch.released()
 
     # ------------------------------------------------------------------ time
 
@@ -310,113 +294,144 @@ class FakeWorld:
         if g.mode == HOLDING and g.obj is not None and g.obj.state == "held":
             g.obj.xy = self.q[:2].copy()
 
-    def _apply_failures(self) -> None:  # noqa: C901 - one branch per failure kind; issue 15 moves them to a handler per kind
-        s = self.schedule
-        g = self.gripper
-        for i, f in enumerate(self.failures):
-            if i in s.fired:
-                continue
-            if isinstance(f, Displace):
-                if s.in_approach(f):
-                    if self.t - s.approach_t0 >= f.after_s and s.approach_obj.state == "table":
-                        s.approach_obj.xy = s.approach_obj.xy + np.array(f.offset_m)
-                        s.fired.add(i)
-            elif isinstance(f, PopOut):
-                if (
-                    s.is_attempt("grasp", f)
-                    and g.mode == HOLDING
-                    and g.obj is not None
-                    and g.t_contact >= 0
-                    and self.t - g.t_contact >= f.after_s
-                ):
-                    s.fired.add(i)
-                    if f.over_s > 0:
-                        g.slide = (self.t, f.over_s, g.obj.xy.copy(), np.array(f.offset_m), g.force)
-                    else:
-                        obj = g.obj
-                        self._lose_object("pop")
-                        obj.xy = obj.xy + np.array(f.offset_m)
-            elif isinstance(f, Drop):
-                if s.in_transport(f) and g.obj is not None and self.t - s.transport_t0 >= f.after_s:
-                    self._lose_object("drop")
-                    s.fired.add(i)
-            elif isinstance(f, ArmFault):
-                if self.t >= f.at_s:
-                    self.arm_fault = f.message
-                    self.stop()
-                    s.fired.add(i)
+    def _apply_failures(self) -> None:
+        self.script.apply(self._handlers)
         if self._slip_at >= 0 and self.t >= self._slip_at:
             self._slip_at = -1.0
             self._lose_object("slip")
 
-    def _gripper_sample(self, t: float) -> tuple[float, float, float, float]:  # noqa: C901 - the gripper's sample is one piecewise model (open, closing, holding, slipping, popped)
+    # ------------------------------------------------------------------ failures, a handler per kind
+
+    def _on_displace(self, f: Displace) -> bool:
+        s = self.watch
+        if not s.in_approach(f) or self.t - s.approach_t0 < f.after_s or s.approach_obj.state != "table":
+            return False
+        s.approach_obj.xy = s.approach_obj.xy + np.array(f.offset_m)
+        return True
+
+    def _on_pop_out(self, f: PopOut) -> bool:
+        g = self.gripper
+        if not (
+            self.watch.is_attempt("grasp", f)
+            and g.mode == HOLDING
+            and g.obj is not None
+            and g.t_contact >= 0
+            and self.t - g.t_contact >= f.after_s
+        ):
+            return False
+        if f.over_s > 0:
+            g.slide = (self.t, f.over_s, g.obj.xy.copy(), np.array(f.offset_m), g.force)
+        else:
+            obj = g.obj
+            self._lose_object("pop")
+            obj.xy = obj.xy + np.array(f.offset_m)
+        return True
+
+    def _on_drop(self, f: Drop) -> bool:
+        s = self.watch
+        if not (s.in_transport(f) and self.gripper.obj is not None and self.t - s.transport_t0 >= f.after_s):
+            return False
+        self._lose_object("drop")
+        return True
+
+    # ------------------------------------------------------------------ the gripper, sample by sample
+
+    def _gripper_sample(self, t: float) -> tuple[float, float, float, float]:
         """Advance the gripper by one sample period; the noise-free (P1, P2, x_f, F_true)."""
+        g = self.gripper
+        if g.mode == CLOSING:
+            self._close_step(t)
+        elif g.mode == HOLDING:
+            self._hold_step(t)
+        elif g.mode == OPENING:
+            self._open_step()
+        else:
+            g.theta_dot = 0.0
+            g.residual *= math.exp(-self._sample_period / 0.002)
+        self._lag_step()
+        return self._clean_sample()
+
+    def _close_step(self, t: float) -> None:
+        """The fingers close freely until they meet the object between them (or each other)."""
         g = self.gripper
         m = g.model
         h = self._sample_period
         w = self.params.closing_speed_rad_s
-        if g.mode == CLOSING:
-            g.theta_dot += (w - g.theta_dot) * min(1.0, h / 0.02)
-            g.theta += g.theta_dot * h
-            obj = g.obj
-            if obj is not None and g.x_f <= obj.half_width:
-                if self._squeeze_out_now():
-                    obj.xy = obj.xy + np.array(self._squeeze_offset)
-                    g.obj = None
-                else:
-                    g.mode = HOLDING
-                    g.theta = (m.x_open_m - obj.half_width) / m.r_x_m_per_rad
-                    g.theta_dot = 0.0
-                    g.x_contact = obj.half_width
-                    g.t_contact = t
-                    obj.state = "held"
-            if g.mode == CLOSING and g.x_f <= 0.0:
-                g.theta, g.theta_dot, g.mode = g.theta_max, 0.0, CLOSED
-            g.residual *= math.exp(-h / 0.002)
-        elif g.mode == HOLDING:
-            obj = g.obj
-            assert obj is not None
-            if obj.spec.soft:
-                # A soft object yields: the fingers keep moving while the force builds.
-                # It compresses up to 40 % of its width, then it is solid.
-                k = obj.spec.stiffness_n_per_m
-                x_solid = 0.6 * g.x_contact
-                target_x = max(x_solid, g.x_contact - g.f_cmd / k)
-                x = g.x_f
-                if x > target_x:
-                    x = max(target_x, x - m.r_x_m_per_rad * w * 0.3 * h)
-                    g.theta = (m.x_open_m - x) / m.r_x_m_per_rad
-                    g.theta_dot = w * 0.3
-                    g.force = k * (g.x_contact - x)
-                else:
-                    g.theta_dot = 0.0
-                    solid = k * (g.x_contact - x_solid)
-                    target_f = g.f_cmd if x <= x_solid + 1e-9 else solid
-                    g.force += (target_f - g.force) * min(1.0, h / self.params.force_time_constant_s)
-            elif g.slide is not None:
-                t0, over, xy0, offset, f0 = g.slide
-                frac = min(1.0, (t - t0) / over)
-                g.force = f0 * (1.0 - frac)
-                obj.xy = xy0 + frac * offset
-                if frac >= 1.0:
-                    g.slide = None
-                    self._lose_object("pop")
+        g.theta_dot += (w - g.theta_dot) * min(1.0, h / 0.02)
+        g.theta += g.theta_dot * h
+        obj = g.obj
+        if obj is not None and g.x_f <= obj.half_width:
+            squeeze = self.script.fire_first(SqueezeOut, "grasp")
+            if squeeze is not None:
+                obj.xy = obj.xy + np.array(squeeze.offset_m)
+                g.obj = None
             else:
-                tau = self.params.force_time_constant_s
-                g.force += (g.f_cmd - g.force) * min(1.0, h / tau)
+                g.mode = HOLDING
+                g.theta = (m.x_open_m - obj.half_width) / m.r_x_m_per_rad
                 g.theta_dot = 0.0
-        elif g.mode == OPENING:
-            g.theta_dot = -w
-            g.theta = max(0.0, g.theta - w * h)
-            g.force = 0.0
-            g.residual = 0.0
-            if g.theta <= 0.0:
-                g.theta, g.theta_dot, g.mode = 0.0, 0.0, OPEN
+                g.x_contact = obj.half_width
+                g.t_contact = t
+                obj.state = "held"
+        if g.mode == CLOSING and g.x_f <= 0.0:
+            g.theta, g.theta_dot, g.mode = g.theta_max, 0.0, CLOSED
+        g.residual *= math.exp(-h / 0.002)
+
+    def _hold_step(self, t: float) -> None:
+        g = self.gripper
+        obj = g.obj
+        assert obj is not None
+        if obj.spec.soft:
+            self._compress_soft(obj)
+        elif g.slide is not None:
+            t0, over, xy0, offset, f0 = g.slide
+            frac = min(1.0, (t - t0) / over)
+            g.force = f0 * (1.0 - frac)
+            obj.xy = xy0 + frac * offset
+            if frac >= 1.0:
+                g.slide = None
+                self._lose_object("pop")
+        else:
+            tau = self.params.force_time_constant_s
+            g.force += (g.f_cmd - g.force) * min(1.0, self._sample_period / tau)
+            g.theta_dot = 0.0
+
+    def _compress_soft(self, obj: WorldObject) -> None:
+        """A soft object yields: the fingers keep moving while the force builds.
+        It compresses up to 40 % of its width, then it is solid."""
+        g = self.gripper
+        m = g.model
+        h = self._sample_period
+        w = self.params.closing_speed_rad_s
+        k = obj.spec.stiffness_n_per_m
+        x_solid = 0.6 * g.x_contact
+        target_x = max(x_solid, g.x_contact - g.f_cmd / k)
+        x = g.x_f
+        if x > target_x:
+            x = max(target_x, x - m.r_x_m_per_rad * w * 0.3 * h)
+            g.theta = (m.x_open_m - x) / m.r_x_m_per_rad
+            g.theta_dot = w * 0.3
+            g.force = k * (g.x_contact - x)
         else:
             g.theta_dot = 0.0
-            g.residual *= math.exp(-h / 0.002)
-        # The bellows pressure cannot jump: the actuator's dynamic load reaches the
-        # sensors through a first-order lag (pneumatic time constant).
+            solid = k * (g.x_contact - x_solid)
+            target_f = g.f_cmd if x <= x_solid + 1e-9 else solid
+            g.force += (target_f - g.force) * min(1.0, h / self.params.force_time_constant_s)
+
+    def _open_step(self) -> None:
+        g = self.gripper
+        w = self.params.closing_speed_rad_s
+        g.theta_dot = -w
+        g.theta = max(0.0, g.theta - w * self._sample_period)
+        g.force = 0.0
+        g.residual = 0.0
+        if g.theta <= 0.0:
+            g.theta, g.theta_dot, g.mode = 0.0, 0.0, OPEN
+
+    def _lag_step(self) -> None:
+        """The bellows pressure cannot jump: the actuator's dynamic load reaches the
+        sensors through a first-order lag (pneumatic time constant)."""
+        g = self.gripper
+        h = self._sample_period
         lag = min(1.0, h / self.params.pneumatic_time_constant_s)
         prev_f = g.theta_dot_lagged
         g.theta_dot_lagged += (g.theta_dot - g.theta_dot_lagged) * lag
@@ -428,16 +443,6 @@ class FakeWorld:
             g.residual = 0.0
         if g.mode == HOLDING and abs(g.force - g.f_cmd) < 1e-6 and g.slide is None:
             g.force = g.f_cmd if g.obj is not None and not g.obj.spec.soft else g.force
-        return self._clean_sample()
-
-    def _squeeze_out_now(self) -> bool:
-        s = self.schedule
-        for i, f in enumerate(self.failures):
-            if isinstance(f, SqueezeOut) and i not in s.fired and s.is_attempt("grasp", f):
-                s.fired.add(i)
-                self._squeeze_offset = f.offset_m
-                return True
-        return False
 
     def _clean_sample(self) -> tuple[float, float, float, float]:
         g = self.gripper
@@ -452,7 +457,7 @@ class FakeWorld:
         return (m.p2_kpa + f_a / (m.area_m2 * 1e3), m.p2_kpa, x_f, f_true)
 
     def _publish(self, times: np.ndarray, clean: np.ndarray) -> None:
-        """Add sensor noise (and dropouts) to a block of samples and queue them for reading."""
+        """Add sensor noise to a block of samples and queue them for reading."""
         p = self.params
         noise = self.rng.normal(0.0, 1.0, (len(times), 3))
         out = np.empty((len(times), 4))
@@ -460,25 +465,21 @@ class FakeWorld:
         out[:, 1] = clean[:, 0] + p.pressure_noise_kpa * noise[:, 0]
         out[:, 2] = clean[:, 1] + p.pressure_noise_kpa * noise[:, 1]
         out[:, 3] = np.maximum(0.0, clean[:, 2] + p.position_noise_m * noise[:, 2])
-        for f in self.failures:
-            if isinstance(f, ProprioNaN):
-                out[(times >= f.start_s) & (times < f.start_s + f.duration_s), 1:] = np.nan
         self._samples.append(out)
         self._truth.append(np.column_stack([times, clean[:, 3]]))
 
     def take_samples(self) -> np.ndarray:
+        """The samples published since the last call, with their dropouts."""
         if not self._samples:
             return np.zeros((0, 4))
         out = np.concatenate(self._samples) if len(self._samples) > 1 else self._samples[0]
         self._samples.clear()
+        self.script.blank_proprio(out)
         return out
 
     def true_force_log(self) -> np.ndarray:
         """(t, true fingertip force) of every published sample (oracle only)."""
         return np.concatenate(self._truth) if self._truth else np.zeros((0, 2))
-
-    def camera_dropout_now(self) -> bool:
-        return self.in_window(CameraDropout)
 
 
 @dataclass(frozen=True)

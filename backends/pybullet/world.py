@@ -20,14 +20,12 @@ import pybullet_data
 
 from pickfsm.backends.failures import (
     ArmFault,
-    CameraDropout,
-    DeviceError,
     Displace,
     Disturbance,
     Drop,
-    PhaseWatcher,
+    Handler,
     PopOut,
-    ProprioNaN,
+    ScriptedWorld,
     SqueezeOut,
 )
 from pickfsm.config import CellConfig
@@ -88,7 +86,7 @@ def camera_view_problem(T_base_cam: np.ndarray, max_range_m: float) -> str | Non
     return None
 
 
-class PybulletWorld:
+class PybulletWorld(ScriptedWorld):
     def __init__(
         self,
         params: PybulletBackendParams,
@@ -98,10 +96,17 @@ class PybulletWorld:
         rng: np.random.Generator,
         cell_dir: Path,
     ) -> None:
+        super().__init__(scenario.failures)
         self.params = params
         self.rng = rng
         self.bins = bins
-        self.failures = list(scenario.failures)
+        self._handlers: dict[type, Handler] = {
+            Displace: self._on_displace,
+            PopOut: self._on_pop_out,
+            Drop: self._on_drop,
+            Disturbance: self._on_disturbance,
+            ArmFault: self._on_arm_fault,
+        }
         self.h = 1.0 / params.physics_hz
         self.t = 0.0
         self.cid = pb.connect(pb.GUI if params.gui else pb.DIRECT)
@@ -115,14 +120,40 @@ class PybulletWorld:
     # ------------------------------------------------------------------ construction
 
     def _build(self, cell: CellConfig, cell_dir: Path, scenario: PybulletScenario) -> None:
+        self._setup_engine()
+        self._add_table()
+        q0 = self._load_robot(cell, cell_dir)
+        self.q_hold = q0.copy()
+        self.traj: Trajectory | None = None
+        self.traj_t0 = 0.0
+        self._arm_dirty = True
+        # Camera mount (the true one; the frames report the nominal, they are equal here).
+        self.T_flange_cam = np.array(cell.camera.T_flange_cam, dtype=float)
+        cam = cell.camera
+        self.K = cam.K
+        self.size = (cam.width, cam.height)
+        self._check_camera_view()
+        self._build_gripper(cell, scenario)
+        self._build_bins()
+        self._add_objects(scenario)
+        self.held: SimObject | None = None
+        self._pushes: list[tuple[float, float, int, np.ndarray]] = []  # (t0, t1, body, force)
+        self._constraints: list[tuple[float, float, int, np.ndarray, np.ndarray]] = []
+        self._slippery: list[tuple[int, int, float]] = []
+        self._contact_t = -1.0
+        self.settle(self.params.settle_s)
+        self.t = 0.0
+        self.last_view: RenderedView | None = None
+        self.last_view_pose: np.ndarray | None = None
+
+    def _setup_engine(self) -> None:
         c = self.cid
-        p = self.params
         pb.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=c)
         pb.setGravity(0, 0, -9.81, physicsClientId=c)
         pb.setTimeStep(self.h, physicsClientId=c)
-        pb.setPhysicsEngineParameter(numSolverIterations=p.solver_iterations, physicsClientId=c)
+        pb.setPhysicsEngineParameter(numSolverIterations=self.params.solver_iterations, physicsClientId=c)
         self._renderer = pb.ER_TINY_RENDERER
-        if p.renderer == "egl":
+        if self.params.renderer == "egl":
             import importlib.abc
             import pkgutil
 
@@ -134,14 +165,20 @@ class PybulletWorld:
             ):
                 raise ValueError("backend.renderer: the EGL renderer plugin could not be loaded; use 'tiny'")
             self._renderer = pb.ER_BULLET_HARDWARE_OPENGL
-        # Table: top at z = 0.
+
+    def _add_table(self) -> None:
+        """Its top at z = 0."""
+        c = self.cid
         table = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[0.6, 0.75, 0.02], physicsClientId=c)
         table_vis = pb.createVisualShape(
             pb.GEOM_BOX, halfExtents=[0.6, 0.75, 0.02], rgbaColor=[0.36, 0.37, 0.40, 1], physicsClientId=c
         )
         self.table = pb.createMultiBody(0, table, table_vis, [0.35, 0.0, -0.02], physicsClientId=c)
         pb.changeDynamics(self.table, -1, lateralFriction=0.6, physicsClientId=c)
-        # Arm and gripper.
+
+    def _load_robot(self, cell: CellConfig, cell_dir: Path) -> np.ndarray:
+        """The arm and its gripper (and their kinematic copy), at the survey pose; returns that pose."""
+        c = self.cid
         urdf = cell.robot.urdf
         path = DEFAULT_URDF if urdf is None else str(Path(urdf) if Path(urdf).is_absolute() else cell_dir / urdf)
         if not Path(path).is_file():
@@ -161,11 +198,16 @@ class PybulletWorld:
             )
         for j, v in zip(self.arm_joints, q0, strict=False):
             pb.resetJointState(self.robot, j, float(v), physicsClientId=c)
+        self._rig_fingers(cell)
+        return q0
+
+    def _rig_fingers(self, cell: CellConfig) -> None:
+        c = self.cid
         for j in self.finger_joints:
             pb.resetJointState(self.robot, j, cell.gripper.x_open_m, physicsClientId=c)
             pb.setJointMotorControl2(self.robot, j, pb.VELOCITY_CONTROL, force=0, physicsClientId=c)
             pb.changeDynamics(
-                self.robot, j, lateralFriction=p.finger_friction, spinningFriction=0.01, physicsClientId=c
+                self.robot, j, lateralFriction=self.params.finger_friction, spinningFriction=0.01, physicsClientId=c
             )
         # Opening axis of each finger joint, in its link frame (the oracle projects contact forces on it).
         self._finger_axes = [
@@ -177,18 +219,10 @@ class PybulletWorld:
             self.robot, j1, self.robot, j2, pb.JOINT_GEAR, [1, 0, 0], [0, 0, 0], [0, 0, 0], physicsClientId=c
         )
         pb.changeConstraint(self.finger_gear, gearRatio=-1, erp=0.1, maxForce=50, physicsClientId=c)
-        self.q_hold = q0.copy()
-        self.traj: Trajectory | None = None
-        self.traj_t0 = 0.0
-        self.arm_fault: str | None = None
-        self._arm_dirty = True
-        # Camera mount (the true one; the frames report the nominal, they are equal here).
-        self.T_flange_cam = np.array(cell.camera.T_flange_cam, dtype=float)
-        cam = cell.camera
-        self.K = cam.K
-        self.size = (cam.width, cam.height)
-        self._check_camera_view()
-        # Gripper with its true (mismatched) parameters.
+
+    def _build_gripper(self, cell: CellConfig, scenario: PybulletScenario) -> None:
+        """The bellows actuator with the gripper's true (mismatched) parameters, and its sample buffers."""
+        p = self.params
         signs = tuple(float(s) for s in self.rng.choice([-1.0, 1.0], size=3))
         self.gripper_model = mismatched(cell.gripper, scenario.gripper_mismatch, signs)  # type: ignore[arg-type]
         self.actuator = BellowsActuator(
@@ -201,8 +235,8 @@ class PybulletWorld:
         self._samples: list[tuple[float, float, float, float]] = []
         self._truth: list[tuple[float, float]] = []  # (t, true fingertip force) while the gripper acts
         self._truth_open_until = -1.0
-        # Bins, objects.
-        self._build_bins()
+
+    def _add_objects(self, scenario: PybulletScenario) -> None:
         self.objects: list[SimObject] = []
         for b in scenario.bolts:
             self._add_bolt(CATEGORIES[b.category], b.position_m, b.yaw_rad, b.upright)
@@ -210,18 +244,6 @@ class PybulletWorld:
             self._add_random_bolts(scenario.random_bolts)
         for part in scenario.parts:
             self._add_part(part)
-        self.watch = PhaseWatcher()
-        self.held: SimObject | None = None
-        self._pushes: list[tuple[float, float, int, np.ndarray]] = []  # (t0, t1, body, force)
-        self._constraints: list[tuple[float, float, int, np.ndarray, np.ndarray]] = []
-        self.pending_errors = {i: f for i, f in enumerate(self.failures) if isinstance(f, DeviceError)}
-        self._slippery: list[tuple[int, int, float]] = []
-        self._pop_at = -1.0
-        self._contact_t = -1.0
-        self.settle(p.settle_s)
-        self.t = 0.0
-        self.last_view: RenderedView | None = None
-        self.last_view_pose: np.ndarray | None = None
 
     def _check_camera_view(self) -> None:
         problem = camera_view_problem(self.camera_pose(), self.params.depth_noise.max_range_m)
@@ -520,10 +542,8 @@ class PybulletWorld:
             between = self.nearest_object(self.tool_pose()[:2, 3], 0.04)
             self.watch.grasp(between.category if between is not None else None)
             self._contact_t = -1.0
-            for i, f in enumerate(self.failures):
-                if isinstance(f, SqueezeOut) and i not in self.watch.fired and self.watch.is_attempt("grasp", f):
-                    self.watch.fired.add(i)
-                    self._squeeze_out(f)
+            while (f := self.script.fire_first(SqueezeOut, "grasp")) is not None:
+                self._squeeze_out(f)
         self.actuator.close(force_n)
 
     def open_gripper(self) -> None:
@@ -606,60 +626,67 @@ class PybulletWorld:
             physicsClientId=self.cid,
         )
 
-    def _apply_failures(self) -> None:  # noqa: C901 - one branch per failure kind; issue 15 moves them to a handler per kind
-        w = self.watch
-        t = self.t
+    def _apply_failures(self) -> None:
         # Who is held right now (both fingers touch it while closing).
         pinched = self.pinched() if self.actuator.closing else None
         if pinched is not None and self.held is None:
-            self._contact_t = t
+            self._contact_t = self.t
         self.held = pinched
-        self._pushes = [p for p in self._pushes if p[1] > t]
-        for i, f in enumerate(self.failures):
-            if i in w.fired:
-                continue
-            if isinstance(f, Displace):
-                obj = w.approach_obj
-                if w.in_approach(f) and t - w.approach_t0 >= f.after_s and self.held is None:
-                    w.fired.add(i)
-                    self._slide(obj, np.array([f.offset_m[0], f.offset_m[1], 0.0]))
-            elif isinstance(f, PopOut):
-                if (
-                    w.is_attempt("grasp", f)
-                    and self.held is not None
-                    and self._contact_t >= 0
-                    and t - self._contact_t >= f.after_s
-                ):
-                    w.fired.add(i)
-                    obj = self.held
-                    # An unstable pinch lets go (seed 000 Fig. 10B): the contact turns
-                    # slippery (the part rolls onto an edge) and it shoots out along the pads.
-                    self._make_slippery(obj)
-                    along = self.tool_pose()[:3, 0]
-                    distance = max(float(np.linalg.norm(f.offset_m)), obj.size_m[0] / 2 + 0.022)
-                    self._slide(obj, along * distance, duration=max(f.over_s, 0.08))
-            elif isinstance(f, Drop):
-                if w.in_transport(f) and self.held is not None and t - w.transport_t0 >= f.after_s:
-                    w.fired.add(i)
-                    mass = pb.getDynamicsInfo(self.held.body, -1, physicsClientId=self.cid)[0]
-                    self._pushes.append((t, t + 0.06, self.held.body, np.array([0.0, 0.0, -400.0 * max(mass, 0.02)])))
-            elif isinstance(f, Disturbance):
-                if t >= f.at_s:
-                    w.fired.add(i)
-                    obj = self.held or self.nearest_object(self.tool_pose()[:2, 3], 0.2)
-                    if obj is not None:
-                        self._pushes.append((t, t + f.duration_s, obj.body, np.array(f.force_n)))
-            elif isinstance(f, ArmFault):
-                if t >= f.at_s:
-                    w.fired.add(i)
-                    self.arm_fault = f.message
-                    self.stop()
-        for _k, (t0, t1, cons, start, offset) in enumerate(list(self._constraints)):
+        self._pushes = [p for p in self._pushes if p[1] > self.t]
+        self.script.apply(self._handlers)
+        self._move_slides()
+
+    def _move_slides(self) -> None:
+        """Each sliding object a step further along its path; at its end it is let go."""
+        t = self.t
+        for t0, t1, cons, start, offset in list(self._constraints):
             a = min(1.0, (t - t0) / (t1 - t0))
             pb.changeConstraint(cons, (start + a * offset).tolist(), maxForce=50, physicsClientId=self.cid)
             if a >= 1.0:
                 pb.removeConstraint(cons, physicsClientId=self.cid)
                 self._constraints.remove((t0, t1, cons, start, offset))
+
+    # ------------------------------------------------------------------ failures, a handler per kind
+
+    def _on_displace(self, f: Displace) -> bool:
+        w = self.watch
+        if not (w.in_approach(f) and self.t - w.approach_t0 >= f.after_s and self.held is None):
+            return False
+        self._slide(w.approach_obj, np.array([f.offset_m[0], f.offset_m[1], 0.0]))
+        return True
+
+    def _on_pop_out(self, f: PopOut) -> bool:
+        obj = self.held
+        if not (
+            self.watch.is_attempt("grasp", f)
+            and obj is not None
+            and self._contact_t >= 0
+            and self.t - self._contact_t >= f.after_s
+        ):
+            return False
+        # An unstable pinch lets go (seed 000 Fig. 10B): the contact turns
+        # slippery (the part rolls onto an edge) and it shoots out along the pads.
+        self._make_slippery(obj)
+        along = self.tool_pose()[:3, 0]
+        distance = max(float(np.linalg.norm(f.offset_m)), obj.size_m[0] / 2 + 0.022)
+        self._slide(obj, along * distance, duration=max(f.over_s, 0.08))
+        return True
+
+    def _on_drop(self, f: Drop) -> bool:
+        w, t = self.watch, self.t
+        if not (w.in_transport(f) and self.held is not None and t - w.transport_t0 >= f.after_s):
+            return False
+        mass = pb.getDynamicsInfo(self.held.body, -1, physicsClientId=self.cid)[0]
+        self._pushes.append((t, t + 0.06, self.held.body, np.array([0.0, 0.0, -400.0 * max(mass, 0.02)])))
+        return True
+
+    def _on_disturbance(self, f: Disturbance) -> bool:
+        if self.t < f.at_s:
+            return False
+        obj = self.held or self.nearest_object(self.tool_pose()[:2, 3], 0.2)
+        if obj is not None:
+            self._pushes.append((self.t, self.t + f.duration_s, obj.body, np.array(f.force_n)))
+        return True
 
     def _slide(self, obj: SimObject | None, offset: np.ndarray, duration: float = 0.3) -> None:
         """Push an object along the table by `offset` (a hand, a finger or a part bumping it)."""
@@ -684,21 +711,8 @@ class PybulletWorld:
         s[:, 1] += p.pressure_noise_kpa * noise[:, 0]
         s[:, 2] += p.pressure_noise_kpa * noise[:, 1]
         s[:, 3] = np.maximum(0.0, s[:, 3] + p.position_noise_m * noise[:, 2])
-        for f in self.failures:
-            if isinstance(f, ProprioNaN):
-                s[(s[:, 0] >= f.start_s) & (s[:, 0] < f.start_s + f.duration_s), 1:] = np.nan
+        self.script.blank_proprio(s)
         return s
-
-    def in_camera_dropout(self) -> bool:
-        return any(
-            isinstance(f, CameraDropout) and f.start_s <= self.t < f.start_s + f.duration_s for f in self.failures
-        )
-
-    def raise_if_due(self, device: str) -> None:
-        for i, f in list(self.pending_errors.items()):
-            if f.device == device and self.t >= f.at_s:
-                del self.pending_errors[i]
-                raise RuntimeError(f"{device}: {f.message}")
 
     def render(self) -> RenderedView:
         T = self.camera_pose()

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pickfsm.build import BuildContext, bins_from_config
 from pickfsm.config import ConfigError, mission_from_data
 from pickfsm.mission import MissionRun
 from pickfsm.recording.log import ENVIRONMENT_KEYS, Log, LogError, read_log
@@ -61,17 +62,15 @@ def replay_log(
     path: str | Path, registry: Registry, overrides: dict[str, Any] | None = None, *, exact: bool = False
 ) -> ReplayReport:
     """Replay a log and compare; raises LogError for a log with problems, ConfigError for a bad override."""
-    from pickfsm.backends.replay import ReplayBackend, ReplayedComponent
-
     log = read_log(path)
     refuse_damaged(log)
     loaded = _mission(log, registry, overrides)
-    backend = ReplayBackend(log, exact=exact)
+    backend = _replay_backend(registry, loaded, log, exact)
     replayed: dict[str, str] = {}
 
     def fallback(slot: str, error: Exception) -> Any:
         replayed[slot] = str(error)
-        return ReplayedComponent(slot, log, str(error))
+        return backend.replayed_component(slot, str(error))
 
     run = MissionRun(loaded, seed=int(log.metadata.get("seed", 0)), backend=backend, fallback_component=fallback)
     backend.state_of = lambda: ".".join(run.machine.active_leaves)
@@ -110,6 +109,14 @@ def replay_log(
         environment_changes=environment_changes(log.metadata),
         environment_known=bool(log.environment),
     )
+
+
+def _replay_backend(registry: Registry, loaded: Any, log: Log, exact: bool) -> Any:
+    """The registry's replay backend, serving `log` (what it serves stands where a scenario would)."""
+    info = registry.get("backend", "replay")
+    seed = int(log.metadata.get("seed", 0))
+    build = BuildContext(loaded.config, loaded.cell_dir, log, bins_from_config(loaded.config), seed)
+    return info.factory(info.params.model_validate({"exact": exact}), build)
 
 
 def refuse_damaged(log: Log) -> None:
@@ -243,7 +250,6 @@ def replay_proprio(path: str | Path, registry: Registry, overrides: dict[str, An
     estimator and compare its contact / contact-loss decisions with the recorded ones."""
     import numpy as np
 
-    from pickfsm.build import BuildContext, bins_from_config
     from pickfsm.recording import codec
     from pickfsm.types import ProprioBatch
 

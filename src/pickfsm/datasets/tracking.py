@@ -10,6 +10,9 @@ Frames are captured from the backend's camera (`backend.camera.capture()`) at
 OTB, the *whole* extent of the target in the image (the projected outline,
 ignoring occluders), clipped to the image; a frame where none of it is in
 the image gets the invalid row 0,0,0,0.
+The bodies the sequence adds to the cell and the truth it reads come from
+the backend's `tracking_scene()` (the pybullet backend's), never from the
+simulator itself.
 
 What covers the target:
 
@@ -175,267 +178,179 @@ def _box_texture(word: str, rng: np.random.Generator, path: Path) -> None:
     cv2.imwrite(str(path), img)
 
 
-def _add_box_target(world: Any, rng: np.random.Generator, texture: Path) -> int:
-    """A box with letters on its top face, placed clear of the bolts; returns its object index."""
-    import pybullet as pb
-
-    from pickfsm.backends.pybullet.world import SimObject
-
-    c = world.cid
-    sx, sy, sz = float(rng.uniform(0.045, 0.06)), float(rng.uniform(0.028, 0.036)), 0.025
-    hx, hy, hz = sx / 2, sy / 2, sz / 2
-    # Six faces; the top one carries the texture, the others sample a plain corner of it.
-    faces = [
-        ([[-hx, -hy, hz], [hx, -hy, hz], [hx, hy, hz], [-hx, hy, hz]], [0, 0, 1], True),
-        ([[-hx, -hy, -hz], [-hx, hy, -hz], [hx, hy, -hz], [hx, -hy, -hz]], [0, 0, -1], False),
-        ([[hx, -hy, -hz], [hx, hy, -hz], [hx, hy, hz], [hx, -hy, hz]], [1, 0, 0], False),
-        ([[-hx, -hy, -hz], [-hx, -hy, hz], [-hx, hy, hz], [-hx, hy, -hz]], [-1, 0, 0], False),
-        ([[-hx, hy, -hz], [-hx, hy, hz], [hx, hy, hz], [hx, hy, -hz]], [0, 1, 0], False),
-        ([[-hx, -hy, -hz], [hx, -hy, -hz], [hx, -hy, hz], [-hx, -hy, hz]], [0, -1, 0], False),
-    ]
-    verts: list[list[float]] = []
-    norms: list[list[int]] = []
-    uvs: list[list[float]] = []
-    idx: list[int] = []
-    for quad, n, top in faces:
-        base = len(verts)
-        verts += quad
-        norms += [n] * 4
-        uvs += [[1, 1], [0, 1], [0, 0], [1, 0]] if top else [[0.01, 0.01]] * 4
-        idx += [base, base + 1, base + 2, base, base + 2, base + 3]
-    vis = pb.createVisualShape(
-        pb.GEOM_MESH, vertices=verts, indices=idx, uvs=uvs, normals=norms, rgbaColor=[1, 1, 1, 1], physicsClientId=c
-    )
-    col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[hx, hy, hz], physicsClientId=c)
-    from pickfsm.protocols import PlanningError
-
-    others = [world.grasp_point(o)[:2] for o in world.objects]
-    for _ in range(500):
-        xy = np.array([rng.uniform(0.42, 0.60), rng.uniform(-0.12, 0.12)])
-        if all(np.linalg.norm(xy - o) >= 0.105 for o in others):
-            break
-    else:
-        raise PlanningError("no free place for the box")
-    yaw = float(rng.uniform(-math.pi / 2, math.pi / 2))
-    body = pb.createMultiBody(
-        0.08,
-        col,
-        vis,
-        [float(xy[0]), float(xy[1]), hz + 0.001],
-        pb.getQuaternionFromEuler([0, 0, yaw]),
-        physicsClientId=c,
-    )
-    pb.changeDynamics(body, -1, lateralFriction=0.8, physicsClientId=c)
-    tex = pb.loadTexture(str(texture), physicsClientId=c)
-    pb.changeVisualShape(body, -1, textureUniqueId=tex, physicsClientId=c)
-    world.objects.append(SimObject(body, "box", "cuboid", None, False, (sx, sy, sz)))
-    world.settle(0.3)
-    return len(world.objects) - 1
-
-
-def _candidate(world: Any, index: int) -> Any:
-    """The grasp candidate of object `index` from the truth (the dataset knows its target)."""
-    from pickfsm.perception.table_plane import grasp_pose
-    from pickfsm.types import Candidate, Detection
-
-    obj = world.objects[index]
-    T = world.object_pose(obj)
-    p = world.grasp_point(obj)
-    if obj.bolt is not None and obj.upright:
-        psi = 0.0
-    else:
-        axis = T[:3, 2] if obj.bolt is not None else T[:3, 0]
-        psi = math.atan2(axis[1], axis[0])
-        psi = (psi + math.pi / 2) % math.pi - math.pi / 2
-    tool = np.array([p[0], p[1], max(p[2], 0.0105)])
-    det = Detection(obj.category, 1.0, (0.0, 0.0, 1.0, 1.0))
-    return Candidate(
-        index, det, p, psi, grasp_pose(tool, psi), obj.category, obj.upright, (obj.size_m[0], obj.size_m[1])
-    )
-
-
-class _Occluder:
-    """A visual-only plate slid across the line of sight to the target, then withdrawn."""
-
-    def __init__(self, world: Any, rng: np.random.Generator, cover: float, t0: float, duration: float) -> None:
-        import pybullet as pb
-
-        self.pb, self.world = pb, world
-        colour = [float(v) for v in rng.uniform(0.1, 0.9, 3)] + [1.0]
-        self.half = 0.04
-        vis = pb.createVisualShape(
-            pb.GEOM_BOX, halfExtents=[self.half, self.half, 0.002], rgbaColor=colour, physicsClientId=world.cid
-        )
-        self.body = pb.createMultiBody(0, -1, vis, [0, 0, -1.0], physicsClientId=world.cid)
-        self.cover, self.t0, self.duration = cover, t0, duration
-        self.side = rng.choice([-1.0, 1.0])
-        self.axis = int(rng.integers(2))  # slide along the camera's x or y axis
-
-    def place(self, t: float, target_xyz: np.ndarray, target_radius_m: float) -> None:
-        """Put the plate where it should be at time t (hidden outside its window)."""
-        pb, w = self.pb, self.world
-        u = (t - self.t0) / self.duration
-        if not 0.0 <= u <= 1.0:
-            pb.resetBasePositionAndOrientation(self.body, [0, 0, -1.0], [0, 0, 0, 1], physicsClientId=w.cid)
-            return
-        T = w.camera_pose()
-        cam = T[:3, 3]
-        along = 0.45  # the plate's depth between camera and target, as a share of the distance
-        centre = cam + along * (target_xyz - cam)
-        # Its edge moves from outside the target to `cover` of it and back (a smooth in-and-out).
-        depth = 1.0 - along
-        r = target_radius_m * (1.0 - depth)  # the target's apparent half-size at the plate's depth
-        half = self.half
-        reach = math.sin(math.pi * u)  # 0 -> 1 -> 0
-        edge = r * (1.0 + 0.6) - reach * (0.6 * r + 2.0 * r * self.cover)
-        offset = self.side * (edge + half)
-        d = T[:3, self.axis]
-        pos = centre + offset * d
-        R = T[:3, :3]
-        quat = _quat_from_matrix(R)
-        pb.resetBasePositionAndOrientation(self.body, pos.tolist(), quat, physicsClientId=w.cid)
-
-
-def _quat_from_matrix(R: np.ndarray) -> list[float]:
-    import pybullet as pb
-
-    # pybullet has no matrix->quaternion: go through Euler angles (XYZ, as getQuaternionFromEuler expects).
-    sy = math.hypot(R[0, 0], R[1, 0])
-    if sy > 1e-6:
-        ex, ey, ez = math.atan2(R[2, 1], R[2, 2]), math.atan2(-R[2, 0], sy), math.atan2(R[1, 0], R[0, 0])
-    else:
-        ex, ey, ez = math.atan2(-R[1, 2], R[1, 1]), math.atan2(-R[2, 0], sy), 0.0
-    return list(pb.getQuaternionFromEuler([ex, ey, ez]))
-
-
 # ----------------------------------------------------------------------- rendering one sequence
 
 
-def render_sequence(  # noqa: C901 - issue 15: the scene setup moves to the pybullet backend
+def render_sequence(
     spec: SequenceSpec,
     out_dir: Path,
     cell_path: Path = DEFAULT_CELL,
     rate_hz: float = 10.0,
     on_frame: Callable[[], None] | None = None,
 ) -> SequenceInfo:
-    from pickfsm.config import mission_from_data
-    from pickfsm.mission import MissionRun
-    from pickfsm.protocols import PlanningError
-    from pickfsm.registry import load_registry
-
+    """Run one approach and grasp in the pybullet cell and write its frames and ground truth."""
     rng = np.random.default_rng(spec.seed)
-    data = _mission_data(spec, cell_path, rng)
-    data["cell"]["camera"]["rate_hz"] = rate_hz
-    loaded = mission_from_data(data, load_registry(plugins=False), path=cell_path)
-    run = MissionRun(loaded, seed=spec.seed)
-    backend, services = run.backend, run.services
-    world, oracle = backend.world, backend.oracle()
+    run = _start_mission(spec, cell_path, rate_hz, rng)
+    backend = run.backend
     seq_dir = out_dir / spec.name
     if seq_dir.exists():
         shutil.rmtree(seq_dir)  # a sequence rendered again must not keep frames of the previous try
-    img_dir = seq_dir / "img"
-    img_dir.mkdir(parents=True, exist_ok=True)
-    notes: list[str] = []
+    (seq_dir / "img").mkdir(parents=True, exist_ok=True)
     try:
-        if spec.target == "box":
-            tex = seq_dir / "texture.png"
-            _box_texture(WORDS[int(rng.integers(len(WORDS)))], rng, tex)
-            index = _add_box_target(world, rng, tex)
-            tex.unlink()
-            order = [index]
-        else:
-            order = [int(i) for i in rng.permutation([i for i, o in enumerate(world.objects) if o.bolt is not None])]
-        # The tracker starts from the survey frame: the target must be in plain view there
-        # (with the turned mount the hand can hide part of the table).
-        backend.camera.capture()
-        order = [i for i in order if oracle.occlusion_ratio(i) <= MAX_START_OCCLUSION]
-        if not order:
-            raise PlanningError("the target is hidden in the survey frame")
-        q = backend.arm.joint_state().q
-        plan, errors = None, []
-        for index in order:
-            obj = world.objects[index]
-            others = [_candidate(world, i) for i in range(len(world.objects)) if i != index]
-            bin_spec = services.bin_for(obj.category) or services.bins[0]
-            try:
-                plan = services.planner.plan_pick_place(q, _candidate(world, index), bin_spec, others)
-                break
-            except PlanningError as exc:
-                errors.append(f"{obj.category}: {exc}")
-        if plan is None:
-            raise PlanningError("no target can be picked: " + "; ".join(errors))
-        radius = 0.5 * float(max(obj.size_m))
-        occluder = None
+        scene = _scene(backend)
+        index, plan = _choose_target(spec, rng, run, scene, seq_dir)
+        category = scene.category(index)
         if spec.occluder:
             approach = plan.segment("cam_to_pregrasp").duration
-            occluder = _Occluder(
-                world, rng, spec.occluder_cover, float(rng.uniform(0.2, 0.5)) * approach, float(rng.uniform(1.2, 2.0))
-            )
-        period = 1.0 / rate_hz
-        rows: list[str] = []
-        occ: list[float] = []
-
-        def capture() -> None:
-            if occluder is not None:
-                occluder.place(world.t, world.object_pose(obj)[:3, 3], radius)
-            frame = backend.camera.capture()
-            if frame is None:
-                return
-            full = oracle.full_silhouette(index)
-            area = int(full.sum())
-            if area == 0:
-                rows.append("0,0,0,0")
-                occ.append(1.0)
-            else:
-                ys, xs = np.nonzero(full)
-                x0, y0, x1, y1 = int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max())
-                rows.append(f"{x0 + 1},{y0 + 1},{x1 - x0 + 1},{y1 - y0 + 1}")  # OTB: 1-based
-                visible = int((oracle.masks().get(index, np.zeros_like(full)) & full).sum())
-                occ.append(round(1.0 - visible / area, 4))
-            path = img_dir / f"{len(rows):04d}.jpg"
-            cv2.imwrite(str(path), cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 92])
-            if on_frame is not None:
-                on_frame()
-
-        def run_for(seconds: float) -> None:
-            for _ in range(max(1, int(round(seconds / period)))):
-                backend.step(period)
-                capture()
-
-        def follow(segment: str) -> None:
-            backend.arm.execute(plan.segment(segment))
-            t_end = world.t + plan.segment(segment).duration + 0.05
-            while backend.arm.is_moving() and world.t < t_end + 1.0:
-                backend.step(period)
-                capture()
-
-        capture()  # the survey frame: the tracker starts here
-        follow("cam_to_pregrasp")
-        follow("pregrasp_to_grasp")
-        backend.gripper.close(6.0)
-        run_for(0.8)
-        follow("grasp_to_lift")
-        run_for(0.3)
+            t0, duration = float(rng.uniform(0.2, 0.5)) * approach, float(rng.uniform(1.2, 2.0))
+            scene.add_occluder(rng, spec.occluder_cover, t0, duration)
+        frames = _Frames(backend, scene, index, seq_dir / "img", rate_hz, on_frame)
+        _approach_grasp_lift(backend, plan, frames)
     finally:
         backend.close()
+    return _write_sequence(seq_dir, spec, frames, category, rate_hz)
+
+
+def _start_mission(spec: SequenceSpec, cell_path: Path, rate_hz: float, rng: np.random.Generator) -> Any:
+    """The mission of the sequence, built with its backend (the cell's, through the registry)."""
+    from pickfsm.config import mission_from_data
+    from pickfsm.mission import MissionRun
+    from pickfsm.registry import load_registry
+
+    data = _mission_data(spec, cell_path, rng)
+    data["cell"]["camera"]["rate_hz"] = rate_hz
+    loaded = mission_from_data(data, load_registry(plugins=False), path=cell_path)
+    return MissionRun(loaded, seed=spec.seed)
+
+
+def _scene(backend: Any) -> Any:
+    """The backend's tracking scene: the target, the occluder and the truth the sequence needs."""
+    make = getattr(backend, "tracking_scene", None)
+    if make is None:
+        raise ValueError(f"the tracking dataset is rendered in the pybullet cell, not on backend {backend.name!r}")
+    return make()
+
+
+def _choose_target(
+    spec: SequenceSpec, rng: np.random.Generator, run: Any, scene: Any, seq_dir: Path
+) -> tuple[int, Any]:
+    """The target (a new box, or one of the bolts) and the plan that picks it.
+
+    The tracker starts from the survey frame: the target must be in plain view
+    there (with the turned mount the hand can hide part of the table)."""
+    from pickfsm.protocols import PlanningError
+
+    backend = run.backend
+    if spec.target == "box":
+        tex = seq_dir / "texture.png"
+        _box_texture(WORDS[int(rng.integers(len(WORDS)))], rng, tex)
+        order = [scene.add_box_target(rng, tex)]
+        tex.unlink()
+    else:
+        order = [int(i) for i in rng.permutation(scene.bolts())]
+    backend.camera.capture()
+    oracle = backend.oracle()
+    order = [i for i in order if oracle.occlusion_ratio(i) <= MAX_START_OCCLUSION]
+    if not order:
+        raise PlanningError("the target is hidden in the survey frame")
+    q = backend.arm.joint_state().q
+    errors = []
+    for index in order:
+        target, others = scene.candidates(index)
+        category = scene.category(index)
+        bin_spec = run.services.bin_for(category) or run.services.bins[0]
+        try:
+            return index, run.services.planner.plan_pick_place(q, target, bin_spec, others)
+        except PlanningError as exc:
+            errors.append(f"{category}: {exc}")
+    raise PlanningError("no target can be picked: " + "; ".join(errors))
+
+
+class _Frames:
+    """The camera's frames at the dataset's rate, each written with the target's ground truth."""
+
+    def __init__(
+        self,
+        backend: Any,
+        scene: Any,
+        index: int,
+        img_dir: Path,
+        rate_hz: float,
+        on_frame: Callable[[], None] | None,
+    ) -> None:
+        self.backend, self.scene, self.index, self.img_dir = backend, scene, index, img_dir
+        self.oracle = backend.oracle()
+        self.period = 1.0 / rate_hz
+        self.on_frame = on_frame
+        self.rows: list[str] = []  # OTB boxes
+        self.occ: list[float] = []  # share of the outline hidden
+
+    def capture(self) -> None:
+        self.scene.place_occluder(self.index)
+        frame = self.backend.camera.capture()
+        if frame is None:
+            return
+        full = self.oracle.full_silhouette(self.index)
+        area = int(full.sum())
+        if area == 0:
+            self.rows.append("0,0,0,0")
+            self.occ.append(1.0)
+        else:
+            ys, xs = np.nonzero(full)
+            x0, y0, x1, y1 = int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max())
+            self.rows.append(f"{x0 + 1},{y0 + 1},{x1 - x0 + 1},{y1 - y0 + 1}")  # OTB: 1-based
+            visible = int((self.oracle.masks().get(self.index, np.zeros_like(full)) & full).sum())
+            self.occ.append(round(1.0 - visible / area, 4))
+        path = self.img_dir / f"{len(self.rows):04d}.jpg"
+        cv2.imwrite(str(path), cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 92])
+        if self.on_frame is not None:
+            self.on_frame()
+
+    def run_for(self, seconds: float) -> None:
+        for _ in range(max(1, int(round(seconds / self.period)))):
+            self.backend.step(self.period)
+            self.capture()
+
+    def follow(self, segment: Any) -> None:
+        """Execute a planned segment, capturing, until the arm stops (or a second past its end)."""
+        arm, clock = self.backend.arm, self.backend.clock
+        arm.execute(segment)
+        t_end = clock.now() + segment.duration + 0.05
+        while arm.is_moving() and clock.now() < t_end + 1.0:
+            self.backend.step(self.period)
+            self.capture()
+
+
+def _approach_grasp_lift(backend: Any, plan: Any, frames: _Frames) -> None:
+    """As the mission does it: from the survey frame (where its tracker starts) to the lift."""
+    frames.capture()
+    frames.follow(plan.segment("cam_to_pregrasp"))
+    frames.follow(plan.segment("pregrasp_to_grasp"))
+    backend.gripper.close(6.0)
+    frames.run_for(0.8)
+    frames.follow(plan.segment("grasp_to_lift"))
+    frames.run_for(0.3)
+
+
+def _write_sequence(seq_dir: Path, spec: SequenceSpec, frames: _Frames, category: str, rate_hz: float) -> SequenceInfo:
+    rows, occ = frames.rows, frames.occ
     (seq_dir / "groundtruth_rect.txt").write_text("\n".join(rows) + "\n")
     (seq_dir / "occlusion.txt").write_text("\n".join(f"{v:.4f}" for v in occ) + "\n")
     mx = max(occ[1:], default=0.0)
     band_frames = sum(1 for v in occ if 0.3 <= v <= 0.7)
     band = band_frames > 0
-    info = SequenceInfo(spec, len(rows), mx, band, obj.category, band_frames, notes)
     meta = {
         **asdict(spec),
         "frames": len(rows),
         "max_occlusion": mx,
         "covered_30_70": band,
         "frames_30_70": band_frames,
-        "target_category": obj.category,
+        "target_category": category,
         "rate_hz": rate_hz,
         "ground_truth": "full projected outline of the target, clipped to the image; OTB 1-based",
     }
     (seq_dir / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
-    return info
+    return SequenceInfo(spec, len(rows), mx, band, category, band_frames)
 
 
 def generate(
