@@ -107,7 +107,7 @@ class Dataset:
 
     def free_log(self) -> Any:
         """The free open/close motions as a ProprioLog, batch by batch."""
-        from pickfsm.proprioception.recording import ProprioRecorder
+        from pickfsm.proprioception.proprio_log import ProprioRecorder
 
         a, b = self.free
         rec = ProprioRecorder()

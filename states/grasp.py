@@ -81,7 +81,7 @@ class Verify(CellState):
             )
         if r.fingers_closed(self.closed_x_f_m):
             return Event("grasp_failed", f"fingers closed (x_f {1000 * r.x_f_m:.1f} mm): the part slipped out")
-        mon = self.cell.settings.monitors
+        mon = self.cell.config.monitors
         elapsed = ctx.elapsed
         if elapsed < mon.verify_s:
             return None

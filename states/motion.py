@@ -74,4 +74,4 @@ class Retreat(_ArmMotion):
 
     def trajectory(self, ctx: ContextView) -> Trajectory:
         q = self.cell.arm.joint_state().q
-        return self.cell.planner.plan_retreat(q, self.cell.settings.monitors.relocate_view_height_m)
+        return self.cell.planner.plan_retreat(q, self.cell.config.monitors.relocate_view_height_m)

@@ -134,7 +134,7 @@ class TargetWatch(CellState):
         return None
 
     def on_tick(self, ctx: ContextView) -> EventLike:
-        mon, data = self.cell.settings.monitors, ctx.local
+        mon, data = self.cell.config.monitors, ctx.local
         frame = look(self.cell, ctx)
         if frame is None or frame.seq == data.seq:
             if ctx.now - data.no_frame_since > mon.survey_timeout_s:
@@ -183,7 +183,7 @@ class Redetect(_FreshLook):
     writes = keys("frame", "candidates", "target", "plan", "attempts", "last_position")
 
     def looked(self, ctx: ContextView, detections: int) -> EventLike:
-        radius = self.cell.settings.monitors.relocate_radius_m
+        radius = self.cell.config.monitors.relocate_radius_m
         last = ctx.last_position
         near = [
             c for c in ctx.candidates if last is not None and np.linalg.norm((c.position_base - last)[:2]) <= radius

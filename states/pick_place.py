@@ -46,7 +46,7 @@ class _TimeLimit(TypedDict):
 
 
 def build_pick_place_chart(s: CellServices) -> Chart:
-    cfg = s.settings
+    cfg = s.config
     mon = cfg.monitors
     motion: _TimeLimit = {"timeout": mon.motion_timeout_s, "timeout_event": "motion_timeout"}
 

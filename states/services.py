@@ -44,7 +44,7 @@ class CellServices:
     selector: TargetSelector
     planner: MotionPlanner
     bins: tuple[BinSpec, ...]
-    settings: MissionConfig
+    config: MissionConfig  # the mission as loaded
 
     def plan_feasible(
         self, q: np.ndarray, candidates: Sequence[Candidate], scene: Sequence[Candidate] | None = None
@@ -69,4 +69,4 @@ class CellState(State):
     @property
     def closed_x_f_m(self) -> float:
         """The finger position at which the fingers have met (the cell's gripper model)."""
-        return self.cell.settings.cell.gripper.closed_x_f_m
+        return self.cell.config.cell.gripper.closed_x_f_m

@@ -37,7 +37,7 @@ class SafeStop(CellState):
 
 def raise_grasp_force(services: CellServices) -> Action:
     """Pick-up failure: retry with a firmer grip (seed 000 §4.3.3: 4 N, then 8 N)."""
-    policy = services.settings.grasp
+    policy = services.config.grasp
 
     @action(reads=["grasp_force_n"], writes=["grasp_force_n"])
     def raise_force(ctx: ContextView) -> None:
@@ -48,7 +48,7 @@ def raise_grasp_force(services: CellServices) -> Action:
 
 def next_object(services: CellServices) -> Action:
     """After a placement: the next object starts again from the initial force."""
-    policy = services.settings.grasp
+    policy = services.config.grasp
 
     @action(writes=["grasp_force_n", "target", "cycle_start_s", "attempts"])
     def reset(ctx: ContextView) -> None:

@@ -27,7 +27,7 @@ from pickfsm.proprioception.calibrate import (
 from pickfsm.proprioception.cli import calibrate_contact as calibrate_command
 from pickfsm.proprioception.gripper_model import KPA, GripperModel
 from pickfsm.proprioception.observer import MomentumObserverParams
-from pickfsm.proprioception.recording import ProprioRecorder, load_proprio_log
+from pickfsm.proprioception.proprio_log import ProprioRecorder, load_proprio_log
 from pickfsm.types import ProprioBatch
 
 ROOT = Path(__file__).resolve().parents[1]

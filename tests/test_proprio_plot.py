@@ -1,5 +1,5 @@
 """Recording a mission's proprioception to .npz and drawing it like seed 000 Figure 10
-(src/pickfsm/proprioception/recording.py, plot.py, cli.py)."""
+(src/pickfsm/proprioception/proprio_log.py, plot.py, cli.py)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from pickfsm.proprioception import register
 from pickfsm.proprioception.cli import plot_proprio as plot_command
 from pickfsm.proprioception.gripper_model import GripperModel
 from pickfsm.proprioception.plot import PlotError, nice_ticks, plot_data, plot_proprio, render_opencv
-from pickfsm.proprioception.recording import FORMAT, ProprioLog, ProprioLogError, ProprioRecorder, load_proprio_log
+from pickfsm.proprioception.proprio_log import FORMAT, ProprioLog, ProprioLogError, ProprioRecorder, load_proprio_log
 from pickfsm.registry import load_registry
 from pickfsm.types import ProprioBatch
 

@@ -311,7 +311,7 @@ def _attach_outputs(mission: Any, outputs: dict[str, str | None], quiet: bool) -
         mission.closing.append(recorder.close)
         mission.recorder = recorder
     if proprio_path:
-        from pickfsm.proprioception.recording import ProprioRecorder
+        from pickfsm.proprioception.proprio_log import ProprioRecorder
 
         proprio = ProprioRecorder()
         proprio.attach(mission)

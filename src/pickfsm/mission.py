@@ -54,7 +54,7 @@ def chart_for_inspection(config: MissionConfig) -> Chart:
     services = CellServices(
         **{n: _Unavailable(n) for n in names},
         bins=bins_from_config(config),
-        settings=config,
+        config=config,
     )
     return build_pick_place_chart(services)
 
@@ -141,7 +141,7 @@ class MissionRun:
                 arm=self.backend.arm,
                 gripper=self.backend.gripper,
                 bins=build.bins,
-                settings=loaded.config,
+                config=loaded.config,
                 **comp,
             )
             self.chart = build_pick_place_chart(self.services)

@@ -47,7 +47,7 @@ from pickfsm.proprioception.observer import (
     MomentumObserverEstimator,
     MomentumObserverParams,
 )
-from pickfsm.proprioception.recording import ProprioLog, ProprioRecorder
+from pickfsm.proprioception.proprio_log import ProprioLog, ProprioRecorder
 from pickfsm.safeio import FileProblem, describe_os_error, read_input, write_atomic
 from pickfsm.yamledit import TopLevelBlock, top_level_block
 from pickfsm.yamlfile import YamlProblem, load_yaml

@@ -212,7 +212,7 @@ def plot_proprio(
     (`pickfsm run --proprio-log`, or `pickfsm calibrate contact --save-log`)."""
     from pickfsm.proprioception.plot import PlotError
     from pickfsm.proprioception.plot import plot_proprio as draw
-    from pickfsm.proprioception.recording import ProprioLogError, load_proprio_log
+    from pickfsm.proprioception.proprio_log import ProprioLogError, load_proprio_log
 
     try:
         w, h = (int(v) for v in size.lower().split("x"))

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from pickfsm.proprioception.recording import ProprioLog
+from pickfsm.proprioception.proprio_log import ProprioLog
 
 # Transitions worth a line on the force panel: event -> colour (RGB) and short label.
 EVENT_STYLE: dict[str, tuple[tuple[int, int, int], str]] = {

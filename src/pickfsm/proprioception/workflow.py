@@ -32,7 +32,7 @@ from pickfsm.proprioception.calibrate import (
     record_free_motions,
 )
 from pickfsm.proprioception.contact import ContactThresholds
-from pickfsm.proprioception.recording import ProprioLog, ProprioLogError, load_proprio_log
+from pickfsm.proprioception.proprio_log import ProprioLog, ProprioLogError, load_proprio_log
 from pickfsm.registry import Registry
 from pickfsm.safeio import FileProblem, check_output
 

@@ -33,16 +33,16 @@ from typing import Any
 
 import cv2
 import numpy as np
-from pydantic import BaseModel, ConfigDict
 
+from pickfsm.params import Params
 from pickfsm.types import Box, TrackResult
 
 # The least width and height, in px, of the box an OpenCV tracker starts from (see above).
 MIN_SIDE = 5
 
 
-class OpenCVTrackerParams(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class OpenCVTrackerParams(Params):
+    """OpenCV's trackers are run with their own defaults: no parameters."""
 
 
 def _constructors() -> dict[str, tuple[str, Callable[[], Any] | None]]:
