@@ -296,3 +296,32 @@ def test_a_bin_out_of_reach_is_refused_before_the_mission_starts(registry):
         "bins.parts: unreachable: above bin pose [0.75, 0.42, 0.25] is outside the workspace "
         "(0.05, -0.6, 0.0)..(0.5, 0.6, 0.6)"
     ]
+
+
+def test_a_second_signal_while_stopping_still_gives_the_closing_hooks_the_summary(registry):
+    """The first signal asks the run to stop; a second one raises in the middle of it. The run
+    is aborted through the chart and the recording (a closing hook) still gets the summary."""
+    import signal
+
+    from pickfsm.config import mission_from_data
+    from pickfsm.mission import MissionRun
+    from pickfsm.signals import Interrupted
+
+    from conftest import ROOT
+
+    loaded = mission_from_data(fake_mission([M6]), registry, path=ROOT / "tests" / "mission.yaml")
+    run = MissionRun(loaded, seed=0)
+    closed: list = []
+    run.closing.append(closed.append)
+
+    def second_signal(r: MissionRun) -> None:
+        if r.ticks == 20:
+            r.request_stop("stopped by SIGTERM", "interrupt")
+            raise Interrupted(signal.SIGTERM)
+
+    with pytest.raises(Interrupted):
+        run.run(on_tick=second_signal)
+    assert run.machine.final_state == "Aborted"
+    assert closed and closed[0] is not None
+    assert closed[0]["final_state"] == "Aborted" and closed[0]["transitions"] == len(run.machine.trace)
+    assert run.backend.closed

@@ -241,6 +241,8 @@ def _run(
     except (ValueError, OSError) as exc:
         fail([f"{file}: cannot set up the cell: {exc}"])
     signals.attach(mission.request_stop)
+    # From the first closing hook on, a signal no longer interrupts: the outputs get written whole.
+    mission.closing.append(lambda _summary: setattr(signals, "finalising", True))
     if log_format != "off" and not quiet:
         logger = make_logger(fmt=log_format, mission=loaded.config.name, seed=seed)
         mission.machine.add_listener(transition_listener(logger, mission.chart))

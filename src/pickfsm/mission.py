@@ -164,8 +164,8 @@ class MissionRun:
             self._stop = (reason, event)
 
     def run(self, on_tick: Callable[[MissionRun], None] | None = None) -> dict[str, Any]:
-        """Run to a final state. Whatever happens, the `closing` hooks get the summary
-        (None if the run was interrupted) and then the backend is closed."""
+        """Run to a final state. Whatever happens, the `closing` hooks get the summary (None
+        only if the run could not even be aborted) and then the backend is closed."""
         m = self.machine
         dt = self.config.limits.tick_s
         # The watchdog is the chart's; this bound only guards against a clock that stops.
@@ -196,6 +196,9 @@ class MissionRun:
         except (KeyboardInterrupt, Interrupted) as exc:
             reason = self._stop[0] if self._stop else "interrupted (Ctrl-C)"
             m.abort(str(exc) if isinstance(exc, Interrupted) else reason, event="interrupt")
+            # Aborted now: the recording's summary is the one the command writes (a second
+            # signal while stopping lands here, and the log must still end with it).
+            summary = self.summary()
             raise
         finally:
             self._close(summary)
