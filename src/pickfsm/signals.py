@@ -6,9 +6,11 @@ sends SIGHUP; Ctrl-C is SIGINT. All three are handled alike:
 - while a mission runs (`attach`), the first signal asks it to stop before its
   next tick: the machine aborts through the chart (the arm is stopped, every
   exit action runs), and then every output is written;
-- before a mission runs (start-up), or at a second signal, `Interrupted` is
-  raised at once; the command catches it and exits 128 + the signal number
-  (130 for Ctrl-C, 143 for SIGTERM, 129 for SIGHUP), without a traceback;
+- a second signal while the mission stops is noted and changes nothing (the
+  stop is under way; SIGKILL is the way to end a process at once);
+- before a mission runs (start-up), `Interrupted` is raised at once; the
+  command catches it and exits 128 + the signal number (130 for Ctrl-C,
+  143 for SIGTERM, 129 for SIGHUP), without a traceback;
 - while outputs are being written (`finalising`), signals are noted and
   otherwise ignored, so no file is left half written; once the command is
   done they are ignored (`hold`) while the process exits.
@@ -111,7 +113,10 @@ class StopSignals:
             self.received = signum
         if self.finalising:
             return
-        if self._stop is not None and self._count == 1:
-            self._stop(f"stopped by {NAMES.get(signum, signum)}", "interrupt")
+        if self._stop is not None:
+            # The first asks the run to stop; later ones are noted: raising in the middle of the
+            # safe stop could cut a log record or an exit hook short (a SIGTERM 5 ms after another).
+            if self._count == 1:
+                self._stop(f"stopped by {NAMES.get(signum, signum)}", "interrupt")
             return
         raise Interrupted(signum)

@@ -256,6 +256,25 @@ def test_keyboard_interrupt_in_on_halt_is_held_until_the_abort_is_done(trigger: 
     assert rec.take() == []
 
 
+def test_keyboard_interrupt_in_a_listener_of_the_abort_is_held_until_the_abort_is_done():
+    """A Ctrl-C while a listener records the abort transition must not skip the safe stop."""
+    rec = Recorder()
+    b = ChartBuilder("Root")
+    b.state("Work", rec("Work"))
+    b.abort("Aborted", rec("Aborted"))
+
+    def listener(r: Any) -> None:
+        if r.target == "Aborted":
+            raise KeyboardInterrupt
+
+    m = Machine(b.build(), clock=ManualClock(), listeners=[listener]).start()
+    rec.take()
+    with pytest.raises(KeyboardInterrupt):
+        m.abort("stop")
+    assert rec.take() == [("halt", "Work"), ("exit", "Work"), ("entry", "Aborted")]
+    assert m.final_state == "Aborted"
+
+
 # --------------------------------------------------------------------------- (d) nothing silent
 
 

@@ -750,11 +750,15 @@ class Machine:
             raise MachineFault(reason)
         self._drop_queued("the machine aborted")
         self.transitions_taken += 1
+        held: BaseException | None = None
         if self._trace_on:
             rec = (self._now, source, abort.name, event, reason, self.chart.root.name)
             self._trace.append(rec)
-            self._notify(rec)
-        held = self._exit_everything_safely()
+            try:
+                self._notify(rec)
+            except BaseException as exc:  # Ctrl-C in a listener: the safe stop comes first
+                held = exc
+        held = self._exit_everything_safely() or held
         held = self._enter_abort_safely() or held
         self._finished = abort.name
         self._drop_queued("the machine aborted")  # raised by the hooks of the safe stop
