@@ -27,6 +27,7 @@ from pickfsm.tracking.evaluation import (
     read_sequence,
     sequence_errors,
 )
+from pickfsm.tracking.opencv_peers import OpenCVTracker
 from pickfsm.types import TrackResult
 
 W, H = 64, 48
@@ -446,7 +447,10 @@ def _peer_guard(name: str) -> list[str]:
 @pytest.mark.parametrize("name", ["mil", "csrt", "kcf"])
 def test_opencv_peers_refuse_degenerate_init_boxes_instead_of_hanging(name: str) -> None:
     if name != "mil" and not hasattr(cv2, "TrackerCSRT_create"):
-        pytest.skip("csrt and kcf need opencv-contrib-python-headless (the `peers` extra)")
+        # Without the `peers` extra the tracker is refused by name, with what to install.
+        with pytest.raises(LookupError, match="install opencv-contrib-python-headless"):
+            OpenCVTracker(name)
+        return
     lines = _peer_guard(name)
     assert lines[:5] == [
         "refused box 10,10,1,1 leaves 1x1 px inside the 64x48 image; OpenCV's trackers need at least 5x5 px",
