@@ -238,6 +238,14 @@ def test_the_printed_summary_escapes_what_came_from_files(capsys):
 # ----------------------------------------------------------------------- graph
 
 
+def test_the_readme_diagram_is_the_bolt_sorting_chart_as_drawn():
+    readme = (ROOT / "README.md").read_text()
+    start = readme.index("```mermaid\n") + len("```mermaid\n")
+    drawn = invoke("graph", ROOT / "examples" / "bolt_sorting.yaml")
+    assert drawn.exit_code == 0
+    assert readme[start : readme.index("```", start)] == drawn.stdout
+
+
 def test_graph_mermaid():
     result = invoke("graph", EXAMPLE, "--format", "mermaid")
     assert result.exit_code == 0

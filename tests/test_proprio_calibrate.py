@@ -316,7 +316,7 @@ def test_command_refuses_to_write_another_estimators_sigma(tmp_path):
     [
         (["nope.yaml"], "no such file"),
         ([str(FAKE_CELL), "--cycles", "0"], "at least 1"),
-        ([str(FAKE_CELL), "--margin-n", "-1"], ">= 0"),
+        ([str(FAKE_CELL), "--margin-n", "-1"], "--margin-n must be at least 0"),
         ([str(FAKE_CELL), "--from-log", "missing.npz"], "no such file"),
         ([str(FAKE_CELL), "--from-log", "a.npz", "--save-log", "b.npz"], "give one of the two"),
         ([str(FAKE_CELL), "--save-log", "/dev/null/free.npz"], "--save-log /dev/null/free.npz"),

@@ -241,13 +241,13 @@ def test_cli_bad_input_is_one_error_line_and_exit_2(tmp_path: Path, args: list[s
 
 
 def test_dataset_cli_bad_cell_is_one_error_line(tmp_path: Path) -> None:
-    from pickfsm.tracking.cli import dataset
+    from pickfsm.datasets.cli import dataset
 
     res = CliRunner().invoke(
         dataset, ["tracking", "--out", str(tmp_path / "d"), "--sequences", "1", "--cell", str(tmp_path / "nope.yaml")]
     )
     assert res.exit_code == 2
-    assert res.output.strip().startswith("error: --cell: no such file")
+    assert res.output.strip() == f"error: --cell {tmp_path / 'nope.yaml'}: no such file"
     (tmp_path / "f").write_text("x")
     res = CliRunner().invoke(dataset, ["tracking", "--out", str(tmp_path / "f"), "--sequences", "1"])
     assert res.exit_code == 2 and "is not a folder" in res.output

@@ -59,6 +59,12 @@ def test_unknown_tracker_is_a_lookup_error_naming_the_known_ones() -> None:
         make_tracker_factory("partfc")
 
 
+def test_a_tracker_that_reads_a_simulated_cell_cannot_track_a_sequence() -> None:
+    assert tracker_registry().get("tracker", "fake").backends == ("fake",)
+    with pytest.raises(LookupError, match="reads the fake cell, not images"):
+        make_tracker_factory("fake")
+
+
 def test_dataset_plan_mixes_targets_occluders_and_failures() -> None:
     specs = plan_sequences(21, seed=0)
     assert len(specs) == 21 and len({s.name for s in specs}) == 21

@@ -7,7 +7,7 @@ detector and tracker read the world. `register` adds them to a registry.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -19,10 +19,13 @@ from .planner import GantryPlanner, GantryPlannerParams
 from .scenario import FakeBackendParams, FakeScenario
 from .world import FakeOracle, FakeWorld
 
+if TYPE_CHECKING:
+    from pickfsm.build import BuildContext
+
 __all__ = ["FakeBackend", "FakeOracle", "FakeScenario", "FakeWorld", "make_backend", "register"]
 
 
-def make_backend(params: FakeBackendParams, build: Any) -> FakeBackend:
+def make_backend(params: FakeBackendParams, build: BuildContext) -> FakeBackend:
     cell = build.mission.cell
     cam = cell.camera
     K = cam.K
@@ -41,23 +44,23 @@ def make_backend(params: FakeBackendParams, build: Any) -> FakeBackend:
     return FakeBackend(world, K, (cam.width, cam.height), cam.rate_hz)
 
 
-def _world(build: Any, what: str) -> FakeWorld:
+def _world(build: BuildContext, what: str) -> FakeWorld:
     backend = build.backend
     if not isinstance(backend, FakeBackend):
         raise ValueError(f"the fake {what} reads the fake world: use it with backend 'fake' only")
     return backend.world
 
 
-def _detector(params: Any, build: Any) -> FakeDetector:
+def _detector(params: Any, build: BuildContext) -> FakeDetector:
     return FakeDetector(_world(build, "detector"), build.rng("fake-detector"))
 
 
-def _tracker(params: FakeTrackerParams, build: Any) -> FakeTracker:
+def _tracker(params: FakeTrackerParams, build: BuildContext) -> FakeTracker:
     K = build.mission.cell.camera.K
     return FakeTracker(_world(build, "tracker"), K, params, build.rng("fake-tracker"))
 
 
-def _planner(params: GantryPlannerParams, build: Any) -> GantryPlanner:
+def _planner(params: GantryPlannerParams, build: BuildContext) -> GantryPlanner:
     return GantryPlanner(params, build.mission.cell.robot.camera_q)
 
 

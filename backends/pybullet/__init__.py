@@ -3,7 +3,7 @@ camera, bins, bolts and parts, with physically injected failures. Headless by de
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -11,10 +11,13 @@ from pickfsm.registry import Registry
 
 from .scenario import PybulletBackendParams, PybulletScenario
 
+if TYPE_CHECKING:
+    from pickfsm.build import BuildContext
+
 __all__ = ["PybulletBackendParams", "PybulletScenario", "make_backend", "register"]
 
 
-def make_backend(params: PybulletBackendParams, build: Any) -> Any:
+def make_backend(params: PybulletBackendParams, build: BuildContext) -> Any:
     from .devices import PybulletBackend
     from .world import PybulletWorld
 
@@ -23,7 +26,7 @@ def make_backend(params: PybulletBackendParams, build: Any) -> Any:
     return PybulletBackend(world, cell.camera.rate_hz, build.rng("pybullet-camera"))
 
 
-def preflight(params: PybulletBackendParams, build: Any, planner: Any) -> list[str]:
+def preflight(params: PybulletBackendParams, build: BuildContext, planner: Any) -> list[str]:
     """What the world would refuse when built, checked on the planner's robot model."""
     from .world import DEFAULT_FLANGE, camera_view_problem
 

@@ -23,6 +23,7 @@ from pickfsm.cliutil import (
     load_registry_with_warnings,
     parse_sets,
     printable,
+    problem,
 )
 from pickfsm.config import (
     SLOTS,
@@ -478,7 +479,7 @@ def graph(file: str, fmt: str, active: tuple[str, ...], out: str | None) -> None
         except FileProblem as exc:
             fail([str(exc)])
         except OSError as exc:
-            fail([f"--out {out}: not written: {describe_os_error(exc)}"])
+            fail(problem("not_written", option="--out", path=out, why=describe_os_error(exc)))
     else:
         click.echo(text, nl=False)
 
@@ -533,9 +534,10 @@ def plot() -> None:
 
 def _mount_subcommands() -> None:
     from pickfsm.calibration.cli import calibrate
+    from pickfsm.datasets.cli import dataset
     from pickfsm.proprioception.cli import calibrate_contact, plot_proprio
     from pickfsm.recording.cli import inspect, replay
-    from pickfsm.tracking.cli import dataset, eval_tracking
+    from pickfsm.tracking.cli import eval_tracking
 
     calibrate.add_command(calibrate_contact)
     main.add_command(calibrate)

@@ -18,11 +18,17 @@ import difflib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from importlib.metadata import entry_points
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pydantic import BaseModel
 
 from pickfsm.params import Params
+
+if TYPE_CHECKING:
+    from pickfsm.build import BuildContext
+
+# factory(params, build) -> component: the component's validated parameters and what the mission gives.
+Factory = Callable[[Any, "BuildContext"], Any]
 
 ENTRY_POINT_GROUP = "pickfsm"
 # Entry points whose target is in pickfsm itself are its own components, not plugins.
@@ -49,7 +55,7 @@ class NoParams(Params):
 class ComponentInfo:
     kind: str
     name: str
-    factory: Callable[..., Any]  # factory(params, build) -> component
+    factory: Factory
     params: type[BaseModel]
     summary: str
     # Backends only: the model of the mission's `scenario` section.
@@ -80,7 +86,7 @@ class Registry:
         self,
         kind: str,
         name: str,
-        factory: Callable[..., Any],
+        factory: Factory,
         params: type[BaseModel] = NoParams,
         summary: str = "",
         *,

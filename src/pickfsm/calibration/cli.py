@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 import click
 import numpy as np
 
-from pickfsm.cliutil import fail
+from pickfsm.cliutil import fail, problem
 
 if TYPE_CHECKING:
     from pickfsm.calibration.handeye import HandEyeCalibration
@@ -40,7 +40,7 @@ def _parse_dist(text: str | None) -> np.ndarray | None:
     try:
         values = [float(v) for v in text.replace(" ", "").split(",") if v]
     except ValueError:
-        fail(f"--dist {text!r}: expected comma-separated numbers k1,k2,p1,p2[,k3...]")
+        fail(problem("expected", option="--dist", value=text, what="comma-separated numbers k1,k2,p1,p2[,k3...]"))
     if len(values) not in (4, 5, 8, 12, 14) or not np.all(np.isfinite(values)):
         fail(f"--dist {text!r}: OpenCV takes 4, 5, 8, 12 or 14 finite coefficients, got {len(values)}")
     return np.array(values)
@@ -157,7 +157,7 @@ def handeye(
     from pickfsm.calibration.workflow import HandEyeRequest, SyntheticOptions, problem_lines, run_handeye
 
     if write and not cell_path:
-        fail("--write needs --cell FILE (the cell config to update)")
+        fail(problem("needs", option="--write", what="--cell FILE (the cell config to update)"))
     if write:
         _check_writable(cell_path)
     try:

@@ -11,11 +11,12 @@ libraries; the registry factory does, when a mission asks for the planner.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from .params import ArmPlannerParams
 
 if TYPE_CHECKING:
+    from pickfsm.build import BuildContext
     from pickfsm.registry import Registry
 
     from .planner import ArmPlanner
@@ -23,7 +24,7 @@ if TYPE_CHECKING:
 __all__ = ["ArmPlannerParams", "make_arm_planner", "register"]
 
 
-def make_arm_planner(params: ArmPlannerParams, build: Any) -> ArmPlanner:
+def make_arm_planner(params: ArmPlannerParams, build: BuildContext) -> ArmPlanner:
     from .planner import make_arm_planner as make
 
     return make(params, build)

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -39,6 +39,9 @@ from .ik import PlacoIK
 from .kinematics import ArmModel
 from .params import ArmPlannerParams
 from .segments import JointLimits, JointSegmentPlanner, line_poses, solve_line, stationary, time_line
+
+if TYPE_CHECKING:
+    from pickfsm.build import BuildContext
 
 UP = np.array([0.0, 0.0, 1.0])
 _FLIP = np.diag([-1.0, -1.0, 1.0])  # a half turn about the tool z axis
@@ -407,7 +410,7 @@ class ArmPlanner:
         return q
 
 
-def make_arm_planner(params: ArmPlannerParams, build: Any) -> ArmPlanner:
+def make_arm_planner(params: ArmPlannerParams, build: BuildContext) -> ArmPlanner:
     """Registry factory: the cell's robot section and bins complete the parameters.
 
     URDF: params.urdf, else the cell's robot.urdf, else the pybullet_data Panda (a

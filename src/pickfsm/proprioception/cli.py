@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 
 import click
 
-from pickfsm.cliutil import fail, load_registry_with_warnings
+from pickfsm.cliutil import fail, load_registry_with_warnings, problem
 from pickfsm.safeio import FileProblem, check_output
 
 if TYPE_CHECKING:
@@ -115,11 +115,12 @@ def calibrate_contact(
 
 def _check_options(cycles: int, margin_n: float, from_log: Path | None, save_log: Path | None) -> None:
     if cycles < 1:
-        fail("--cycles must be at least 1")
+        fail(problem("at_least", option="--cycles", least=1))
     if from_log is not None and save_log is not None:
-        fail("--from-log reads free motions; --save-log records them: give one of the two")
+        why = "--from-log reads free motions, --save-log records them"
+        fail(problem("exclusive", option="--from-log", other="--save-log", why=why))
     if margin_n < 0:
-        fail("--margin-n must be >= 0")
+        fail(problem("at_least", option="--margin-n", least=0))
     if save_log is not None:
         try:  # before the gripper moves: a log that cannot be written is refused first
             check_output(save_log, "--save-log")
@@ -219,9 +220,9 @@ def plot_proprio(
         if not (200 <= w <= 10000 and 200 <= h <= 10000):
             raise ValueError
     except ValueError:
-        fail(f"--size {size!r}: expected WxH, each 200 to 10000 pixels")
+        fail(problem("expected", option="--size", value=size, what="WxH, each 200 to 10000 pixels"))
     if t0 is not None and t1 is not None and t1 <= t0:
-        fail(f"--t1 ({t1}) must be after --t0 ({t0})")
+        fail(problem("after", option="--t1", value=t1, other="--t0", other_value=t0))
     try:
         log = load_proprio_log(log_path)
         path = draw(log, out, t_range=(t0, t1), estimator=estimator, title=title, renderer=renderer, size=(w, h))

@@ -19,7 +19,7 @@ from typing import Any
 
 import click
 
-from pickfsm.cliutil import fail, load_registry_with_warnings, parse_sets, printable
+from pickfsm.cliutil import bug, fail, load_registry_with_warnings, parse_sets, printable
 from pickfsm.config import ConfigError
 
 SHOWN_PROBLEMS = 100  # on a terminal; --json lists them all
@@ -82,7 +82,7 @@ def replay(log: str, sets: tuple[str, ...], proprio_only: bool, exact: bool, as_
     except ValueError as exc:
         fail([str(exc)])
     except Exception as exc:  # noqa: BLE001 - the promise is no traceback: say what broke, as a bug
-        fail([f"{log}: cannot replay: {type(exc).__name__}: {exc} (a pickfsm bug: please report it)"])
+        fail(bug(f"{log}: cannot replay", exc))
     if proprio_only:
         _print_proprio(log, result, as_json)
     else:
@@ -165,7 +165,7 @@ def inspect(log: str, as_json: bool) -> None:
     except LogError as exc:
         fail(_problem_lines(exc.problems))
     except Exception as exc:  # noqa: BLE001 - the promise is no traceback: say what broke, as a bug
-        fail([f"{log}: cannot inspect: {type(exc).__name__}: {exc} (a pickfsm bug: please report it)"])
+        fail(bug(f"{log}: cannot inspect", exc))
     if as_json:
         click.echo(json.dumps(info, indent=2))
     else:

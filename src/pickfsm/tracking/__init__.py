@@ -16,9 +16,12 @@ simulated occlusion dataset), `tracking.cli` the commands.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, Protocol, cast
+from typing import TYPE_CHECKING, Any, Protocol, cast
 
 from pickfsm.registry import Registry
+
+if TYPE_CHECKING:
+    from pickfsm.build import BuildContext
 
 __all__ = ["register", "make_tracker_factory"]
 
@@ -27,43 +30,30 @@ class _Seeded(Protocol):
     seed: int
 
 
-def _dcf(params: Any, build: Any) -> Any:
-    from .dcf import DCFTracker
-
-    return DCFTracker(params)
-
-
-def _partcf(params: Any, build: Any) -> Any:
-    from .partcf import PartCFTracker
-
-    return PartCFTracker(params)
-
-
 def _opencv(name: str) -> Callable[[Any, Any], Any]:
-    def make(params: Any, build: Any) -> Any:
-        from .opencv_peers import OpenCVTracker
+    """The factory of OpenCV's tracker `name` (one closure per name: the parameters say nothing of it)."""
+    from .opencv_peers import OpenCVTracker
 
-        return OpenCVTracker(name)
-
-    return make
+    return lambda params, build: OpenCVTracker(name)
 
 
 def register(registry: Registry) -> None:
-    from .dcf import DCFParams
+    """The trackers (the `pickfsm` entry point `tracking`)."""
+    from .dcf import DCFParams, DCFTracker
     from .opencv_peers import OpenCVTrackerParams, available
-    from .partcf import PartCFParams
+    from .partcf import PartCFParams, PartCFTracker
 
     registry.add(
         "tracker",
         "dcf",
-        _dcf,
+        lambda params, build: DCFTracker(params),
         DCFParams,
         "discriminative correlation filter (MOSSE, eq. 5-7), PSR with 11x11 exclusion",
     )
     registry.add(
         "tracker",
         "partcf",
-        _partcf,
+        lambda params, build: PartCFTracker(params),
         PartCFParams,
         "part-based correlation filters: occlusion from the parts' PSRs, re-acquisition, scale",
     )
@@ -83,13 +73,19 @@ def make_tracker_factory(name: str, params: dict[str, Any] | None = None) -> Cal
     A tracker with a `seed` parameter (its random initialisation) gets `seed + run`, so repeated
     runs of a stochastic tracker differ."""
     info = tracker_registry().get("tracker", name)
+    if info.backends:
+        raise LookupError(
+            f"tracker {name!r} reads the {'/'.join(info.backends)} cell, not images: it cannot track a sequence"
+        )
     p = info.params(**(params or {}))
+    # A sequence is tracked outside any mission: these trackers read only their parameters.
+    no_mission = cast("BuildContext", None)
 
     def make(run: int = 0) -> Any:
         if run and "seed" in type(p).model_fields:
             # A model with a `seed` field has it as an attribute (the trackers' seeds are StrictInt).
             seed = cast(_Seeded, p).seed
-            return info.factory(p.model_copy(update={"seed": seed + run}), None)
-        return info.factory(p, None)
+            return info.factory(p.model_copy(update={"seed": seed + run}), no_mission)
+        return info.factory(p, no_mission)
 
     return make

@@ -1,7 +1,6 @@
 """Command-line tools of the tracking package, mounted on `pickfsm`:
 
     pickfsm eval-tracking DIR --trackers partcf,csrt,kcf,mil --out OUT [--runs N]
-    pickfsm dataset tracking --out DIR --sequences N --seed S
 
 Bad input gives one `error:` line and exit code 2, never a traceback: the
 dataset and `--out` are checked before any tracker runs, and a report that
@@ -11,75 +10,17 @@ what was written already (the scores table is printed before writing).
 
 from __future__ import annotations
 
-import sys
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import click
 
-from pickfsm.cliutil import fail, printable
-from pickfsm.safeio import describe_os_error, writable_folder
+from pickfsm.cliutil import Progress, fail, output_folder_problem, printable, problem
+from pickfsm.safeio import describe_os_error
 
 if TYPE_CHECKING:
     from .evaluation import OTBSequence
-
-
-class _Progress:
-    """rich progress bars on a terminal; plain, sparse lines otherwise."""
-
-    def __init__(self, total: int, label: str) -> None:
-        self.total, self.label, self.done = total, label, 0
-        self._bar: Any = None
-        self._task: Any = None
-
-    @contextmanager
-    def run(self) -> Iterator[_Progress]:
-        if sys.stderr.isatty():
-            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-            with Progress(
-                TextColumn("{task.description}"),
-                BarColumn(),
-                MofNCompleteColumn(),
-                TimeRemainingColumn(),
-                transient=True,
-            ) as bar:
-                self._bar = bar
-                self._task = bar.add_task(self.label, total=self.total)
-                yield self
-            self._bar = None
-        else:
-            yield self
-
-    def advance(self, note: str = "") -> None:
-        self.done += 1
-        if self._bar is not None:
-            self._bar.update(self._task, advance=1, description=f"{self.label} {note}".strip())
-
-    def say(self, line: str) -> None:
-        if self._bar is not None:
-            self._bar.console.print(line)
-        else:
-            click.echo(line, err=True)
-
-
-def out_dir_problem(out_dir: Path) -> str | None:
-    """Why `--out` cannot take the report, or None: it must be a writable folder, or not exist
-    yet in a writable folder (it is made once the dataset has been checked)."""
-    if out_dir.exists() or out_dir.is_symlink():
-        if not out_dir.is_dir():
-            return f"--out {out_dir}: exists and is not a folder; give a folder for the report"
-        if not writable_folder(out_dir):
-            return f"--out {out_dir}: the folder is not writable"
-        return None
-    parent = out_dir.parent
-    if not parent.is_dir():
-        return f"--out {out_dir}: the folder {parent} does not exist"
-    if not writable_folder(parent):
-        return f"--out {out_dir}: cannot be made: the folder {parent} is not writable"
-    return None
 
 
 def _written(paths: list[Path], out_dir: Path) -> str:
@@ -134,7 +75,7 @@ def eval_tracking(directory: Path, trackers: str, out_dir: Path, runs: int, only
     try:
         out_dir.mkdir(exist_ok=True)
     except OSError as exc:
-        fail(f"--out {out_dir}: cannot be made: {describe_os_error(exc)}")
+        fail(problem("not_made", option="--out", path=out_dir, why=describe_os_error(exc)))
     _evaluate_and_report(seqs, factories, runs, out_dir)
 
 
@@ -147,10 +88,10 @@ def _checked_inputs(
 
     names = [t.strip() for t in trackers.split(",") if t.strip()]
     if not names:
-        fail("--trackers: give at least one tracker name")
-    problem = out_dir_problem(out_dir)
-    if problem:
-        fail(problem)
+        fail(problem("none_given", option="--trackers", what="tracker name"))
+    folder_problem = output_folder_problem("--out", out_dir)
+    if folder_problem:
+        fail(folder_problem)
     try:
         seqs = read_dataset(directory, [s.strip() for s in only.split(",") if s.strip()] or None)
         factories = {n: make_tracker_factory(n) for n in names}
@@ -179,7 +120,7 @@ def _evaluate_and_report(
     """Every tracker over every sequence, the scores printed, then the report written."""
     from .evaluation import EvaluationError, ReportError, evaluate, write_report
 
-    prog = _Progress(len(factories) * len(seqs) * runs, "tracking")
+    prog = Progress(len(factories) * len(seqs) * runs, "tracking")
     try:
         with prog.run():
             result = evaluate(seqs, factories, runs=runs, on_run=lambda t, s: prog.advance(f"{t} {s}"))
@@ -196,59 +137,3 @@ def _evaluate_and_report(
     except ReportError as exc:
         fail(f"--out: {exc}; written already: {_written(exc.written, out_dir)}")
     click.echo(f"wrote {', '.join(str(p) for p in paths)}")
-
-
-@click.group("dataset")
-def dataset() -> None:
-    """Make evaluation data sets."""
-
-
-@dataset.command("tracking")
-@click.option("--out", "out_dir", required=True, type=click.Path(path_type=Path), help="folder for the sequences")
-@click.option("--sequences", default=21, show_default=True, type=click.IntRange(1, 1000))
-@click.option("--seed", default=0, show_default=True, type=int)
-@click.option(
-    "--cell",
-    "cell_path",
-    default=None,
-    type=click.Path(path_type=Path),
-    help="cell file (default: configs/pybullet_cell.yaml)",
-)
-@click.option(
-    "--rate",
-    "rate_hz",
-    default=10.0,
-    show_default=True,
-    type=click.FloatRange(1.0, 100.0),
-    help="frames per second captured",
-)
-def dataset_tracking(out_dir: Path, sequences: int, seed: int, cell_path: Path | None, rate_hz: float) -> None:
-    """Render eye-in-hand approach-and-grasp sequences with partial occlusion in the pybullet cell (OTB layout)."""
-    from pickfsm.datasets.tracking import DEFAULT_CELL, SequenceInfo, generate
-
-    cell = cell_path or DEFAULT_CELL
-    if not cell.is_file():
-        fail(f"--cell: no such file: {cell}")
-    if out_dir.exists() and not out_dir.is_dir():
-        fail(f"--out: {out_dir} exists and is not a folder")
-    prog = _Progress(sequences, "sequences")
-
-    def on_sequence(i: SequenceInfo) -> None:
-        prog.advance(i.spec.name)
-        prog.say(
-            f"{i.spec.name}: {i.frames} frames, max covered {100 * i.max_occlusion:.0f}%, "
-            f"{i.band_frames} frames 30-70% covered, mount yaw {i.spec.mount_yaw_deg:+.1f}°"
-        )
-
-    try:
-        with prog.run():
-            infos = generate(out_dir, sequences, seed, cell, rate_hz, on_sequence=on_sequence)
-    except Exception as exc:  # noqa: BLE001 - the simulator's own errors become one line
-        from pickfsm.config import ConfigError
-
-        if isinstance(exc, ConfigError):
-            fail("; ".join(exc.problems))
-        fail(f"{type(exc).__name__}: {exc}")
-    frames = sum(i.frames for i in infos)
-    covered = sum(1 for i in infos if i.band_frames > 0)
-    click.echo(f"wrote {len(infos)} sequences ({frames} frames) to {out_dir}; {covered} have the target 30-70% covered")
