@@ -41,6 +41,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
             "pickfsm.selection",
             "pickfsm.planning",
             "pickfsm.tracking",
+            "pickfsm.detection",
             "pickfsm.calibration",
             "pickfsm.recording",
         ),

@@ -15,6 +15,8 @@ defeat the matcher), in blobs rather than single pixels. Invalid depth is NaN.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import cv2
 import numpy as np
 
@@ -49,6 +51,19 @@ def linear_depth(buffer: np.ndarray, near: float = NEAR_M, far: float = FAR_M) -
     return (far * near / (far - (far - near) * buffer)).astype(np.float32)
 
 
+@dataclass(frozen=True)
+class Light:
+    """The renderer's light for one render (pybullet's getCameraImage parameters; these defaults are
+    its own). A render given a light leaves it in the client's renderer: later renders without one
+    keep it, so a client that is ever lit should be given a light on every render."""
+
+    direction: tuple[float, float, float] = (0.3, -0.4, 1.0)
+    colour: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    ambient: float = 0.6
+    diffuse: float = 0.35
+    specular: float = 0.05
+
+
 class RenderedView:
     """One render: colour, true depth, segmentation (the last two for the noise model and the oracle)."""
 
@@ -59,9 +74,26 @@ class RenderedView:
 
 
 def render(
-    client: int, K: np.ndarray, size: tuple[int, int], T_base_cam: np.ndarray, renderer: int, shadows: bool
+    client: int,
+    K: np.ndarray,
+    size: tuple[int, int],
+    T_base_cam: np.ndarray,
+    renderer: int,
+    shadows: bool,
+    light: Light | None = None,
 ) -> RenderedView:
+    """Colour, true depth and segmentation from the camera at T_base_cam; without `light`, the
+    renderer's default light from the cell's direction (what every frame of the cell uses)."""
     w, h = size
+    lit: dict[str, object] = {"lightDirection": [0.3, -0.4, 1.0]}
+    if light is not None:
+        lit = {
+            "lightDirection": list(light.direction),
+            "lightColor": list(light.colour),
+            "lightAmbientCoeff": light.ambient,
+            "lightDiffuseCoeff": light.diffuse,
+            "lightSpecularCoeff": light.specular,
+        }
     _, _, rgba, depth, seg = pb.getCameraImage(
         w,
         h,
@@ -69,9 +101,9 @@ def render(
         projection_matrix(K, w, h),
         renderer=renderer,
         flags=pb.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
-        lightDirection=[0.3, -0.4, 1.0],
         shadow=int(shadows),
         physicsClientId=client,
+        **lit,
     )
     rgba = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)
     depth = linear_depth(np.asarray(depth, dtype=np.float32).reshape(h, w))

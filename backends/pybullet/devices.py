@@ -7,6 +7,7 @@ import numpy as np
 from pickfsm.backends.simdevices import SimBackend, SimCamera
 from pickfsm.types import Frame
 
+from .bolt_scene import BoltScene
 from .camera import EncodedFrame, decode_depth, decode_rgb, encode_depth, encode_rgb, noisy_depth, noisy_rgb
 from .oracle import PybulletOracle
 from .tracking_scene import TrackingScene
@@ -71,3 +72,7 @@ class PybulletBackend(SimBackend[PybulletWorld]):
     def tracking_scene(self) -> TrackingScene:
         """The cell dressed for a tracking sequence (`pickfsm dataset tracking`)."""
         return TrackingScene(self.world)
+
+    def bolt_scene(self) -> BoltScene:
+        """The cell dressed for bolt detection images (`pickfsm dataset bolts`), with the camera's noise."""
+        return BoltScene(self.world, self.camera._rng)

@@ -532,9 +532,20 @@ def plot() -> None:
     """Plots of recorded runs."""
 
 
+@click.group("train")
+def train_group() -> None:
+    """Train a learned component."""
+
+
+@click.group("eval")
+def eval_group() -> None:
+    """Score a learned component on a dataset."""
+
+
 def _mount_subcommands() -> None:
     from pickfsm.calibration.cli import calibrate
     from pickfsm.datasets.cli import dataset
+    from pickfsm.detection.cli import eval_detector, train_detector
     from pickfsm.proprioception.cli import calibrate_contact, plot_proprio
     from pickfsm.recording.cli import inspect, replay
     from pickfsm.tracking.cli import eval_tracking
@@ -544,6 +555,10 @@ def _mount_subcommands() -> None:
     plot.add_command(plot_proprio)
     main.add_command(plot)
     main.add_command(eval_tracking)
+    train_group.add_command(train_detector)
+    main.add_command(train_group)
+    eval_group.add_command(eval_detector)
+    main.add_command(eval_group)
     main.add_command(dataset)
     main.add_command(replay)
     main.add_command(inspect)

@@ -142,9 +142,12 @@ class Progress:
             yield self
 
     def advance(self, note: str = "") -> None:
-        self.done += 1
+        self.advance_by(1, note)
+
+    def advance_by(self, n: int, note: str = "") -> None:
+        self.done += n
         if self._bar is not None:
-            self._bar.update(self._task, advance=1, description=f"{self.label} {note}".strip())
+            self._bar.update(self._task, advance=n, description=f"{self.label} {note}".strip())
 
     def say(self, line: str) -> None:
         if self._bar is not None:

@@ -163,6 +163,13 @@ class Candidate:
     def score(self) -> float:
         return self.detection.score
 
+    def axis_point(self, offset_m: float) -> FloatArray:
+        """The point `offset_m` from the grasp point along the object's axis (seed 001 §3.2.2: the
+        second point of a two-point grasp of a lying bolt); an upright one's axis is vertical."""
+        if self.upright:
+            return self.position_base + np.array([0.0, 0.0, offset_m])
+        return self.position_base + offset_m * np.array([np.cos(self.psi_rad), np.sin(self.psi_rad), 0.0])
+
 
 @dataclass(frozen=True)
 class TrackResult:

@@ -1,0 +1,203 @@
+"""The detector's commands, as a YOLO user knows them, mounted on `pickfsm`:
+
+    pickfsm train detector --data DIR/data.yaml [--config configs/detector/boltlite.yaml]
+                           [--epochs N] [--imgsz 320] [--batch 16] [--out runs/detector] [--resume]
+    pickfsm eval detector --data DIR/data.yaml [--weights W] [--split test] [--json FILE]
+
+A broken dataset (a missing label file, a box outside the image, a class id beyond `names`, an
+unreadable image, an empty split) is one `error:` line per problem naming the file and row, exit 2,
+before any training starts. Ctrl-C or SIGTERM stops training between two checkpoints: the last
+finished epoch is kept, and `--resume` goes on from it (exit 128 + the signal).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import click
+
+from pickfsm.cliutil import Progress, fail, output_folder_problem, problem
+
+if TYPE_CHECKING:
+    from .batches import Loaded
+    from .model import ModelConfig
+    from .train import EpochResult
+
+
+def _model_config(path: Path | None, nc: int) -> ModelConfig:
+    """The model file (default: BoltLite), its `nc` checked against the dataset's classes."""
+    from pickfsm.config import ConfigError, format_errors, read_yaml
+
+    from .model import ModelConfig, boltlite
+
+    if path is None:
+        return boltlite(nc)
+    try:
+        data = read_yaml(path)
+    except ConfigError as exc:
+        fail(exc.problems)
+    if not isinstance(data, dict):
+        fail(f"--config {path}: expected a mapping of ModelConfig fields")
+    data.setdefault("nc", nc)
+    from pydantic import ValidationError
+
+    try:
+        cfg = ModelConfig(**data)
+    except ValidationError as exc:
+        fail(format_errors(exc, ModelConfig, prefix=f"{path}: "))
+    if cfg.nc != nc:
+        fail(f"--config {path}: nc is {cfg.nc} but the dataset names {nc} classes")
+    return cfg
+
+
+def _load_split(data_yaml: Path, split: str, imgsz: int) -> tuple[tuple[str, ...], list[Loaded]]:
+    from .batches import load
+    from .data import DatasetError, read_data_yaml, read_split
+
+    try:
+        spec = read_data_yaml(data_yaml)
+        samples = read_split(spec, split)
+        prog = Progress(len(samples), f"loading {split}")
+        with prog.run():
+            items = load(samples, imgsz, on_image=prog.advance)
+    except DatasetError as exc:
+        fail(exc.problems)
+    return spec.names, items
+
+
+def _say_epoch(result: EpochResult, epochs: int) -> None:
+    m = result.metrics
+    box, cls, dfl = result.loss
+    val = f"val mAP50 {m['map50']:.4f} mAP50-95 {m['map50_95']:.4f}" if m else "no val split"
+    best = " (best)" if result.best else ""
+    click.echo(
+        f"epoch {result.epoch}/{epochs}: loss box {box:.3f} cls {cls:.3f} dfl {dfl:.3f}; {val}; "
+        f"{result.seconds:.0f} s{best}"
+    )
+
+
+@click.command("detector")
+@click.option("--data", "data_yaml", required=True, type=click.Path(path_type=Path), help="YOLO data.yaml")
+@click.option("--config", "config_path", type=click.Path(path_type=Path), help="model file (default: BoltLite)")
+@click.option("--epochs", type=click.IntRange(1, 10000), default=None, help="[default: 30, or the resumed run's]")
+@click.option("--imgsz", type=click.IntRange(64, 2048), default=320, show_default=True, help="long side, pixels")
+@click.option("--batch", type=click.IntRange(1, 1024), default=16, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--threads", type=click.IntRange(1, 256), default=2, show_default=True, help="torch CPU threads")
+@click.option("--out", "out_dir", type=click.Path(path_type=Path), default=Path("runs/detector"), show_default=True)
+@click.option("--resume", is_flag=True, help="go on from OUT/last.pt")
+def train_detector(
+    data_yaml: Path,
+    config_path: Path | None,
+    epochs: int | None,
+    imgsz: int,
+    batch: int,
+    seed: int,
+    threads: int,
+    out_dir: Path,
+    resume: bool,
+) -> None:
+    """Train the bolt detector on a YOLO dataset; checkpoints OUT/last.pt and OUT/best.pt each epoch."""
+    from .train import TrainData, train
+
+    if imgsz % 32:
+        fail(problem("expected", option="--imgsz", value=imgsz, what="a multiple of 32"))
+    cfg, model_cfg = _train_settings(out_dir, resume, epochs, imgsz, batch, seed, threads)
+    folder = output_folder_problem("--out", out_dir)
+    if folder:
+        fail(folder)
+    names, train_items = _load_split(data_yaml, "train", cfg.imgsz)
+    _, val_items = _load_split(data_yaml, "val", cfg.imgsz)
+    model_cfg = model_cfg or _model_config(config_path, len(names))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    prog = Progress(cfg.epochs, "epochs")
+
+    def on_epoch(result: EpochResult) -> None:
+        _say_epoch(result, cfg.epochs)
+        prog.advance(f"{result.epoch}")
+
+    try:
+        with prog.run():
+            state = train(
+                TrainData(names, train_items, val_items),
+                model_cfg,
+                cfg,
+                out_dir,
+                resume=resume,
+                on_epoch=on_epoch,
+            )
+    except KeyboardInterrupt:
+        raise click.exceptions.Exit(130) from None
+    click.echo(f"done: {state.epoch} epochs; weights {out_dir / 'best.pt'} (best val mAP50-95), {out_dir / 'last.pt'}")
+
+
+def _train_settings(
+    out_dir: Path, resume: bool, epochs: int | None, imgsz: int, batch: int, seed: int, threads: int
+) -> tuple[Any, ModelConfig | None]:
+    """(the training settings, the model's when resuming): a resumed run keeps its own settings,
+    but may be given more epochs."""
+    from .checkpoint import CheckpointError, load_checkpoint
+    from .train import TrainConfig
+
+    if not resume:
+        return TrainConfig(epochs=epochs or 30, batch=batch, imgsz=imgsz, seed=seed, threads=threads), None
+    try:
+        ck = load_checkpoint(out_dir / "last.pt")
+    except CheckpointError as exc:
+        fail(f"--resume: {exc}")
+    if not ck.train:
+        fail(f"--resume: {out_dir / 'last.pt'} holds weights only, not a training run")
+    saved = TrainConfig(**ck.meta["train_config"])
+    cfg = saved.model_copy(update={"epochs": epochs or saved.epochs, "threads": threads})
+    if ck.train["epoch"] >= cfg.epochs:
+        fail(f"--resume: the run has done its {cfg.epochs} epochs; give more with --epochs")
+    return cfg, ck.model_config
+
+
+@click.command("detector")
+@click.option("--data", "data_yaml", required=True, type=click.Path(path_type=Path), help="YOLO data.yaml")
+@click.option("--weights", type=click.Path(path_type=Path), default=None, help="[default: the shipped weights]")
+@click.option("--split", type=click.Choice(["train", "val", "test"]), default="test", show_default=True)
+@click.option("--batch", type=click.IntRange(1, 1024), default=16, show_default=True)
+@click.option("--json", "json_path", type=click.Path(path_type=Path), default=None, help="write the figures here")
+def eval_detector(data_yaml: Path, weights: Path | None, split: str, batch: int, json_path: Path | None) -> None:
+    """Score detector weights on a YOLO split: COCO mAP50 and mAP50-95, precision, recall, params, FPS."""
+    from pickfsm.safeio import FileProblem, check_output, write_atomic
+
+    from .checkpoint import CheckpointError, build_model, load_checkpoint
+    from .evaluate import detect_items, frames_per_second, model_summary, truth_of
+    from .metrics import coco_metrics
+    from .predict import Decoder
+    from .weights import shipped_weights
+
+    path = weights or shipped_weights()
+    try:
+        if json_path is not None:
+            check_output(json_path, "--json")
+        ck = load_checkpoint(path)
+        model = build_model(ck, path)
+    except (FileProblem, CheckpointError) as exc:
+        fail(str(exc))
+    names, items = _load_split(data_yaml, split, ck.imgsz)
+    if len(names) != len(ck.names):
+        fail(f"--data {data_yaml}: names {len(names)} classes, the weights {len(ck.names)}")
+    decoder = Decoder(ck.model_config.nc, ck.model_config.reg_max)
+    prog = Progress(len(items), f"detecting {split}")
+    with prog.run():
+        dets = detect_items(model, decoder, items, batch=batch, on_batch=prog.advance_by)
+    shape = items[0].image.shape[:2]
+    figures = {
+        **coco_metrics(truth_of(items), dets, len(names)),
+        **model_summary(model),
+        "fps": frames_per_second(model, (int(shape[0]), int(shape[1]))),
+        "images": len(items),
+        "imgsz": ck.imgsz,
+        "weights": str(path),
+        "split": split,
+    }
+    for key in ("map50", "map50_95", "precision", "recall", "params", "fps"):
+        click.echo(f"{key:10s} {figures[key]:.4f}" if key not in ("params",) else f"{key:10s} {int(figures[key])}")
+    if json_path is not None:
+        write_atomic(json_path, json.dumps(figures, indent=2) + "\n")
