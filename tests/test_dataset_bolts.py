@@ -1,10 +1,12 @@
 """`pickfsm dataset bolts`: the scene plan (pure, from the seed), the YOLO files a real render writes,
-boxes that cover their bolts, the output folder rules and the option errors."""
+boxes that cover their bolts, the camera's depth and robot state beside them (`read_frame`), the
+output folder rules and the option errors."""
 
 from __future__ import annotations
 
 import json
 import math
+import shutil
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -154,7 +156,7 @@ def _project(K: np.ndarray, T_base_cam: np.ndarray, p: np.ndarray) -> np.ndarray
 @pytest.mark.parametrize("split", ["controlled", "challenging"])
 def test_a_render_is_a_valid_yolo_dataset(rendered: dict[str, Any], split: str) -> None:
     folder, info = rendered[split]
-    assert sorted(p.name for p in folder.iterdir()) == ["data.yaml", "images", "labels", "meta.json"]
+    assert sorted(p.name for p in folder.iterdir()) == ["data.yaml", "depth", "images", "labels", "meta.json"]
     data = yaml.safe_load((folder / "data.yaml").read_text())
     assert data == {
         "path": ".",
@@ -232,6 +234,142 @@ def test_the_camera_poses_are_over_the_table_looking_down(rendered: dict[str, An
             assert (rendered[split][0] / "images" / im["subset"] / f"{im['name']}.jpg").is_file()
 
 
+# ----------------------------------------------------------------------- depth and the frame
+
+
+def _bolt_depth_range(b: dict[str, Any], T_cam_base: np.ndarray) -> tuple[float, float]:
+    """The nearest and farthest depth (along the optical axis) of the bolt's surface, from the
+    oracle's pose: head (a prism across corners) and shank (a cylinder) sampled."""
+    from pickfsm.backends.pybullet.bolts import CATEGORIES
+
+    cat = CATEGORIES[b["category"]]
+    a = np.linspace(0, 2 * math.pi, 12, endpoint=False)
+    pts = [
+        [r * math.cos(t), r * math.sin(t), z, 1.0]
+        for z in np.linspace(-cat.head_height_m, cat.length_m, 16)
+        for r in [cat.head_ac_m / 2 if z <= 0 else cat.diameter_m / 2]
+        for t in a
+    ]
+    z = (T_cam_base @ np.array(b["T_base_bolt"]) @ np.array(pts).T)[2]
+    return float(z.min()), float(z.max())
+
+
+@pytest.mark.parametrize("split", ["controlled", "challenging"])
+def test_every_image_has_the_cameras_depth(rendered: dict[str, Any], split: str) -> None:
+    """A 16-bit PNG per image in 0.1 mm steps (0: no depth), which the backend camera's own decoder
+    reads as read_frame does."""
+    from pickfsm.backends.pybullet.camera import decode_depth
+
+    folder, _ = rendered[split]
+    meta = json.loads((folder / "meta.json").read_text())
+    assert meta["depth"] == {"folder": "depth", "format": "png16", "unit_m": 1e-4, "no_depth": 0}
+    images = sorted(p.relative_to(folder / "images").with_suffix("") for p in (folder / "images").glob("*/*.jpg"))
+    depths = sorted(p.relative_to(folder / "depth").with_suffix("") for p in (folder / "depth").glob("*/*.png"))
+    assert depths == images and len(images) == 6
+    for rel in depths:
+        data = (folder / "depth" / rel.with_suffix(".png")).read_bytes()
+        z16 = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+        assert z16.dtype == np.uint16 and z16.shape == (480, 640)
+        assert 0.0 < np.mean(z16 == 0) < 0.5  # holes, but mostly depth
+        ours, theirs = B.decode_depth_png(data, 1e-4), decode_depth(data, 1e-4)
+        np.testing.assert_array_equal(ours, theirs)  # NaN where 0 in both
+
+
+@pytest.mark.parametrize("split", ["controlled", "challenging"])
+def test_read_frame_gives_back_what_the_camera_delivered(rendered: dict[str, Any], split: str) -> None:
+    """The frame's parts are the files' and meta.json's; the depth at a plainly visible bolt's box
+    centre lies on that bolt (its depth range from the oracle's pose); holes are NaN, more of them on
+    the metal than on the table."""
+    folder, _ = rendered[split]
+    meta = json.loads((folder / "meta.json").read_text())
+    near = checked = 0
+    on_bolts, on_table = [], []
+    for k, im in enumerate(meta["images"]):
+        frame = B.read_frame(folder, im["subset"], im["name"])
+        cam = im["camera"]
+        bgr = cv2.imread(str(folder / "images" / im["subset"] / f"{im['name']}.jpg"))
+        np.testing.assert_array_equal(frame.rgb, bgr[:, :, ::-1])
+        np.testing.assert_array_equal(frame.K, np.array(meta["camera"]["K"]))
+        np.testing.assert_array_equal(frame.T_base_cam, np.array(cam["T_base_cam"]))
+        assert frame.T_base_tool is not None and frame.seq == k
+        np.testing.assert_array_equal(frame.T_base_tool, np.array(cam["T_base_tool"]))
+        assert frame.gripper_opening_m == pytest.approx(cam["finger_opening_m"], abs=1e-6)
+        # The tool is below the camera on the hand, both over the table.
+        assert 0.0 < frame.T_base_tool[2, 3] < frame.T_base_cam[2, 3]
+        z16 = cv2.imread(str(folder / "depth" / im["subset"] / f"{im['name']}.png"), cv2.IMREAD_UNCHANGED)
+        assert frame.depth is not None
+        np.testing.assert_array_equal(np.isnan(frame.depth), z16 == 0)
+        bolt_px = np.zeros(z16.shape, bool)
+        T_cam_base = np.linalg.inv(frame.T_base_cam)
+        for b in im["bolts"]:
+            if not b["labelled"]:
+                continue
+            x0, y0, x1, y1 = b["box_px"]
+            bolt_px[y0 : y1 + 1, x0 : x1 + 1] = True
+            if b["visible_fraction"] < 0.95:
+                continue
+            cx, cy = (x0 + x1) // 2, (y0 + y1) // 2
+            window = frame.depth[cy - 2 : cy + 3, cx - 2 : cx + 3]
+            if not np.isfinite(window).any():
+                continue  # a hole in the metal: seen below
+            lo, hi = _bolt_depth_range(b, T_cam_base)
+            checked += 1
+            near += lo - 0.003 <= float(np.nanmedian(window)) <= hi + 0.003
+        on_bolts.append(np.isnan(frame.depth[bolt_px]).mean())
+        on_table.append(np.isnan(frame.depth[~bolt_px]).mean())
+    assert checked >= 5 and near >= 0.8 * checked, (near, checked)
+    assert np.mean(on_bolts) > 2 * np.mean(on_table)
+
+
+def test_depth_segmentation_finds_the_labelled_bolts_of_a_dataset_image(rendered: dict[str, Any]) -> None:
+    """The depth baseline runs on a read_frame of a controlled image: its boxes cover most of the
+    plainly visible bolts' labels (IoU > 0.5)."""
+    from pickfsm.perception.depth_segmentation import DepthSegmentationDetector, DepthSegmentationParams, _iou
+
+    folder, _ = rendered["controlled"]
+    meta = json.loads((folder / "meta.json").read_text())
+    detector = DepthSegmentationDetector(DepthSegmentationParams())
+    found = total = 0
+    for im in meta["images"]:
+        boxes = [d.box for d in detector.detect(B.read_frame(folder, im["subset"], im["name"]))]
+        for b in im["bolts"]:
+            if b["labelled"] and b["visible_fraction"] >= 0.95:
+                x0, y0, x1, y1 = b["box_px"]
+                label = (float(x0), float(y0), float(x1 - x0 + 1), float(y1 - y0 + 1))
+                total += 1
+                found += max((_iou(label, box) for box in boxes), default=0.0) > 0.5
+    # Not all: the baseline's self filter masks boxes round the fingers wider than the fingers.
+    assert total >= 6 and found >= 0.7 * total, (found, total)
+
+
+def test_read_frame_names_what_it_cannot_find(rendered: dict[str, Any], tmp_path: Path) -> None:
+    folder, _ = rendered["controlled"]
+    with pytest.raises(FileNotFoundError, match="lists no image train/nope"):
+        B.read_frame(folder, "train", "nope")
+    with pytest.raises(FileNotFoundError, match="no meta.json"):
+        B.read_frame(tmp_path, "train", "s0000_v0")
+
+
+def test_read_frame_of_a_dataset_made_before_depth(rendered: dict[str, Any], tmp_path: Path) -> None:
+    """Without depth/ and the robot state in meta.json, the frame has neither (the RGB-only detector
+    still runs on it)."""
+    folder, _ = rendered["controlled"]
+    old = tmp_path / "old"
+    shutil.copytree(folder, old)
+    shutil.rmtree(old / "depth")
+    meta = json.loads((old / "meta.json").read_text())
+    del meta["depth"]
+    for im in meta["images"]:
+        for key in ("K", "T_base_tool", "gripper_opening_m"):
+            del im["camera"][key]
+    (old / "meta.json").write_text(json.dumps(meta))
+    im = meta["images"][0]
+    frame = B.read_frame(old, im["subset"], im["name"])
+    assert frame.depth is None and frame.T_base_tool is None and frame.gripper_opening_m is None
+    np.testing.assert_array_equal(frame.K, np.array(meta["camera"]["K"]))
+    assert frame.rgb.shape == (480, 640, 3)
+
+
 # ----------------------------------------------------------------------- the output folder
 
 
@@ -249,7 +387,7 @@ def test_an_interrupted_run_leaves_a_clear_state_and_is_not_overwritten_silently
         B.generate(out, "controlled", 1, 0)
     info = B.generate(out, "controlled", 1, 0, overwrite=True)
     assert info.images == 1
-    assert sorted(p.name for p in out.iterdir()) == ["data.yaml", "images", "labels", "meta.json"]
+    assert sorted(p.name for p in out.iterdir()) == ["data.yaml", "depth", "images", "labels", "meta.json"]
     assert "a bolts dataset" in (B.output_problem(out, False) or "")
     assert B.output_problem(out, True) is None
     (out / "notes.txt").write_text("mine")

@@ -8,6 +8,13 @@ leaning across another bolt with the head on the table); distractors (nuts,
 washers, boxes, pins), a table patch and an occluding plate are visual-only
 bodies. The light is given to every render.
 
+The depth of a view is what the cell's camera gives (`BoltScene.camera_depth`): its
+stereo noise model (`noisy_depth`: σ_z = k·z², holes at grazing angles, beside
+depth edges and on a fraction of the metal, here the bolts and the metal
+distractors) on the render's true depth, then its z16 stream (`encode_depth`).
+It draws from a generator of its own, so the colour images and their noise are
+the same with or without it.
+
 The truth for the labels: the renderer's segmentation mask gives each bolt's
 visible pixels (the YOLO box is theirs); its unoccluded pixel count comes from
 rasterising its own outline (the projected convex hulls of head and shank, two
@@ -27,7 +34,7 @@ import cv2
 import numpy as np
 
 from .bolts import CATEGORIES, BoltCategory
-from .camera import Light, decode_rgb, encode_rgb, noisy_rgb, render
+from .camera import Light, decode_rgb, encode_depth, encode_rgb, noisy_depth, noisy_rgb, render
 from .quiet import pb
 from .world import METAL_RGBA, PybulletWorld
 
@@ -63,6 +70,12 @@ class Shot:
     rgb: np.ndarray  # as rendered (no camera noise yet: `BoltScene.as_camera`)
     boxes: list[BoltBox]
     T_base_cam: np.ndarray
+    depth_true: np.ndarray  # metres along the optical axis, as rendered (no noise yet: `BoltScene.camera_depth`)
+    metal: np.ndarray  # bool: the pixels of shiny metal (bolts, metal distractors), where stereo depth drops out
+    K: np.ndarray
+    # The robot state a real cell stamps on the frame (the self filter of depth perception uses them).
+    T_base_tool: np.ndarray
+    gripper_opening_m: float
 
 
 # ----------------------------------------------------------------------- geometry
@@ -205,6 +218,7 @@ class _Extra:
     radius: float
     height: float
     length: float = 0.0  # a pin: lies along its local x
+    metal: bool = False  # the bolts' shiny metal: holes in the depth as on the bolts
 
 
 # ----------------------------------------------------------------------- the scene
@@ -362,6 +376,7 @@ class BoltScene:
         shiny metal. Returns its id (for `scatter`)."""
         rgba = list(METAL_RGBA) if colour is None else [float(v) for v in colour]
         extra = self._distractor_shape(kind, size_m, rgba)
+        extra.metal = colour is None
         if colour is None:
             pb.changeVisualShape(extra.body, -1, specularColor=[0.9] * 3, physicsClientId=self.world.cid)
         self._park(extra.body)
@@ -723,7 +738,9 @@ class BoltScene:
         ids = np.where(view.seg >= 0, view.seg & ((1 << 24) - 1), -1)
         T_cam = np.linalg.inv(T)
         boxes = [self._box(p, ids, T_cam) for p in self._layout.bolts]
-        return Shot(view.rgb, boxes, T)
+        shiny = [w.objects[i].body for i, _ in self.bolts()] + [e.body for e in self._extras if e.metal]
+        metal = np.isin(ids, shiny)
+        return Shot(view.rgb, boxes, T, view.depth_true, metal, w.K.copy(), w.tool_pose(), float(w.finger_state()[0]))
 
     def _box(self, p: _Placed, ids: np.ndarray, T_cam: np.ndarray) -> BoltBox:
         obj = self.world.objects[p.index]
@@ -735,6 +752,17 @@ class BoltScene:
             x, y, bw, bh = cv2.boundingRect(visible)
             box = (int(x), int(y), int(x + bw - 1), int(y + bh - 1))
         return BoltBox(p.index, obj.category, box, n, full)
+
+    def camera_depth(self, shot: Shot, rng: np.random.Generator) -> np.ndarray:
+        """The view's depth as the cell's camera gives it: its noise model on the true depth (NaN where
+        it has none). `rng` is the depth's own: the camera's colour noise stream is left as it is."""
+        w = self.world
+        return noisy_depth(shot.depth_true, w.K, shot.metal, w.params.depth_noise, rng)
+
+    @staticmethod
+    def depth_png(depth: np.ndarray, unit_m: float) -> bytes:
+        """`depth` (metres, NaN: none) as the camera's z16 stream: a 16-bit PNG in `unit_m` steps, 0 = none."""
+        return encode_depth(depth, unit_m)
 
     def as_camera(self, rgb: np.ndarray) -> np.ndarray:
         """`rgb` as the cell's camera delivers it: its colour noise, then its JPEG stream decoded."""

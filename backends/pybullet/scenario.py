@@ -60,6 +60,13 @@ class PartSpec(_Strict):
     damping_n_s_per_m: StrictFloat = Field(20.0, ge=0, le=MAX_GAIN, description="soft only: contact damping")
 
 
+class ClutterSpec(PartSpec):
+    """A part the cell must leave where it is (clutter beside the bolts): it needs no bin and is not
+    one of the objects the mission is asked to place."""
+
+    category: str = Field("clutter", max_length=100, description="a name for the logs (no bin)")
+
+
 class RandomBolts(_Strict):
     count: StrictInt = Field(4, ge=1, le=12)
     categories: tuple[str, ...] = Field(tuple(CATEGORIES), min_length=1, max_length=len(CATEGORIES))
@@ -104,6 +111,7 @@ class PybulletScenario(_Strict):
     bolts: list[BoltSpec] = Field(default_factory=list, max_length=MAX_OBJECTS)
     random_bolts: RandomBolts | None = None
     parts: list[PartSpec] = Field(default_factory=list, max_length=MAX_OBJECTS)
+    clutter: list[ClutterSpec] = Field(default_factory=list, max_length=MAX_OBJECTS)
     failures: list[Failure] = Field(default_factory=list, max_length=MAX_FAILURES)
     gripper_mismatch: StrictFloat = Field(0.03, ge=0, lt=0.5, description="true vs nominal gripper parameters")
 
@@ -123,6 +131,7 @@ class PybulletScenario(_Strict):
             out.append("scenario: nothing to pick (give bolts, random_bolts or parts)")
         placed = [(f"scenario.bolts[{i}]", b.position_m) for i, b in enumerate(self.bolts)]
         placed += [(f"scenario.parts[{i}]", p.position_m) for i, p in enumerate(self.parts)]
+        placed += [(f"scenario.clutter[{i}]", p.position_m) for i, p in enumerate(self.clutter)]
         out += [
             f"{where}.position_m: {list(xy)} is off the table (x {TABLE_X_M}, y {TABLE_Y_M})"
             for where, xy in placed

@@ -243,7 +243,9 @@ class PybulletWorld(ScriptedWorld):
         if scenario.random_bolts is not None:
             self._add_random_bolts(scenario.random_bolts)
         for part in scenario.parts:
-            self._add_part(part)
+            self.objects.append(self._add_part(part))
+        # Clutter is in the physics but not among the objects to sort (nor the oracle's).
+        self.clutter = [self._add_part(part) for part in scenario.clutter]
 
     def _check_camera_view(self) -> None:
         problem = camera_view_problem(self.camera_pose(), self.params.depth_noise.max_range_m)
@@ -410,9 +412,7 @@ class PybulletWorld(ScriptedWorld):
         if part.shape == "soft":
             dyn.update(contactStiffness=part.stiffness_n_per_m, contactDamping=part.damping_n_s_per_m)
         pb.changeDynamics(body, -1, physicsClientId=c, **dyn)
-        obj = SimObject(body, part.category, part.shape, None, False, part.size_m)
-        self.objects.append(obj)
-        return obj
+        return SimObject(body, part.category, part.shape, None, False, part.size_m)
 
     def settle(self, seconds: float) -> None:
         for _ in range(int(seconds / self.h)):

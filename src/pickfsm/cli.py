@@ -542,10 +542,15 @@ def eval_group() -> None:
     """Score a learned component on a dataset."""
 
 
+@click.group("export")
+def export_group() -> None:
+    """Export a learned component for other runtimes."""
+
+
 def _mount_subcommands() -> None:
     from pickfsm.calibration.cli import calibrate
     from pickfsm.datasets.cli import dataset
-    from pickfsm.detection.cli import eval_detector, train_detector
+    from pickfsm.detection.cli import eval_detector, export_detector, train_detector
     from pickfsm.proprioception.cli import calibrate_contact, plot_proprio
     from pickfsm.recording.cli import inspect, replay
     from pickfsm.tracking.cli import eval_tracking
@@ -559,6 +564,8 @@ def _mount_subcommands() -> None:
     main.add_command(train_group)
     eval_group.add_command(eval_detector)
     main.add_command(eval_group)
+    export_group.add_command(export_detector)
+    main.add_command(export_group)
     main.add_command(dataset)
     main.add_command(replay)
     main.add_command(inspect)

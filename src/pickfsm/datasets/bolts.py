@@ -2,9 +2,18 @@
 
     DIR/images/{train,val,test}/NAME.jpg    the eye-in-hand camera's colour image (640x480)
     DIR/labels/{train,val,test}/NAME.txt    one "class cx cy w h" row per visible bolt (0..1)
+    DIR/depth/{train,val,test}/NAME.png     the camera's depth of the same view: a 16-bit PNG in
+                                            steps of 0.0001 m (`DEPTH_UNIT_M`), 0 = no depth
     DIR/data.yaml                           the YOLO data file: the subsets and the five classes
     DIR/meta.json                           how it was made: the plan of every scene, and per
-                                            image its scene, camera pose and bolts (the truth)
+                                            image its scene, what the cell stamps on a frame
+                                            (`camera`: K, T_base_cam, T_base_tool,
+                                            gripper_opening_m) and its bolts (the truth)
+
+YOLO tools read `images/` and `labels/` only; `depth/` and the robot state are
+there so that depth-based perception can be scored on exactly the images the
+learned detector is: `read_frame(DIR, subset, NAME)` gives back the
+`pickfsm.types.Frame` the cell's camera would have delivered.
 
 The seed's dataset has two parts: a *controlled* one (five bolt categories,
 ~400 images each, no stacking, no background clutter) and a *challenging*
@@ -21,11 +30,16 @@ placements are drawn from its own seeded stream.
 
 The images are what the cell's camera gives (its colour noise and JPEG stream)
 of what the simulator renders; the challenging part adds exposure (gain,
-gamma), motion blur and sensor noise to them. The labels come from the
-renderer's segmentation mask: the box of each bolt's visible pixels (the YOLO
-convention for a partly hidden object); a bolt with fewer than
-`MIN_VISIBLE_PX` visible pixels, or less than `MIN_VISIBLE_FRACTION` of its
-unoccluded outline, gets no row. The dataset reaches the cell's dressing
+gamma), motion blur and sensor noise to them. The depth is the camera's too
+(the backend's stereo noise model on the rendered depth: holes on the metal,
+at grazing angles and beside depth edges, its z16 stream), the same for both
+parts (a stereo matcher does not see the colour effects), drawn from a stream
+of its own so that the colour images are the same with or without it.
+
+The labels come from the renderer's segmentation mask: the box of each bolt's
+visible pixels (the YOLO convention for a partly hidden object); a bolt with
+fewer than `MIN_VISIBLE_PX` visible pixels, or less than `MIN_VISIBLE_FRACTION`
+of its unoccluded outline, gets no row. The dataset reaches the cell's dressing
 through the backend's `bolt_scene()`, never by importing the backend.
 
 Writing: everything goes to `DIR/.incomplete/` first, then moves into place,
@@ -42,11 +56,14 @@ import shutil
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import Any, Literal
 
 import cv2
 import numpy as np
+
+from pickfsm.types import Frame
 
 ROOT = Path(__file__).resolve().parents[3]
 DEFAULT_CELL = ROOT / "configs" / "pybullet_cell.yaml"
@@ -64,7 +81,9 @@ CAMERA_HEIGHT_M = (0.45, 0.56)
 CAMERA_TILT_DEG = (10.0, 30.0)
 MIN_VISIBLE_FRACTION = 0.3
 CONTROLLED_JPEG = 92
-OURS = ("images", "labels", "data.yaml", "meta.json", ".incomplete")  # what a run writes in DIR
+OURS = ("images", "labels", "depth", "data.yaml", "meta.json", ".incomplete")  # what a run writes in DIR
+KINDS = ("images", "labels", "depth")  # the per-image folders
+DEPTH_UNIT_M = 1e-4  # the z16 step of the depth PNGs (the cell camera's own default)
 STAGING = ".incomplete"
 DISTRACTOR_SIZES = {"nut": (0.007, 0.019), "washer": (0.009, 0.024), "box": (0.012, 0.045), "pin": (0.003, 0.008)}
 TEXTURES = ("noise", "wood", "grid", "speckle")
@@ -518,11 +537,25 @@ def _render_view(backend: Any, scene: Any, pool: _Pool, plan: ScenePlan, view: V
     ok, jpg = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, view.jpeg_quality])
     (staging / "images" / plan.subset / f"{name}.jpg").write_bytes(jpg.tobytes())
     (staging / "labels" / plan.subset / f"{name}.txt").write_text("".join(r + "\n" for r in rows))
+    # The depth's own stream: drawing it from the view's or the camera's would change the colour noise.
+    depth = scene.camera_depth(shot, np.random.default_rng([view.seed, 2]))
+    (staging / "depth" / plan.subset / f"{name}.png").write_bytes(scene.depth_png(depth, DEPTH_UNIT_M))
     camera["T_base_cam"] = np.round(shot.T_base_cam, 6).tolist()
     camera["finger_opening_m"] = 0.04 if view.finger_opening_m is None else view.finger_opening_m
+    camera.update(_stamped(shot))
     record = {"name": name, "subset": plan.subset, "scene": plan.scene, "view": view.view, "camera": camera}
     record.update(bolts=bolts, not_placed=len(view.bolts) - len(placed))
     return ImageInfo(name, plan.subset, plan.scene, len(rows), record)
+
+
+def _stamped(shot: Any) -> dict[str, Any]:
+    """What a real cell stamps on a frame besides T_base_cam: the intrinsics and the robot state
+    (the tool pose and the fingers' opening: a depth segmenter's self filter needs them)."""
+    return {
+        "K": np.round(shot.K, 6).tolist(),
+        "T_base_tool": np.round(shot.T_base_tool, 6).tolist(),
+        "gripper_opening_m": round(float(shot.gripper_opening_m), 6),
+    }
 
 
 def render_scene(
@@ -580,7 +613,7 @@ def _prepare(out_dir: Path, overwrite: bool) -> Path:
         elif path.exists() or path.is_symlink():
             path.unlink()
     staging = out_dir / STAGING
-    for kind in ("images", "labels"):
+    for kind in KINDS:
         for subset in SUBSETS:
             (staging / kind / subset).mkdir(parents=True)
     return staging
@@ -592,10 +625,10 @@ def _data_yaml() -> str:
 
 
 def _finish(out_dir: Path, staging: Path, meta: dict[str, Any]) -> None:
-    """Move the images and labels into place, then data.yaml, then meta.json (the run is complete)."""
+    """Move the images, labels and depth into place, then data.yaml, then meta.json (the run is complete)."""
     from pickfsm.safeio import write_atomic
 
-    for kind in ("images", "labels"):
+    for kind in KINDS:
         os.replace(staging / kind, out_dir / kind)
     write_atomic(out_dir / "data.yaml", _data_yaml())
     write_atomic(out_dir / "meta.json", json.dumps(meta, indent=1) + "\n")
@@ -642,6 +675,7 @@ def generate(
         "test_fraction": test_fraction,
         "classes": list(CLASSES),
         "camera": camera,
+        "depth": {"folder": "depth", "format": "png16", "unit_m": DEPTH_UNIT_M, "no_depth": 0},
         "label_rule": f"visible pixels >= {MIN_VISIBLE_PX} and >= {MIN_VISIBLE_FRACTION} of the unoccluded outline",
         "scenes": [{k: v for k, v in asdict(s).items() if k != "views"} | {"views": len(s.views)} for s in scenes],
         "views": [asdict(v) | {"scene": s.scene} for s in scenes for v in s.views],
@@ -654,3 +688,76 @@ def generate(
             per_class[b["category"]] += int(b["labelled"])
     per_subset = {s: sum(1 for i in infos if i.subset == s) for s in SUBSETS}
     return DatasetInfo(len(infos), sum(i.boxes for i in infos), per_subset, per_class, time.perf_counter() - t0)
+
+
+# ----------------------------------------------------------------------- reading an image back
+
+
+def read_frame(dataset_dir: Path, subset: str, name: str) -> Frame:
+    """Image `name` of `subset` as the cell's camera delivered it: RGB, depth (NaN where none), K,
+    T_base_cam, T_base_tool and the gripper opening, so any perception component runs on it.
+
+    `seq` is the image's index in meta.json and `stamp` the moment it was read (as a live camera
+    stamps its frames): a component that caches its work per frame (seq, stamp) sees each read as
+    a new frame. A dataset made before depth was written gives depth and the robot state as None."""
+    folder = Path(dataset_dir)
+    index, record, unit = _image_record(folder, subset, name)
+    rgb = cv2.imread(str(folder / "images" / subset / f"{name}.jpg"), cv2.IMREAD_COLOR)
+    if rgb is None:
+        raise FileNotFoundError(f"{folder}: cannot read images/{subset}/{name}.jpg")
+    depth = None
+    if unit is not None:
+        depth = decode_depth_png((folder / "depth" / subset / f"{name}.png").read_bytes(), unit)
+    cam = record["camera"]
+    tool = cam.get("T_base_tool")
+    return Frame(
+        cv2.cvtColor(rgb, cv2.COLOR_BGR2RGB),
+        depth,
+        np.array(cam["K"] if "K" in cam else _meta(folder)[2], dtype=float),
+        np.array(cam["T_base_cam"], dtype=float),
+        time.monotonic(),
+        index,
+        T_base_tool=None if tool is None else np.array(tool, dtype=float),
+        gripper_opening_m=cam.get("gripper_opening_m"),
+    )
+
+
+def decode_depth_png(data: bytes, unit_m: float) -> np.ndarray:
+    """A depth PNG of the dataset in metres (float32, NaN where it is 0): the backend camera's
+    `decode_depth`, here because the dataset does not import the backend."""
+    z16 = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if z16 is None or z16.dtype != np.uint16:
+        raise ValueError("cannot decode the depth image (expected a 16-bit PNG)")
+    depth = z16.astype(np.float32) * np.float32(unit_m)
+    depth[z16 == 0] = np.nan
+    return depth
+
+
+def _image_record(folder: Path, subset: str, name: str) -> tuple[int, dict[str, Any], float | None]:
+    """(index in meta.json, the image's record, the depth unit or None where there is no depth)."""
+    images, unit, _ = _meta(folder)
+    found = images.get((subset, name))
+    if found is None:
+        raise FileNotFoundError(f"{folder}: meta.json lists no image {subset}/{name}")
+    return found[0], found[1], unit
+
+
+def _meta(folder: Path) -> tuple[dict[tuple[str, str], tuple[int, dict[str, Any]]], float | None, list[Any]]:
+    path = folder / "meta.json"
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{folder}: no meta.json (not a bolts dataset, or an unfinished run)") from None
+    return _read_meta(str(path.resolve()), st.st_mtime_ns, st.st_size)
+
+
+@lru_cache(maxsize=4)
+def _read_meta(
+    path: str, mtime_ns: int, size: int
+) -> tuple[dict[tuple[str, str], tuple[int, dict[str, Any]]], float | None, list[Any]]:
+    """meta.json indexed by (subset, name), read once per version of the file (a large dataset's
+    meta.json takes a while to parse; the mtime and size in the key see it rewritten)."""
+    meta = json.loads(Path(path).read_text())
+    images = {(im["subset"], im["name"]): (i, im) for i, im in enumerate(meta["images"])}
+    depth = meta.get("depth")
+    return images, (float(depth["unit_m"]) if depth else None), meta["camera"]["K"]

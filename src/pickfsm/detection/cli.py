@@ -3,6 +3,7 @@
     pickfsm train detector --data DIR/data.yaml [--config configs/detector/boltlite.yaml]
                            [--epochs N] [--imgsz 320] [--batch 16] [--out runs/detector] [--resume]
     pickfsm eval detector --data DIR/data.yaml [--weights W] [--split test] [--json FILE]
+    pickfsm export detector [--weights W] --format onnx [--out FILE] [--shape 256x320]
 
 A broken dataset (a missing label file, a box outside the image, a class id beyond `names`, an
 unreadable image, an empty split) is one `error:` line per problem naming the file and row, exit 2,
@@ -17,6 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import click
+import numpy as np
 
 from pickfsm.cliutil import Progress, fail, output_folder_problem, problem
 
@@ -201,3 +203,41 @@ def eval_detector(data_yaml: Path, weights: Path | None, split: str, batch: int,
         click.echo(f"{key:10s} {figures[key]:.4f}" if key not in ("params",) else f"{key:10s} {int(figures[key])}")
     if json_path is not None:
         write_atomic(json_path, json.dumps(figures, indent=2) + "\n")
+
+
+@click.command("detector")
+@click.option("--weights", type=click.Path(path_type=Path), default=None, help="[default: the shipped weights]")
+@click.option("--format", "fmt", type=click.Choice(["onnx"]), default="onnx", show_default=True)
+@click.option("--out", "out_path", type=click.Path(path_type=Path), default=None, help="[default: WEIGHTS.onnx]")
+@click.option("--shape", default=None, help="input HxW [default: the cell camera's 640x480 letterboxed]")
+def export_detector(weights: Path | None, fmt: str, out_path: Path | None, shape: str | None) -> None:
+    """Export detector weights (network and box decoding) to ONNX, for onnxruntime or OpenCV DNN."""
+    from pickfsm.safeio import FileProblem, check_output
+
+    from .checkpoint import CheckpointError, build_model, load_checkpoint
+    from .data import letterbox
+    from .export import export_onnx
+    from .predict import Decoder
+    from .weights import shipped_weights
+
+    path = weights or shipped_weights()
+    out = out_path or Path(path.with_suffix(".onnx").name if weights is None else path.with_suffix(".onnx"))
+    try:
+        check_output(out, "--out")
+        ck = load_checkpoint(path)
+        model = build_model(ck, path)
+    except (FileProblem, CheckpointError) as exc:
+        fail(str(exc))
+    size = _shape(shape) if shape else letterbox(np.zeros((480, 640, 3), np.uint8), ck.imgsz)[0].shape[:2]
+    export_onnx(model, Decoder(ck.model_config.nc, ck.model_config.reg_max), (int(size[0]), int(size[1])), out)
+    click.echo(f"wrote {out} (input images 1x3x{size[0]}x{size[1]} RGB 0..1; outputs boxes, probs)")
+
+
+def _shape(text: str) -> tuple[int, int]:
+    try:
+        h, w = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        fail(problem("expected", option="--shape", value=text, what="HxW, e.g. 256x320"))
+    if h % 32 or w % 32 or not (32 <= h <= 4096 and 32 <= w <= 4096):
+        fail(problem("expected", option="--shape", value=text, what="H and W multiples of 32 from 32 to 4096"))
+    return h, w

@@ -6,6 +6,7 @@ synthetic bolt categories); a user's own (`pickfsm train detector`) are named wi
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,16 @@ from .predict import Decoder, select
 from .weights import shipped_weights
 
 
+def _runtime(asked: str) -> str:
+    if asked != "auto":
+        return asked
+    try:
+        import onnxruntime  # noqa: F401
+    except ImportError:
+        return "torch"
+    return "onnxruntime"
+
+
 class LearnedDetector:
     """Boxes, categories and scores from the network; nothing but the RGB image is used."""
 
@@ -29,13 +40,25 @@ class LearnedDetector:
         self.model = build_model(ck, path)
         self.names, self.imgsz, self.p = ck.names, ck.imgsz, params
         self.decoder = Decoder(ck.model_config.nc, ck.model_config.reg_max)
+        self.runtime = _runtime(params.runtime)
+        self._onnx: dict[tuple[int, int], Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]] = {}
+
+    def _run(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        if self.runtime == "torch":
+            torch.set_num_threads(self.p.threads)
+            return self.decoder(self.model(x))
+        shape = (int(x.shape[2]), int(x.shape[3]))
+        if shape not in self._onnx:  # exported once per input shape (the camera's), in memory
+            from .export import OnnxRunner, onnx_bytes
+
+            self._onnx[shape] = OnnxRunner(onnx_bytes(self.model, self.decoder, shape), self.p.threads)
+        return self._onnx[shape](x)
 
     @torch.no_grad()
     def detect(self, frame: Frame) -> list[Detection]:
-        torch.set_num_threads(self.p.threads)
         boxed, scale, _ = letterbox(np.ascontiguousarray(frame.rgb), self.imgsz)  # RGB, as in training
         x = torch.from_numpy(np.ascontiguousarray(boxed.transpose(2, 0, 1))).float().div_(255.0)[None]
-        boxes, probs = self.decoder(self.model(x))
+        boxes, probs = self._run(x)
         ((bx, sc, cl),) = select(boxes, probs, self.p.conf, self.p.iou, self.p.max_det)
         out = []
         for b, s, c in zip((bx / scale).tolist(), sc.tolist(), cl.tolist(), strict=True):

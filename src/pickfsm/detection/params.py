@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import Field, StrictFloat, StrictInt
 
 from pickfsm.params import Params
@@ -13,3 +15,6 @@ class LearnedDetectorParams(Params):
     iou: StrictFloat = Field(0.7, gt=0, le=1, description="NMS IoU (seed 001 §4.1)")
     max_det: StrictInt = Field(100, ge=1, le=10000)
     threads: StrictInt = Field(1, ge=1, le=256, description="torch CPU threads for inference")
+    runtime: Literal["auto", "torch", "onnxruntime"] = Field(
+        "auto", description="auto: onnxruntime where it is installed (faster on the CPU), else torch"
+    )

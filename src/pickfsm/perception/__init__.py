@@ -10,6 +10,7 @@ if TYPE_CHECKING:
 
 def register(registry: Registry) -> None:
     """The perception components (the `pickfsm` entry point `perception`)."""
+    from .box_depth import BoxDepthParams, BoxDepthPoseEstimator
     from .depth_segmentation import DepthPoseEstimator, DepthSegmentationDetector, DepthSegmentationParams
     from .table_plane import TablePlaneParams, TablePlanePoseEstimator
     from .template_tracker import TemplateTracker, TemplateTrackerParams
@@ -34,6 +35,13 @@ def register(registry: Registry) -> None:
         lambda params, build: DepthPoseEstimator(params),
         DepthSegmentationParams,
         "grasp point and ψ from the depth region under each box (min-area rectangle)",
+    )
+    registry.add(
+        "pose_estimator",
+        "box_depth",
+        lambda params, build: BoxDepthPoseEstimator(params),
+        BoxDepthParams,
+        "the bolt segmented by depth inside its detection box: median depth, ψ, mid-shank point (seed 001 §3.2)",
     )
     registry.add(
         "tracker",

@@ -1,0 +1,104 @@
+"""From a detector's box to a grasp point: back-projection, ψ, placement, and depth holes."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pickfsm.perception.box_depth import BoxDepthParams, BoxDepthPoseEstimator
+from pickfsm.types import Detection, Frame
+
+K = np.array([[615.0, 0.0, 320.0], [0.0, 615.0, 240.0], [0.0, 0.0, 1.0]])
+CAM_Z = 0.5
+# The camera 0.5 m above (0.5, 0, 0), looking straight down: x_cam = x_base, y_cam = -y_base.
+T_BASE_CAM = np.array([[1.0, 0, 0, 0.5], [0, -1.0, 0, 0.0], [0, 0, -1.0, CAM_Z], [0, 0, 0, 1.0]])
+
+
+def plane_xy(z: float) -> np.ndarray:
+    """The point (x, y) of the plane at height z that every pixel sees, (480, 640, 2)."""
+    u, v = np.meshgrid(np.arange(640.0), np.arange(480.0))
+    xc, yc = (u - K[0, 2]) / K[0, 0] * (CAM_Z - z), (v - K[1, 2]) / K[1, 1] * (CAM_Z - z)
+    return np.stack([0.5 + xc, -yc], axis=-1)
+
+
+def lying_bolt_frame(centre: tuple[float, float], psi: float, length: float, width: float, height: float):
+    """A frame of a flat table with one box-shaped bolt on it (its top face seen); its mask and box."""
+    xy = plane_xy(height) - np.array(centre)
+    along = xy[..., 0] * math.cos(psi) + xy[..., 1] * math.sin(psi)
+    across = -xy[..., 0] * math.sin(psi) + xy[..., 1] * math.cos(psi)
+    mask = (np.abs(along) <= length / 2) & (np.abs(across) <= width / 2)
+    depth = np.full((480, 640), CAM_Z, np.float32)
+    depth[mask] = CAM_Z - height
+    rgb = np.full((480, 640, 3), 90, np.uint8)
+    rgb[mask] = (200, 200, 205)
+    ys, xs = np.nonzero(mask)
+    box = (float(xs.min()) - 1, float(ys.min()) - 1, float(xs.max() - xs.min()) + 3, float(ys.max() - ys.min()) + 3)
+    return rgb, depth, mask, box
+
+
+def frame(rgb: np.ndarray, depth: np.ndarray) -> Frame:
+    return Frame(rgb=rgb, depth=depth, K=K, T_base_cam=T_BASE_CAM, stamp=0.0)
+
+
+M8_LYING = dict(length=0.0453, width=0.015, height=0.013)  # M8x40 lying: L + k long, s high
+
+
+def test_a_lying_bolt_back_projects_to_its_mid_shank_point_and_axis() -> None:
+    rgb, depth, _, box = lying_bolt_frame((0.52, 0.03), 0.5, **M8_LYING)
+    est = BoxDepthPoseEstimator(BoxDepthParams(self_filter=False))
+    (c,) = est.estimate(frame(rgb, depth), [Detection("M8x40", 0.9, box)])
+    assert not c.upright and c.category == "M8x40"
+    assert np.linalg.norm(c.position_base[:2] - [0.52, 0.03]) < 0.0015
+    assert c.position_base[2] == pytest.approx(0.013 / 2, abs=0.001)
+    assert abs(math.remainder(c.psi_rad - 0.5, math.pi)) < math.radians(3)
+    assert c.size_m[0] == pytest.approx(0.0453, abs=0.002)
+    # The second point of a two-point grasp lies on the axis.
+    p2 = c.axis_point(0.01)
+    assert np.linalg.norm(p2[:2] - (np.array([0.52, 0.03]) + 0.01 * np.array([math.cos(0.5), math.sin(0.5)]))) < 0.002
+
+
+def test_an_upright_bolt_is_told_from_a_lying_one_by_its_height() -> None:
+    # An M8x40 standing on its head: a small footprint, 45 mm tall.
+    rgb, depth, _, box = lying_bolt_frame((0.48, -0.02), 0.0, length=0.015, width=0.015, height=0.0453)
+    (c,) = BoxDepthPoseEstimator(BoxDepthParams(self_filter=False)).estimate(
+        frame(rgb, depth), [Detection("M8x40", 0.9, box)]
+    )
+    assert c.upright and c.psi_rad == 0.0
+    assert np.linalg.norm(c.position_base[:2] - [0.48, -0.02]) < 0.0015
+    assert 0.01 < c.position_base[2] < 0.0453
+
+
+def test_a_box_whose_depth_is_all_holes_gives_no_point_and_says_why() -> None:
+    rgb, depth, mask, box = lying_bolt_frame((0.52, 0.03), 0.5, **M8_LYING)
+    depth[mask] = np.nan  # specular metal: the stereo camera measured nothing on the bolt
+    est = BoxDepthPoseEstimator(BoxDepthParams(self_filter=False))
+    assert est.estimate(frame(rgb, depth), [Detection("M8x40", 0.9, box)]) == []
+    ((det, why),) = est.rejections
+    assert det.label == "M8x40" and why == "no valid depth"
+
+
+@pytest.mark.parametrize("holes", [0.3, 0.7, 0.9])
+def test_depth_holes_never_move_the_point(holes: float) -> None:
+    rgb, depth, mask, box = lying_bolt_frame((0.52, 0.03), -0.8, **M8_LYING)
+    rng = np.random.default_rng(1)
+    ys, xs = np.nonzero(mask)
+    drop = rng.random(len(ys)) < holes
+    depth[ys[drop], xs[drop]] = np.nan
+    est = BoxDepthPoseEstimator(BoxDepthParams(self_filter=False))
+    found = est.estimate(frame(rgb, depth), [Detection("M8x40", 0.9, box)])
+    for c in found:  # a point, if any, is where the bolt is
+        assert np.linalg.norm(c.position_base[:2] - [0.52, 0.03]) < 0.003
+        assert 0 < c.position_base[2] < 0.013
+    assert found or est.rejections
+
+
+def test_a_neighbour_reaching_into_the_box_is_not_the_bolt() -> None:
+    rgb, depth, _, box = lying_bolt_frame((0.52, 0.03), 0.0, **M8_LYING)
+    rgb2, depth2, mask2, _ = lying_bolt_frame((0.52, 0.052), 0.0, length=0.02, width=0.006, height=0.006)
+    depth[mask2], rgb[mask2] = depth2[mask2], rgb2[mask2]  # a small bolt 4 mm beside it, apart
+    (c,) = BoxDepthPoseEstimator(BoxDepthParams(self_filter=False)).estimate(
+        frame(rgb, depth), [Detection("M8x40", 0.9, (box[0], box[1] - 12, box[2], box[3] + 12))]
+    )
+    assert np.linalg.norm(c.position_base[:2] - [0.52, 0.03]) < 0.0015
