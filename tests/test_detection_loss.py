@@ -10,7 +10,7 @@ from typing import Literal
 import pytest
 import torch
 
-from pickfsm.detection.assign import Assignment, TaskAlignedAssigner
+from pickfsm.detection.assign import _widened, Assignment, TaskAlignedAssigner
 from pickfsm.detection.boxes import bbox_iou
 from pickfsm.detection.loss import (
     DetectionLoss,
@@ -65,6 +65,22 @@ def test_assigner_picks_the_top_k_aligned_anchors_inside_the_gt() -> None:
     assert out.scores[0, 1].tolist() == pytest.approx([1.0, 0.0], abs=1e-6)
     assert out.scores[0, 2].tolist() == pytest.approx([math.sqrt(0.6 / 0.9), 0.0], abs=1e-6)
     assert out.scores[0, [0, 3, 4, 5]].abs().sum().item() == 0.0
+
+
+def test_a_box_thinner_than_the_stride_still_gets_an_anchor() -> None:
+    # A 3 px wide box between two anchor columns (x = 4 and 12, stride 8): no centre lies inside it,
+    # so unwidened it would never be a training target; widened to 8 px about its centre (x 3..11)
+    # it holds the column at x = 4.
+    thin = [5.5, 0.0, 8.5, 24.0]
+    points = [[4, 4], [12, 4], [4, 12], [12, 12], [4, 20], [12, 20]]
+    scores = [[0.5]] * 6
+    out = assign(TaskAlignedAssigner(topk=10, min_size=0.0), scores, [thin] * 6, points, [thin], [0])
+    assert not out.fg_mask.any()
+    out = assign(TaskAlignedAssigner(topk=10), scores, [thin] * 6, points, [thin], [0])
+    assert out.fg_mask[0].tolist() == [True, False, True, False, True, False]
+    # Only the candidate test is widened: the targets are the box itself, and a wide box is unchanged.
+    assert out.bboxes[0, 0].tolist() == thin
+    assert _widened(torch.tensor([GT0]), 8.0).tolist() == [GT0]
 
 
 def test_assigner_takes_every_candidate_when_k_exceeds_them() -> None:

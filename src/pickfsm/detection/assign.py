@@ -41,6 +41,11 @@ class TaskAlignedAssigner:
     (first such gt on a tie). Each foreground anchor's target score is t̂ = t · max_u / max_t, the
     maxima over that gt's foreground anchors, so the best-aligned anchor of a gt aims at the gt's best
     overlap rather than at 1.
+
+    `min_size`: a box thinner than the finest stride may hold no anchor centre at all (a lying M4
+    bolt is 3–4 px wide at 320 px, one in five of our boxes is under 8 px on a side) and would never
+    be learned; for the candidate test only, each box is widened about its centre to at least
+    `min_size` pixels a side (the finest stride, 8), which always holds a stride-8 anchor centre.
     """
 
     def __init__(
@@ -50,10 +55,12 @@ class TaskAlignedAssigner:
         beta: float = 6.0,
         eps: float = 1e-9,
         iou_kind: Literal["iou", "ciou"] = "ciou",
+        min_size: float = 8.0,
     ) -> None:
         if topk < 1:
             raise ValueError(f"topk must be at least 1, got {topk}")
         self.topk, self.alpha, self.beta, self.eps, self.iou_kind = topk, alpha, beta, eps, iou_kind
+        self.min_size = min_size
 
     @torch.no_grad()
     def __call__(
@@ -74,7 +81,8 @@ class TaskAlignedAssigner:
         if gt_bboxes.shape[1] == 0:
             return _background(batch, anchors, classes, pd_scores)
         labels = gt_labels.reshape(batch, -1).long().clamp(0, classes - 1)  # (B, G); padding may hold anything
-        inside = _centres_inside(anchor_points, gt_bboxes, self.eps) & mask_gt.reshape(batch, -1, 1).bool()
+        inside = _centres_inside(anchor_points, _widened(gt_bboxes, self.min_size), self.eps)
+        inside &= mask_gt.reshape(batch, -1, 1).bool()
         overlap = bbox_iou(pd_bboxes[:, None, :, :], gt_bboxes[:, :, None, :], self.iou_kind).clamp(min=0)
         overlap = overlap * inside  # (B, G, A)
         score = pd_scores.transpose(1, 2).gather(1, labels[:, :, None].expand(-1, -1, anchors))  # (B, G, A)
@@ -111,6 +119,13 @@ class TaskAlignedAssigner:
             fg_mask=fg,
             gt_index=gt_index,
         )
+
+
+def _widened(boxes: Tensor, min_size: float) -> Tensor:
+    """xyxy boxes widened about their centres to at least `min_size` on each side."""
+    centre, half = (boxes[..., :2] + boxes[..., 2:]) / 2, (boxes[..., 2:] - boxes[..., :2]) / 2
+    half = half.clamp(min=min_size / 2)
+    return torch.cat((centre - half, centre + half), dim=-1)
 
 
 def _centres_inside(anchor_points: Tensor, gt_bboxes: Tensor, eps: float) -> Tensor:
