@@ -102,3 +102,19 @@ def test_a_neighbour_reaching_into_the_box_is_not_the_bolt() -> None:
         frame(rgb, depth), [Detection("M8x40", 0.9, (box[0], box[1] - 12, box[2], box[3] + 12))]
     )
     assert np.linalg.norm(c.position_base[:2] - [0.52, 0.03]) < 0.0015
+
+
+def test_a_label_that_depth_contradicts_is_overruled_by_the_metric_size() -> None:
+    # Seen from nearer than in training, an M4x20 looks like an M8x40 in the image; its depth says
+    # 22.8 mm long and 7 mm high, which only M4x20 fits.
+    rgb, depth, _, box = lying_bolt_frame((0.52, 0.03), 0.3, length=0.0228, width=0.0081, height=0.007)
+    (c,) = BoxDepthPoseEstimator(BoxDepthParams(self_filter=False)).estimate(
+        frame(rgb, depth), [Detection("M8x40", 0.9, box)]
+    )
+    assert c.category == "M4x20" and c.detection.label == "M8x40"
+    # A label the sizes agree with is kept.
+    rgb, depth, _, box = lying_bolt_frame((0.52, 0.03), 0.3, **M8_LYING)
+    (c,) = BoxDepthPoseEstimator(BoxDepthParams(self_filter=False)).estimate(
+        frame(rgb, depth), [Detection("M8x40", 0.9, box)]
+    )
+    assert c.category == "M8x40"

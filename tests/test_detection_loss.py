@@ -10,7 +10,7 @@ from typing import Literal
 import pytest
 import torch
 
-from pickfsm.detection.assign import _widened, Assignment, TaskAlignedAssigner
+from pickfsm.detection.assign import Assignment, TaskAlignedAssigner, _widened
 from pickfsm.detection.boxes import bbox_iou
 from pickfsm.detection.loss import (
     DetectionLoss,

@@ -145,3 +145,21 @@ def test_a_pop_out_is_caught_in_phase_2_and_a_drop_in_phase_3(registry):
     by_phase = {f["phase"]: f for f in summary["failures"]}
     assert by_phase[2]["state"] == "Verify"  # popped out while the grasp was being verified
     assert by_phase[3]["state"] == "HoldMonitor"  # dropped on the way to the bin
+
+
+def test_clutter_needs_no_bin_and_is_not_an_object_to_place(registry):
+    scenario = {
+        "bolts": [{"category": "M8x40", "position_m": [0.46, 0.06]}],
+        "clutter": [{"shape": "cylinder", "size_m": [0.016, 0.016, 0.007], "position_m": [0.52, 0.0]}],
+        "parts": [{"shape": "cuboid", "category": "M8x40", "position_m": [0.56, -0.08]}],
+    }
+    loaded = mission_from_data(sorting(scenario=scenario), registry, path=ROOT / "tests" / "mission.yaml")
+    mission = MissionRun(loaded)
+    try:
+        assert mission.backend.object_count() == 2  # the bolt and the part, not the clutter
+        assert [o.kind for o in mission.backend.oracle().objects()] == ["bolt", "cuboid"]
+    finally:
+        mission.backend.close()
+    unsorted = {**scenario, "parts": [{"shape": "cuboid", "category": "nuts", "position_m": [0.56, -0.08]}]}
+    with pytest.raises(ConfigError, match=r"scenario.parts\[0\].category: 'nuts' has no bin"):
+        mission_from_data(sorting(scenario=unsorted), registry, path=ROOT / "tests" / "mission.yaml")

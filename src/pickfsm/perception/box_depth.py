@@ -22,7 +22,7 @@ from collections.abc import Sequence
 
 import cv2
 import numpy as np
-from pydantic import Field, StrictInt
+from pydantic import Field, StrictFloat, StrictInt
 
 from pickfsm.perception.depth_segmentation import Blob, DepthSegmentationParams, DepthSegmenter, SizeTemplate
 from pickfsm.perception.table_plane import grasp_pose
@@ -31,6 +31,9 @@ from pickfsm.types import Candidate, Detection, Frame
 
 class BoxDepthParams(DepthSegmentationParams):
     min_valid_px: StrictInt = Field(8, ge=3, le=4096 * 4096, description="fewer 3D points: no valid depth")
+    label_size_tolerance: StrictFloat = Field(
+        0.35, gt=0, le=10, description="relative size error past which depth's metric size overrules the label"
+    )
 
 
 class BoxDepthPoseEstimator:
@@ -78,11 +81,16 @@ class BoxDepthPoseEstimator:
         return blob if blob is not None else "no valid depth"
 
     def _placement(self, det: Detection, blob: Blob) -> SizeTemplate | None:
-        """The detected category's template (upright or lying) whose height is nearest the region's."""
+        """The detected category's template (upright or lying) whose height is nearest the region's;
+        the template depth's metric sizes match best where those of the label are far off (an image
+        label says size in pixels, and is wrong when the camera is nearer than in training)."""
         same = [t for t in self.seg.templates if t.category == det.label]
         if not same:
             return self.seg.classify(blob)[0]
-        return min(same, key=lambda t: abs(np.log(max(blob.height_m, 1e-4) / t.height_m)))
+        tpl = min(same, key=lambda t: abs(np.log(max(blob.height_m, 1e-4) / t.height_m)))
+        if _size_error(blob, tpl) <= self.p.label_size_tolerance:
+            return tpl
+        return self.seg.classify(blob)[0] or tpl
 
     def _candidate(self, i: int, det: Detection, blob: Blob) -> Candidate:
         tpl = self._placement(det, blob)
@@ -96,7 +104,13 @@ class BoxDepthPoseEstimator:
             position_base=p,
             psi_rad=psi,
             T_base_grasp=grasp_pose(tool, psi),
-            category=det.label,
+            category=tpl.category if tpl is not None else det.label,
             upright=upright,
             size_m=(blob.long_m, blob.short_m) if not upright else (blob.height_m, blob.long_m),
         )
+
+
+def _size_error(blob: Blob, tpl: SizeTemplate) -> float:
+    """The larger relative error of the region's height and its long side against the template's
+    (upright: the footprint is the head; lying: the long side is the bolt's length)."""
+    return max(abs(blob.height_m - tpl.height_m) / tpl.height_m, abs(blob.long_m - tpl.long_m) / tpl.long_m)
