@@ -149,3 +149,25 @@ def test_weights_round_trip_and_a_foreign_file_is_refused(tmp_path: Path) -> Non
         load_checkpoint(tmp_path / "other.pt")
     with pytest.raises(CheckpointError, match="no such weights file"):
         load_checkpoint(tmp_path / "absent.pt")
+
+
+def test_a_stopped_training_resumes_from_its_last_finished_epoch(tmp_path: Path) -> None:
+    from pickfsm.detection.train import TrainData, train
+
+    data = make_dataset(tmp_path / "d", {f"i{k}": [f"{k % 2} 0.5 0.5 0.3 0.4"] for k in range(4)})
+    items = load(read_split(read_data_yaml(data), "train"), 64)
+    cfg = TrainConfig(epochs=3, batch=4, imgsz=64, threads=1)
+    mc = ModelConfig(nc=2, width=(8, 16, 32, 64, 128), depth=(1, 1, 1, 1))
+    out = tmp_path / "run"
+    out.mkdir()
+
+    def stop_after_first(result: object) -> None:
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train(TrainData(("a", "b"), items, items), mc, cfg, out, on_epoch=stop_after_first)
+    ck = load_checkpoint(out / "last.pt")
+    assert ck.train["epoch"] == 1 and len(ck.train["history"]) == 1 and (out / "best.pt").is_file()
+    state = train(TrainData(("a", "b"), items, items), mc, cfg, out, resume=True)
+    assert state.epoch == 3 and [h["epoch"] for h in state.history] == [1, 2, 3]
+    assert load_checkpoint(out / "last.pt").train["epoch"] == 3

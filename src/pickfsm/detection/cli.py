@@ -21,6 +21,7 @@ import click
 import numpy as np
 
 from pickfsm.cliutil import Progress, fail, output_folder_problem, problem
+from pickfsm.signals import Interrupted
 
 if TYPE_CHECKING:
     from .batches import Loaded
@@ -130,8 +131,10 @@ def train_detector(
                 resume=resume,
                 on_epoch=on_epoch,
             )
-    except KeyboardInterrupt:
-        raise click.exceptions.Exit(130) from None
+    except (KeyboardInterrupt, Interrupted) as exc:
+        code = exc.exit_code if isinstance(exc, Interrupted) else 130
+        click.echo(f"stopped: the last finished epoch is in {out_dir / 'last.pt'}; --resume goes on from it", err=True)
+        raise click.exceptions.Exit(code) from None
     click.echo(f"done: {state.epoch} epochs; weights {out_dir / 'best.pt'} (best val mAP50-95), {out_dir / 'last.pt'}")
 
 
