@@ -21,8 +21,9 @@ external test set (illumination variation, clustered bolts, partial occlusion,
 reflective surfaces, cluttered backgrounds). `--split` picks which to render.
 
 Scenes: one world (the cell's Panda, table and camera) per scene, and several
-views of it, the arm's joints set directly to put the camera 0.25–0.45 m over
-the table looking down within 20° of the vertical, the bolts laid out again
+views of it, the arm's joints set directly to put the camera 0.485–0.525 m over
+the table looking down 21–29° from the vertical (around the mission's survey
+view: the `CAMERA_*` ranges), the bolts laid out again
 for each view. Whole scenes go to train, val or test (as the seed keeps one
 acquisition sequence in one subset). All of it follows from the seed:
 `plan_dataset` is a pure function of it (no simulator), and each view's
@@ -74,11 +75,16 @@ SUBSETS = ("train", "val", "test")
 VIEWS_PER_SCENE: dict[str, int] = {"controlled": 6, "challenging": 4}
 MAX_IMAGES = 100_000
 MIN_VISIBLE_PX = 25
-# The camera around the mission's survey view (0.505 m above the table, 25° from vertical): the
-# five categories are nearly the same shape at five sizes, so the detector tells them by their size
-# in the image, which only holds for the camera heights it was trained at.
-CAMERA_HEIGHT_M = (0.45, 0.56)
-CAMERA_TILT_DEG = (10.0, 30.0)
+# The camera around the mission's survey view (0.505 m above the table, 25° from the vertical
+# towards +x, looking at (0.50, 0)). The five categories are nearly one shape at five sizes, so the
+# detector tells them by their size in the image; from a tilted camera that size also depends on
+# where in the image a bolt lies (1.4x from top to bottom), which the network can learn only if
+# the views keep the survey's geometry: a small jitter of each pose parameter, not any view.
+CAMERA_LOOK_AT_M = ((0.47, 0.53), (-0.03, 0.03))
+CAMERA_HEIGHT_M = (0.485, 0.525)
+CAMERA_TILT_DEG = (21.0, 29.0)
+CAMERA_AZIMUTH_DEG = (-8.0, 8.0)
+CAMERA_ROLL_DEG = (-8.0, 8.0)
 MIN_VISIBLE_FRACTION = 0.3
 CONTROLLED_JPEG = 92
 OURS = ("images", "labels", "depth", "data.yaml", "meta.json", ".incomplete")  # what a run writes in DIR
@@ -225,13 +231,7 @@ def _balanced_categories(total: int, rng: np.random.Generator) -> list[str]:
 
 def _view(split: Split, v: int, cats: list[str], rng: np.random.Generator) -> ViewPlan:
     upright_p = 0.5 if split == "controlled" else 0.4
-    pose: dict[str, Any] = {
-        "look_at": (round(float(rng.uniform(0.38, 0.62)), 4), round(float(rng.uniform(-0.18, 0.18)), 4)),
-        "height_m": round(float(rng.uniform(*CAMERA_HEIGHT_M)), 4),
-        "tilt_deg": round(float(rng.uniform(*CAMERA_TILT_DEG)), 2),
-        "azimuth_deg": round(float(rng.uniform(-180.0, 180.0)), 2),
-        "roll_deg": round(float(rng.uniform(-45.0, 45.0)), 2),
-    }
+    pose = _camera_pose(rng)
     bolts = tuple(BoltPlan(c, bool(rng.random() < upright_p)) for c in cats)
     view_seed = int(rng.integers(1 << 31))
     if split == "controlled":
@@ -432,6 +432,18 @@ class _Pool:
         return out
 
 
+def _camera_pose(rng: np.random.Generator) -> dict[str, Any]:
+    """A camera pose near the survey view (the `CAMERA_*` ranges)."""
+    (x0, x1), (y0, y1) = CAMERA_LOOK_AT_M
+    return {
+        "look_at": (round(float(rng.uniform(x0, x1)), 4), round(float(rng.uniform(y0, y1)), 4)),
+        "height_m": round(float(rng.uniform(*CAMERA_HEIGHT_M)), 4),
+        "tilt_deg": round(float(rng.uniform(*CAMERA_TILT_DEG)), 2),
+        "azimuth_deg": round(float(rng.uniform(*CAMERA_AZIMUTH_DEG)), 2),
+        "roll_deg": round(float(rng.uniform(*CAMERA_ROLL_DEG)), 2),
+    }
+
+
 def _aim(scene: Any, view: ViewPlan, rng: np.random.Generator) -> dict[str, Any]:
     """Put the camera where the view asks; a pose the arm cannot reach is drawn again nearby."""
     pose: tuple[tuple[float, float], float, float, float, float] = (
@@ -444,13 +456,8 @@ def _aim(scene: Any, view: ViewPlan, rng: np.random.Generator) -> dict[str, Any]
     for attempt in range(12):
         if scene.aim(*pose):
             return {"as_planned": attempt == 0, "look_at": list(pose[0]), "height_m": pose[1], "tilt_deg": pose[2]}
-        pose = (
-            (float(rng.uniform(0.4, 0.6)), float(rng.uniform(-0.15, 0.15))),
-            float(rng.uniform(*CAMERA_HEIGHT_M)),
-            float(rng.uniform(*CAMERA_TILT_DEG)),
-            float(rng.uniform(-180, 180)),
-            float(rng.uniform(-30, 30)),
-        )
+        again = _camera_pose(rng)
+        pose = (again["look_at"], again["height_m"], again["tilt_deg"], again["azimuth_deg"], again["roll_deg"])
     raise RuntimeError(f"view {view.view}: the arm reaches no camera pose over the table")
 
 
