@@ -88,3 +88,16 @@ def test_export_command_writes_an_onnx_file(weights: Path, tmp_path: Path) -> No
     assert out.stat().st_size > 10_000 and "1x3x96x96" in res.output  # 640x480 to 96x72, padded to 96x96
     res = CliRunner().invoke(main, ["export", "detector", "--weights", str(weights), "--shape", "50x64"])
     assert res.exit_code == 2 and "multiples of 32" in res.output
+
+
+def test_the_shipped_weights_load_for_the_five_bolt_categories() -> None:
+    from pickfsm.detection.weights import shipped_weights
+
+    path = shipped_weights()
+    assert path.is_file() and path.stat().st_size < 8_000_000  # a few MB in the package
+    ck = load_checkpoint(path)
+    assert ck.names == ("M4x20", "M6x30", "M8x40", "M10x50", "M12x60") and ck.imgsz == 320
+    assert ck.model_config.e_c2f and ck.model_config.lca and ck.model_config.sa_pan and ck.model_config.wd_iou
+    assert not ck.train  # weights only, no optimiser state
+    detector = LearnedDetector(LearnedDetectorParams(runtime="torch"))
+    assert detector.detect(frame()) == [] or all(d.label in ck.names for d in detector.detect(frame()))
