@@ -30,7 +30,7 @@ import torch
 
 from pickfsm.detection.batches import Loaded, load
 from pickfsm.detection.checkpoint import build_model, load_checkpoint
-from pickfsm.detection.data import DataSpec, read_split
+from pickfsm.detection.data import DataSpec, Sample, read_split
 from pickfsm.detection.evaluate import detect_items, frames_per_second, truth_of
 from pickfsm.detection.export import OnnxRunner, onnx_bytes
 from pickfsm.detection.metrics import ImageDetections, coco_metrics
@@ -43,9 +43,14 @@ NAMES = ("M4x20", "M6x30", "M8x40", "M10x50", "M12x60")
 SHAPES = {320: (256, 320), 640: (480, 640)}  # 640x480 letterboxed to the long side, padded to /32
 
 
-def test_items(folder: Path, imgsz: int) -> list[Loaded]:
+def test_samples(folder: Path) -> list[Sample]:
+    """Every image of a test set (its three subsets), checked."""
     spec = DataSpec(folder, {"test": tuple(folder / "images" / s for s in ("train", "val", "test"))}, NAMES)
-    return load(read_split(spec, "test"), imgsz)
+    return read_split(spec, "test", check_images=False)  # `load` decodes and checks each image
+
+
+def test_items(folder: Path, imgsz: int) -> list[Loaded]:
+    return load(test_samples(folder), imgsz)
 
 
 def onnx_fps(model: torch.nn.Module, decoder: Decoder, shape: tuple[int, int], runs: int = 50) -> float:
@@ -84,8 +89,9 @@ def baseline_row(sets: dict[str, Path]) -> dict[str, Any] | None:
     for name, folder in sets.items():
         if not (folder / "depth").is_dir():
             return None
-        items = test_items(folder, 640)
-        dets = [_baseline_detections(detector, read_frame(folder, p.parent.name, p.stem)) for p in _paths(folder)]
+        samples = test_samples(folder)
+        items = load(samples, 640)
+        dets = [_baseline_detections(detector, read_frame(folder, s.image.parent.name, s.image.stem)) for s in samples]
         row[name] = coco_metrics(truth_of(items), dets, len(NAMES))
     return row
 
@@ -95,12 +101,6 @@ def _baseline_detections(detector: Any, frame: Any) -> ImageDetections:
     boxes = np.array([[d.box[0], d.box[1], d.box[0] + d.box[2], d.box[1] + d.box[3]] for d in found])
     classes = np.array([NAMES.index(d.label) for d in found])
     return ImageDetections(boxes.reshape(-1, 4), np.array([d.score for d in found]), classes)
-
-
-def _paths(folder: Path) -> list[Path]:
-    """The images in the order `test_items` reads them."""
-    spec = DataSpec(folder, {"test": tuple(folder / "images" / s for s in ("train", "val", "test"))}, NAMES)
-    return [s.image for s in read_split(spec, "test", check_images=False)]
 
 
 def print_table(rows: dict[str, dict[str, Any] | None]) -> None:

@@ -256,10 +256,7 @@ def _bolt_depth_range(b: dict[str, Any], T_cam_base: np.ndarray) -> tuple[float,
 
 @pytest.mark.parametrize("split", ["controlled", "challenging"])
 def test_every_image_has_the_cameras_depth(rendered: dict[str, Any], split: str) -> None:
-    """A 16-bit PNG per image in 0.1 mm steps (0: no depth), which the backend camera's own decoder
-    reads as read_frame does."""
-    from pickfsm.backends.pybullet.camera import decode_depth
-
+    """A 16-bit PNG per image in 0.1 mm steps (0: no depth), decoded to metres with NaN where 0."""
     folder, _ = rendered[split]
     meta = json.loads((folder / "meta.json").read_text())
     assert meta["depth"] == {"folder": "depth", "format": "png16", "unit_m": 1e-4, "no_depth": 0}
@@ -271,7 +268,7 @@ def test_every_image_has_the_cameras_depth(rendered: dict[str, Any], split: str)
         z16 = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
         assert z16.dtype == np.uint16 and z16.shape == (480, 640)
         assert 0.0 < np.mean(z16 == 0) < 0.5  # holes, but mostly depth
-        ours, theirs = B.decode_depth_png(data, 1e-4), decode_depth(data, 1e-4)
+        ours, theirs = B.decode_depth_png(data, 1e-4), np.where(z16 == 0, np.nan, z16.astype(np.float32) * 1e-4)
         np.testing.assert_array_equal(ours, theirs)  # NaN where 0 in both
 
 

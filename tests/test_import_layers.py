@@ -23,6 +23,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
             "pickfsm.protocols",
             "pickfsm.params",
             "pickfsm.safeio",
+            "pickfsm.depthpng",
             "pickfsm.yamlfile",
             "pickfsm.yamledit",
             "pickfsm.signals",

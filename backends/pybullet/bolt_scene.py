@@ -11,7 +11,7 @@ bodies. The light is given to every render.
 The depth of a view is what the cell's camera gives (`BoltScene.camera_depth`): its
 stereo noise model (`noisy_depth`: σ_z = k·z², holes at grazing angles, beside
 depth edges and on a fraction of the metal, here the bolts and the metal
-distractors) on the render's true depth, then its z16 stream (`encode_depth`).
+distractors) on the render's true depth, then its z16 stream (`encode_depth_png`).
 It draws from a generator of its own, so the colour images and their noise are
 the same with or without it.
 
@@ -33,8 +33,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from pickfsm.depthpng import encode_depth_png
+
 from .bolts import CATEGORIES, BoltCategory
-from .camera import Light, decode_rgb, encode_depth, encode_rgb, noisy_depth, noisy_rgb, render
+from .camera import Light, decode_rgb, encode_rgb, noisy_depth, noisy_rgb, render
 from .quiet import pb
 from .world import METAL_RGBA, PybulletWorld
 
@@ -762,7 +764,7 @@ class BoltScene:
     @staticmethod
     def depth_png(depth: np.ndarray, unit_m: float) -> bytes:
         """`depth` (metres, NaN: none) as the camera's z16 stream: a 16-bit PNG in `unit_m` steps, 0 = none."""
-        return encode_depth(depth, unit_m)
+        return encode_depth_png(depth, unit_m)
 
     def as_camera(self, rgb: np.ndarray) -> np.ndarray:
         """`rgb` as the cell's camera delivers it: its colour noise, then its JPEG stream decoded."""

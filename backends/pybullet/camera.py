@@ -179,18 +179,3 @@ def decode_rgb(data: bytes) -> np.ndarray:
     if bgr is None:
         raise ValueError("cannot decode the colour image")
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-
-
-def encode_depth(depth: np.ndarray, unit_m: float) -> bytes:
-    z16 = np.where(np.isfinite(depth), np.clip(np.round(depth / unit_m), 1, 65535), 0).astype(np.uint16)
-    ok, buf = cv2.imencode(".png", z16)
-    return buf.tobytes()
-
-
-def decode_depth(data: bytes, unit_m: float) -> np.ndarray:
-    z16 = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
-    if z16 is None or z16.dtype != np.uint16:
-        raise ValueError("cannot decode the depth image (expected a 16-bit PNG)")
-    depth = z16.astype(np.float32) * np.float32(unit_m)
-    depth[z16 == 0] = np.nan
-    return depth

@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 
 from pickfsm.backends.simdevices import SimBackend, SimCamera
+from pickfsm.depthpng import decode_depth_png, encode_depth_png
 from pickfsm.types import Frame
 
 from .bolt_scene import BoltScene
-from .camera import EncodedFrame, decode_depth, decode_rgb, encode_depth, encode_rgb, noisy_depth, noisy_rgb
+from .camera import EncodedFrame, decode_rgb, encode_rgb, noisy_depth, noisy_rgb
 from .oracle import PybulletOracle
 from .tracking_scene import TrackingScene
 from .world import PybulletWorld
@@ -33,9 +34,9 @@ class PybulletCamera(SimCamera[PybulletWorld]):
         # The stream: compressed colour, z16 depth; the controller gets what decodes from it.
         p = w.params
         fmt, rgb_bytes = encode_rgb(rgb, p.jpeg_quality)
-        depth_png = encode_depth(depth, p.depth_unit_m)
+        depth_png = encode_depth_png(depth, p.depth_unit_m)
         self.last_encoded = EncodedFrame(fmt, rgb_bytes, depth_png, p.depth_unit_m)
-        rgb, depth = decode_rgb(rgb_bytes), decode_depth(depth_png, p.depth_unit_m)
+        rgb, depth = decode_rgb(rgb_bytes), decode_depth_png(depth_png, p.depth_unit_m)
         # The pose a real system would report: arm kinematics times the (calibrated) mount.
         return Frame(
             rgb,

@@ -64,6 +64,7 @@ from typing import Any, Literal
 import cv2
 import numpy as np
 
+from pickfsm.depthpng import decode_depth_png
 from pickfsm.types import Frame
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -727,17 +728,6 @@ def read_frame(dataset_dir: Path, subset: str, name: str) -> Frame:
         T_base_tool=None if tool is None else np.array(tool, dtype=float),
         gripper_opening_m=cam.get("gripper_opening_m"),
     )
-
-
-def decode_depth_png(data: bytes, unit_m: float) -> np.ndarray:
-    """A depth PNG of the dataset in metres (float32, NaN where it is 0): the backend camera's
-    `decode_depth`, here because the dataset does not import the backend."""
-    z16 = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
-    if z16 is None or z16.dtype != np.uint16:
-        raise ValueError("cannot decode the depth image (expected a 16-bit PNG)")
-    depth = z16.astype(np.float32) * np.float32(unit_m)
-    depth[z16 == 0] = np.nan
-    return depth
 
 
 def _image_record(folder: Path, subset: str, name: str) -> tuple[int, dict[str, Any], float | None]:

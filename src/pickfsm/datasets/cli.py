@@ -12,11 +12,37 @@ shows a progress bar on a terminal.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import cast
+from typing import NoReturn, cast
 
 import click
 
 from pickfsm.cliutil import Progress, bug, fail, output_folder_problem, problem
+
+CELL_OPTION = click.option(
+    "--cell",
+    "cell_path",
+    default=None,
+    type=click.Path(path_type=Path),
+    help="cell file (default: configs/pybullet_cell.yaml)",
+)
+
+
+def _check_cell_and_out(cell: Path, out_dir: Path) -> None:
+    """Both commands render in a cell file into a folder: refused before anything is rendered."""
+    if not cell.is_file():
+        fail(problem("no_file", option="--cell", path=cell))
+    folder_problem = output_folder_problem("--out", out_dir)
+    if folder_problem:
+        fail(folder_problem)
+
+
+def _render_failed(exc: Exception, what: str) -> NoReturn:
+    """A render's error as one line: a bad cell file its problems, anything else a bug."""
+    from pickfsm.config import ConfigError
+
+    if isinstance(exc, ConfigError):
+        fail("; ".join(exc.problems))
+    fail(bug(f"cannot render the {what}", exc))
 
 
 @click.group("dataset")
@@ -28,13 +54,7 @@ def dataset() -> None:
 @click.option("--out", "out_dir", required=True, type=click.Path(path_type=Path), help="folder for the sequences")
 @click.option("--sequences", default=21, show_default=True, type=click.IntRange(1, 1000))
 @click.option("--seed", default=0, show_default=True, type=int)
-@click.option(
-    "--cell",
-    "cell_path",
-    default=None,
-    type=click.Path(path_type=Path),
-    help="cell file (default: configs/pybullet_cell.yaml)",
-)
+@CELL_OPTION
 @click.option(
     "--rate",
     "rate_hz",
@@ -48,11 +68,7 @@ def dataset_tracking(out_dir: Path, sequences: int, seed: int, cell_path: Path |
     from pickfsm.datasets.tracking import DEFAULT_CELL, SequenceInfo, generate
 
     cell = cell_path or DEFAULT_CELL
-    if not cell.is_file():
-        fail(problem("no_file", option="--cell", path=cell))
-    folder_problem = output_folder_problem("--out", out_dir)
-    if folder_problem:
-        fail(folder_problem)
+    _check_cell_and_out(cell, out_dir)
     prog = Progress(sequences, "sequences")
 
     def on_sequence(i: SequenceInfo) -> None:
@@ -66,11 +82,7 @@ def dataset_tracking(out_dir: Path, sequences: int, seed: int, cell_path: Path |
         with prog.run():
             infos = generate(out_dir, sequences, seed, cell, rate_hz, on_sequence=on_sequence)
     except Exception as exc:  # noqa: BLE001 - the simulator's own errors become one line
-        from pickfsm.config import ConfigError
-
-        if isinstance(exc, ConfigError):
-            fail("; ".join(exc.problems))
-        fail(bug("cannot render the sequences", exc))
+        _render_failed(exc, "sequences")
     frames = sum(i.frames for i in infos)
     covered = sum(1 for i in infos if i.band_frames > 0)
     click.echo(f"wrote {len(infos)} sequences ({frames} frames) to {out_dir}; {covered} have the target 30-70% covered")
@@ -87,13 +99,7 @@ def dataset_tracking(out_dir: Path, sequences: int, seed: int, cell_path: Path |
 @click.option("--n", "n", required=True, type=int, help="number of images")
 @click.option("--out", "out_dir", required=True, type=click.Path(path_type=Path), help="folder for the dataset")
 @click.option("--seed", default=0, show_default=True, type=int)
-@click.option(
-    "--cell",
-    "cell_path",
-    default=None,
-    type=click.Path(path_type=Path),
-    help="cell file (default: configs/pybullet_cell.yaml)",
-)
+@CELL_OPTION
 @click.option("--val-fraction", default=0.15, show_default=True, type=float, help="share of the scenes for val")
 @click.option("--test-fraction", default=0.15, show_default=True, type=float, help="share of the scenes for test")
 @click.option("--overwrite", is_flag=True, help="replace the dataset (or unfinished run) already in --out")
@@ -113,11 +119,7 @@ def dataset_bolts(
 
     cell = cell_path or DEFAULT_CELL
     _check_bolt_options(split, n, val_fraction, test_fraction, MAX_IMAGES)
-    if not cell.is_file():
-        fail(problem("no_file", option="--cell", path=cell))
-    folder_problem = output_folder_problem("--out", out_dir)
-    if folder_problem:
-        fail(folder_problem)
+    _check_cell_and_out(cell, out_dir)
     taken = output_problem(out_dir, overwrite)
     if taken:
         fail(problem("not_written", option="--out", path=out_dir, why=taken))
@@ -140,17 +142,13 @@ def dataset_bolts(
                 on_image=on_image,
             )
     except Exception as exc:  # noqa: BLE001 - the simulator's own errors become one line
-        from pickfsm.config import ConfigError
-
-        if isinstance(exc, ConfigError):
-            fail("; ".join(exc.problems))
-        if isinstance(exc, ValueError):
+        if isinstance(exc, ValueError):  # the plan's own refusals (ConfigError is not one)
             fail(str(exc))
         if isinstance(exc, OSError):
             from pickfsm.safeio import describe_os_error
 
             fail(problem("not_written", option="--out", path=out_dir, why=describe_os_error(exc)))
-        fail(bug("cannot render the images", exc))
+        _render_failed(exc, "images")
     subsets = ", ".join(f"{k} {v}" for k, v in info.per_subset.items())
     classes = ", ".join(f"{k} {v}" for k, v in info.per_class.items())
     click.echo(

@@ -4,14 +4,14 @@ the YOLO target rows `[image index in batch, class, cx, cy, w, h]` normalised to
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 import torch
 
-from .data import DatasetError, Sample, letterbox
+from .data import DatasetError, Sample, capped, letterbox
 
 
 @dataclass(frozen=True)
@@ -23,21 +23,24 @@ class Loaded:
     original_size: tuple[int, int]  # (width, height) of the file's image
 
 
-def load(samples: list[Sample], size: int, on_image: object = None) -> list[Loaded]:
-    """Every sample decoded and letterboxed to `size`; DatasetError naming an unreadable image."""
-    out = []
+def load(samples: list[Sample], size: int, on_image: Callable[[], None] | None = None) -> list[Loaded]:
+    """Every sample decoded and letterboxed to `size`; DatasetError naming every unreadable image."""
+    out, unreadable = [], []
     for s in samples:
         img = cv2.imread(str(s.image), cv2.IMREAD_COLOR)
         if img is None:
-            raise DatasetError([f"{s.image}: cannot be read as an image"])
+            unreadable.append(f"{s.image}: cannot be read as an image")
+            continue
         boxed, scale, (nw, nh) = letterbox(img, size)
         ph, pw = boxed.shape[:2]
         b = s.boxes.copy()
         b[:, [0, 2]] *= nw / pw
         b[:, [1, 3]] *= nh / ph
         out.append(Loaded(boxed, b, s.classes, scale, (img.shape[1], img.shape[0])))
-        if callable(on_image):
+        if on_image is not None:
             on_image()
+    if unreadable:
+        raise DatasetError(capped(unreadable, "of this kind"))
     return out
 
 

@@ -14,7 +14,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from .model import ModelConfig
+from .model import Detector, ModelConfig
 
 FORMAT = "pickfsm-detector"
 VERSION = 1
@@ -74,8 +74,6 @@ def load_checkpoint(path: Path) -> Checkpoint:
 
 def build_model(ck: Checkpoint, path: Path) -> nn.Module:
     """The network of `ck` with its weights, in evaluation mode."""
-    from .model import Detector
-
     model = Detector(ck.model_config)
     try:
         model.load_state_dict(ck.state_dict)

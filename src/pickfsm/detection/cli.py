@@ -61,7 +61,7 @@ def _load_split(data_yaml: Path, split: str, imgsz: int) -> tuple[tuple[str, ...
 
     try:
         spec = read_data_yaml(data_yaml)
-        samples = read_split(spec, split)
+        samples = read_split(spec, split, check_images=False)  # `load` decodes, and so checks, each image
         prog = Progress(len(samples), f"loading {split}")
         with prog.run():
             items = load(samples, imgsz, on_image=prog.advance)
@@ -203,7 +203,8 @@ def eval_detector(data_yaml: Path, weights: Path | None, split: str, batch: int,
         "split": split,
     }
     for key in ("map50", "map50_95", "precision", "recall", "params", "fps"):
-        click.echo(f"{key:10s} {figures[key]:.4f}" if key not in ("params",) else f"{key:10s} {int(figures[key])}")
+        value = figures[key]
+        click.echo(f"{key:10s} {int(value)}" if key == "params" else f"{key:10s} {value:.4f}")
     if json_path is not None:
         write_atomic(json_path, json.dumps(figures, indent=2) + "\n")
 

@@ -108,11 +108,14 @@ def read_split(spec: DataSpec, split: str, *, check_images: bool = True) -> list
         if sample is not None:
             samples.append(sample)
     if problems:
-        shown = problems[:MAX_PROBLEMS]
-        if len(problems) > MAX_PROBLEMS:
-            shown.append(f"... and {len(problems) - MAX_PROBLEMS} more problems in the {split} split")
-        raise DatasetError(shown)
+        raise DatasetError(capped(problems, f"in the {split} split"))
     return samples
+
+
+def capped(problems: list[str], where: str) -> list[str]:
+    """The first `MAX_PROBLEMS` problems, and how many more there are."""
+    more = len(problems) - MAX_PROBLEMS
+    return problems[:MAX_PROBLEMS] + ([f"... and {more} more problems {where}"] if more > 0 else [])
 
 
 def _read_sample(image: Path, nc: int, problems: list[str], check_image: bool) -> Sample | None:

@@ -77,7 +77,7 @@ class BoxDepthPoseEstimator:
         pts = self.seg.points_in(frame, ys + y0, xs + x0)
         mask = np.zeros(fg.shape, dtype=bool)
         mask[y0:y1, x0:x1] = region
-        blob = self.seg._describe((float(x0), float(y0), float(x1 - x0), float(y1 - y0)), mask, pts)
+        blob = self.seg.describe((float(x0), float(y0), float(x1 - x0), float(y1 - y0)), mask, pts)
         return blob if blob is not None else "no valid depth"
 
     def _placement(self, det: Detection, blob: Blob) -> SizeTemplate | None:

@@ -231,13 +231,13 @@ class DepthSegmenter:
             pts = self.points_in(frame, ys + y, xs + x)
             mask = np.zeros(labels.shape, dtype=bool)
             mask[y : y + h, x : x + w] = crop
-            blob = self._describe((float(x), float(y), float(w), float(h)), mask, pts)
+            blob = self.describe((float(x), float(y), float(w), float(h)), mask, pts)
             if blob is not None:
                 blobs.append(blob)
         self._cache_key, self._cache = key, blobs
         return blobs
 
-    def _describe(self, box: tuple[float, float, float, float], mask: np.ndarray, pts: np.ndarray) -> Blob | None:
+    def describe(self, box: tuple[float, float, float, float], mask: np.ndarray, pts: np.ndarray) -> Blob | None:
         heights = pts[:, 2] - self.p.table_z_m
         top = float(np.percentile(heights, 95))
         # The footprint: the region's points dropped onto the table, in mm for minAreaRect.

@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 from pydantic import TypeAdapter
 
+from pickfsm.depthpng import decode_depth_png
 from pickfsm.types import Candidate, ContactReading, Detection, Frame, JointState, TrackResult, Trajectory
 
 DETECTIONS: TypeAdapter[list[Detection]] = TypeAdapter(list[Detection])
@@ -127,11 +128,10 @@ def decode_frame(
     if info["depth"] == "png16":
         if depth is None:
             raise ValueError(f"frame {info['seq']}: its depth image is missing from the log")
-        z16 = cv2.imdecode(np.frombuffer(unb64(depth["data"]), np.uint8), cv2.IMREAD_UNCHANGED)
-        if z16 is None:
-            raise ValueError(f"frame {info['seq']}: its depth image does not decode")
-        d = z16.astype(np.float32) * np.float32(info["depth_unit_m"])
-        d[z16 == 0] = np.nan
+        try:
+            d = decode_depth_png(unb64(depth["data"]), info["depth_unit_m"])
+        except ValueError:
+            raise ValueError(f"frame {info['seq']}: its depth image does not decode") from None
     elif info["depth"] == "f32":
         d = np.frombuffer(unb64(info["depth_f32"]), np.float32).reshape(info["height"], info["width"]).copy()
     tool = info["T_base_tool"]
