@@ -7,10 +7,10 @@ Per model: COCO mAP@0.5 and mAP@0.5:0.95 (pycocotools), parameters, and frames p
 640×480 camera image), in torch and through onnxruntime. The last lines compare BoltLite with the
 plain model (the peer run side by side) and check the issue's goals.
 
-    pickfsm dataset bolts --split controlled --n 300 --seed 21 --out out/det/controlled_test
-    pickfsm dataset bolts --split challenging --n 800 --seed 22 --out out/det/challenging_test
-    python benchmarks/detector.py [--runs runs] [--controlled out/det/controlled_test]
-                                  [--challenging out/det/challenging_test] [--json out/det/table.json]
+    pickfsm dataset bolts --split controlled --n 300 --seed 41 --out out/det2/controlled_test
+    pickfsm dataset bolts --split challenging --n 800 --seed 42 --out out/det2/challenging_test
+    python benchmarks/detector.py [--runs runs] [--controlled out/det2/controlled_test]
+                                  [--challenging out/det2/challenging_test] [--json out/det2/table.json]
 
 A model is read from RUNS/NAME/best.pt, NAME one of the files in configs/detector/ (train it with
 `pickfsm train detector --data ... --config configs/detector/NAME.yaml --out runs/NAME`); a model
@@ -154,8 +154,8 @@ def print_goals(rows: dict[str, dict[str, Any] | None]) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=Path, default=ROOT / "runs")
-    ap.add_argument("--controlled", type=Path, default=ROOT / "out" / "det" / "controlled_test")
-    ap.add_argument("--challenging", type=Path, default=ROOT / "out" / "det" / "challenging_test")
+    ap.add_argument("--controlled", type=Path, default=ROOT / "out" / "det2" / "controlled_test")
+    ap.add_argument("--challenging", type=Path, default=ROOT / "out" / "det2" / "challenging_test")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
     torch.set_num_threads(1)

@@ -171,3 +171,36 @@ def test_a_stopped_training_resumes_from_its_last_finished_epoch(tmp_path: Path)
     state = train(TrainData(("a", "b"), items, items), mc, cfg, out, resume=True)
     assert state.epoch == 3 and [h["epoch"] for h in state.history] == [1, 2, 3]
     assert load_checkpoint(out / "last.pt").train["epoch"] == 3
+
+
+def test_fine_tuning_starts_from_the_given_weights(tmp_path: Path) -> None:
+    from pickfsm.detection.train import TrainData, train
+
+    data = make_dataset(tmp_path / "d", {f"i{k}": [f"{k % 2} 0.5 0.5 0.3 0.4"] for k in range(4)})
+    items = load(read_split(read_data_yaml(data), "train"), 64)
+    mc = ModelConfig(nc=2, width=(8, 16, 32, 64, 128), depth=(1, 1, 1, 1))
+    first, tuned = tmp_path / "first", tmp_path / "tuned"
+    first.mkdir(), tuned.mkdir()
+    train(TrainData(("a", "b"), items, items), mc, TrainConfig(epochs=2, batch=4, imgsz=64, threads=1), first)
+    start = load_checkpoint(first / "best.pt")
+    # A learning rate too small to move anything: the tuned run's weights are the start's, not a fresh net's.
+    cfg = TrainConfig(epochs=1, batch=4, imgsz=64, threads=1, lr0=1e-9, start_weights=str(first / "best.pt"))
+    train(TrainData(("a", "b"), items, items), mc, cfg, tuned)
+    got = load_checkpoint(tuned / "last.pt")
+    assert got.meta["train_config"]["start_weights"] == str(first / "best.pt")
+    fresh = dict(Detector(mc).named_parameters())
+    weights = [k for k, v in fresh.items() if v.ndim == 4]  # every convolution's kernel
+    assert len(weights) > 20
+    for k in weights:
+        assert torch.allclose(got.state_dict[k], start.state_dict[k], atol=1e-5), k
+    assert not all(torch.allclose(fresh[k], start.state_dict[k], atol=1e-3) for k in weights)
+
+
+def test_train_command_refuses_weights_with_resume_or_config(tmp_path: Path) -> None:
+    data = make_dataset(tmp_path, {"x": ["0 0.5 0.5 0.1 0.1"]})
+    args = ["train", "detector", "--data", str(data), "--weights", str(tmp_path / "w.pt")]
+    for extra, other in (["--resume"], "--resume"), (["--config", "configs/detector/boltlite.yaml"], "--config"):
+        res = CliRunner().invoke(main, [*args, *extra])
+        assert res.exit_code == 2 and f"--weights and {other}: give one of the two" in res.output, res.output
+    res = CliRunner().invoke(main, [*args, "--out", str(tmp_path / "run")])
+    assert res.exit_code == 2 and "--weights: " in res.output and "no such weights file" in res.output, res.output

@@ -91,6 +91,13 @@ def _say_epoch(result: EpochResult, epochs: int) -> None:
 @click.option("--threads", type=click.IntRange(1, 256), default=2, show_default=True, help="torch CPU threads")
 @click.option("--out", "out_dir", type=click.Path(path_type=Path), default=Path("runs/detector"), show_default=True)
 @click.option("--resume", is_flag=True, help="go on from OUT/last.pt")
+@click.option(
+    "--weights",
+    "start_weights",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="start from these weights (fine-tuning: their model, a new schedule)",
+)
 def train_detector(
     data_yaml: Path,
     config_path: Path | None,
@@ -101,19 +108,23 @@ def train_detector(
     threads: int,
     out_dir: Path,
     resume: bool,
+    start_weights: Path | None,
 ) -> None:
     """Train the bolt detector on a YOLO dataset; checkpoints OUT/last.pt and OUT/best.pt each epoch."""
     from .train import TrainData, train
 
     if imgsz % 32:
         fail(problem("expected", option="--imgsz", value=imgsz, what="a multiple of 32"))
+    _check_start(start_weights, resume, config_path)
     cfg, model_cfg = _train_settings(out_dir, resume, epochs, imgsz, batch, seed, threads)
+    if start_weights is not None:
+        cfg = cfg.model_copy(update={"start_weights": str(start_weights.resolve())})
     folder = output_folder_problem("--out", out_dir)
     if folder:
         fail(folder)
     names, train_items = _load_split(data_yaml, "train", cfg.imgsz)
     _, val_items = _load_split(data_yaml, "val", cfg.imgsz)
-    model_cfg = model_cfg or _model_config(config_path, len(names))
+    model_cfg = model_cfg or _start_model_config(start_weights, names) or _model_config(config_path, len(names))
     out_dir.mkdir(parents=True, exist_ok=True)
     prog = Progress(cfg.epochs, "epochs")
 
@@ -136,6 +147,31 @@ def train_detector(
         click.echo(f"stopped: the last finished epoch is in {out_dir / 'last.pt'}; --resume goes on from it", err=True)
         raise click.exceptions.Exit(code) from None
     click.echo(f"done: {state.epoch} epochs; weights {out_dir / 'best.pt'} (best val mAP50-95), {out_dir / 'last.pt'}")
+
+
+def _check_start(start_weights: Path | None, resume: bool, config_path: Path | None) -> None:
+    if start_weights is None:
+        return
+    why = "fine-tuning starts a run from weights; a resumed run goes on from its own"
+    if resume:
+        fail(problem("exclusive", option="--weights", other="--resume", why=why))
+    if config_path is not None:
+        fail(problem("exclusive", option="--weights", other="--config", why="the model is the weights' own"))
+
+
+def _start_model_config(start_weights: Path | None, names: tuple[str, ...]) -> ModelConfig | None:
+    """The model of the weights to fine-tune, checked against the dataset's classes."""
+    from .checkpoint import CheckpointError, load_checkpoint
+
+    if start_weights is None:
+        return None
+    try:
+        ck = load_checkpoint(start_weights)
+    except CheckpointError as exc:
+        fail(f"--weights: {exc}")
+    if ck.names != names:
+        fail(f"--weights {start_weights}: its classes {list(ck.names)} are not the dataset's {list(names)}")
+    return ck.model_config
 
 
 def _train_settings(

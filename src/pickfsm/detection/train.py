@@ -38,6 +38,7 @@ class TrainConfig(Params):
     ema_decay: StrictFloat = Field(0.9999, gt=0, lt=1)
     seed: StrictInt = 0
     threads: StrictInt = Field(2, ge=1, le=256, description="torch CPU threads")
+    start_weights: str | None = Field(None, description="weights the run started from (fine-tuning), else none")
 
 
 class EMA:
@@ -123,9 +124,12 @@ def make_loss(model_cfg: ModelConfig, mean_area: float) -> DetectionLoss:
     )
 
 
-def new_state(model_cfg: ModelConfig, cfg: TrainConfig) -> TrainState:
+def new_state(model_cfg: ModelConfig, cfg: TrainConfig, start: dict[str, torch.Tensor] | None = None) -> TrainState:
+    """A fresh run; from `start`'s weights (fine-tuning, a new schedule) when given."""
     torch.manual_seed(cfg.seed)
     model = Detector(model_cfg)
+    if start is not None:
+        model.load_state_dict(start)  # copies into the model's float32 tensors (shipped weights are fp16)
     return TrainState(model, EMA(model, cfg.ema_decay), _optimizer(model, cfg))
 
 
@@ -211,13 +215,14 @@ def train(
     on_epoch: Callable[[EpochResult], None] | None = None,
     on_step: Callable[[int, int, list[float]], None] | None = None,
 ) -> TrainState:
-    """Train until `cfg.epochs` epochs are done (from `out_dir/last.pt` when resuming), evaluating
-    on val and checkpointing after each epoch."""
+    """Train until `cfg.epochs` epochs are done (from `out_dir/last.pt` when resuming, from
+    `cfg.start_weights` when fine-tuning), evaluating on val and checkpointing after each epoch."""
     from .evaluate import evaluate_items
     from .predict import Decoder
 
     torch.set_num_threads(cfg.threads)
-    state = resume_state(out_dir / "last.pt", cfg) if resume else new_state(model_cfg, cfg)
+    start = load_checkpoint(Path(cfg.start_weights)).state_dict if cfg.start_weights and not resume else None
+    state = resume_state(out_dir / "last.pt", cfg) if resume else new_state(model_cfg, cfg, start)
     model_cfg = state.model.cfg
     area = mean_box_area(data.train)
     loss_fn, decoder = make_loss(model_cfg, area), Decoder(model_cfg.nc, model_cfg.reg_max)
