@@ -45,18 +45,68 @@ def frame(rgb: np.ndarray, depth: np.ndarray) -> Frame:
 M8_LYING = dict(length=0.0453, width=0.015, height=0.013)  # M8x40 lying: L + k long, s high
 
 
-def test_a_lying_bolt_back_projects_to_its_mid_shank_point_and_axis() -> None:
-    rgb, depth, _, box = lying_bolt_frame((0.52, 0.03), 0.5, **M8_LYING)
+def bolt_frame(head_xy: tuple[float, float], psi: float, d: float, length: float, k: float, s: float):
+    """A frame of a lying bolt seen from straight above: a head k long and s wide and high, and a
+    cylindrical shank of diameter d and `length` with its axis at s/2, along ψ from the head's
+    bearing face at `head_xy`; and its box."""
+    u = np.array([math.cos(psi), math.sin(psi)])
+    height = np.zeros((480, 640))
+    for _ in range(3):  # each pixel's ray meets the surface where its height is: refine twice
+        xy = plane_xy_each(height) - np.array(head_xy)
+        along, across = xy @ u, xy @ np.array([-u[1], u[0]])
+        head = (along >= -k) & (along <= 0.0) & (np.abs(across) <= s / 2)
+        shank = (along > 0.0) & (along <= length) & (np.abs(across) < d / 2)
+        height = np.where(head, s, 0.0)
+        height = np.where(shank, s / 2 + np.sqrt(np.maximum(d * d / 4 - across**2, 0.0)), height)
+    mask = height > 0
+    depth = (CAM_Z - height).astype(np.float32)
+    rgb = np.full((480, 640, 3), 90, np.uint8)
+    rgb[mask] = (200, 200, 205)
+    ys, xs = np.nonzero(mask)
+    box = (float(xs.min()) - 1, float(ys.min()) - 1, float(xs.max() - xs.min()) + 3, float(ys.max() - ys.min()) + 3)
+    return rgb, depth, box
+
+
+def plane_xy_each(z: np.ndarray) -> np.ndarray:
+    """The point (x, y) each pixel sees at its own height z (480, 640)."""
+    u, v = np.meshgrid(np.arange(640.0), np.arange(480.0))
+    xc, yc = (u - K[0, 2]) / K[0, 0] * (CAM_Z - z), (v - K[1, 2]) / K[1, 1] * (CAM_Z - z)
+    return np.stack([0.5 + xc, -yc], axis=-1)
+
+
+M8 = dict(d=0.008, length=0.040, k=0.0053, s=0.013)
+
+
+@pytest.mark.parametrize("psi", [0.5, -2.2])
+def test_a_lying_bolt_back_projects_to_its_mid_shank_point_and_axis(psi: float) -> None:
+    # The head towards −ψ or +ψ in the image: the grasp point is mid-shank either way, k/2 off
+    # the footprint's centre away from the head, at the shank's axis height.
+    head = np.array([0.50, 0.02])
+    u = np.array([math.cos(psi), math.sin(psi)])
+    mid_shank = head + 0.020 * u
+    rgb, depth, box = bolt_frame(tuple(head), psi, **M8)
     est = BoxDepthPoseEstimator(BoxDepthParams(self_filter=False))
     (c,) = est.estimate(frame(rgb, depth), [Detection("M8x40", 0.9, box)])
     assert not c.upright and c.category == "M8x40"
-    assert np.linalg.norm(c.position_base[:2] - [0.52, 0.03]) < 0.0015
-    assert c.position_base[2] == pytest.approx(0.013 / 2, abs=0.001)
-    assert abs(math.remainder(c.psi_rad - 0.5, math.pi)) < math.radians(3)
+    assert np.linalg.norm(c.position_base[:2] - mid_shank) < 0.001
+    assert c.position_base[2] == pytest.approx(0.013 / 2, abs=0.0008)
+    # ψ is the minimum-area rectangle's (seed 001 §3.2.2): around a headed footprint it may lean
+    # by up to the head's overhang over the length, atan(((s − d)/2) / (L + k)) = 3.2° here.
+    lean = math.atan((0.013 - 0.008) / 2 / 0.0453)
+    assert abs(math.remainder(c.psi_rad - psi, math.pi)) < lean + math.radians(1)
     assert c.size_m[0] == pytest.approx(0.0453, abs=0.002)
     # The second point of a two-point grasp lies on the axis.
     p2 = c.axis_point(0.01)
-    assert np.linalg.norm(p2[:2] - (np.array([0.52, 0.03]) + 0.01 * np.array([math.cos(0.5), math.sin(0.5)]))) < 0.002
+    assert min(np.linalg.norm(p2[:2] - (mid_shank + sign * 0.01 * u)) for sign in (1, -1)) < 0.0015
+
+
+def test_a_lying_part_whose_ends_look_alike_is_grasped_at_its_centre() -> None:
+    # A box-shaped part labelled M8x40: no taller end, so no head to shift away from.
+    rgb, depth, _, box = lying_bolt_frame((0.52, 0.03), 0.5, **M8_LYING)
+    (c,) = BoxDepthPoseEstimator(BoxDepthParams(self_filter=False)).estimate(
+        frame(rgb, depth), [Detection("M8x40", 0.9, box)]
+    )
+    assert np.linalg.norm(c.position_base[:2] - [0.52, 0.03]) < 0.001
 
 
 def test_an_upright_bolt_is_told_from_a_lying_one_by_its_height() -> None:

@@ -29,8 +29,17 @@ FAR_M = 4.0
 CV_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])
 
 
-def projection_matrix(K: np.ndarray, width: int, height: int, near: float = NEAR_M, far: float = FAR_M) -> list[float]:
-    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+# pybullet's TinyRenderer draws the image one row low against the projection it is given (a
+# sphere's mask centroid lands at v + 1 of its projection by K; u is exact): the projection is
+# shifted back a row so the rendered image follows K in OpenCV's convention (pixel centres at
+# integers), which the perception's back-projection assumes (tests/test_pybullet_camera.py).
+TINY_RENDERER_ROW_SHIFT_PX = 1.0
+
+
+def projection_matrix(
+    K: np.ndarray, width: int, height: int, near: float = NEAR_M, far: float = FAR_M, row_shift_px: float = 0.0
+) -> list[float]:
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2] + row_shift_px
     P = np.array(
         [
             [2 * fx / width, 0.0, 1 - 2 * cx / width, 0.0],
@@ -98,7 +107,7 @@ def render(
         w,
         h,
         view_matrix(T_base_cam),
-        projection_matrix(K, w, h),
+        projection_matrix(K, w, h, row_shift_px=TINY_RENDERER_ROW_SHIFT_PX if renderer == pb.ER_TINY_RENDERER else 0.0),
         renderer=renderer,
         flags=pb.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
         shadow=int(shadows),

@@ -5,14 +5,15 @@ format name and version checked."""
 
 from __future__ import annotations
 
-import os
-import tempfile
+import io
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
 from torch import nn
+
+from pickfsm.safeio import write_atomic
 
 from .model import Detector, ModelConfig
 
@@ -41,14 +42,9 @@ def save_checkpoint(
     `meta` holds `model_config` (a dict), `names`, `imgsz` and anything worth keeping."""
     weights = {k: (v.half() if half and v.dtype == torch.float32 else v) for k, v in model.state_dict().items()}
     data = {"format": FORMAT, "version": VERSION, "meta": meta, "state_dict": weights, "train": train or {}}
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(data, f)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    buffer = io.BytesIO()
+    torch.save(data, buffer)
+    write_atomic(path, buffer.getvalue(), refuse_read_only=False)
 
 
 def load_checkpoint(path: Path) -> Checkpoint:

@@ -11,8 +11,9 @@ The detector says where a bolt is and which it is; depth says where it lies in 3
 3. the region's footprint on the table gets a minimum-area rectangle: ψ and the long and short
    sides; its height above the table, against the detected category's upright and lying sizes,
    tells upright from lying;
-4. the grasp point is mid-shank (the footprint centre at half height lying, mid-height of the
-   shank upright); `Candidate.axis_point` gives the second point along the axis of a two-point
+4. the grasp point is mid-shank (`shank_fit`: the shank's circle of the category's diameter
+   fitted to the side the camera sees, lying or standing, and a lying bolt's head told by its
+   taller end); `Candidate.axis_point` gives the second point along the axis of a two-point
    (dexterous-hand) grasp.
 """
 

@@ -18,10 +18,10 @@ the object's region. This module does that without a learned detector:
    and ψ; with the height above the table these three sizes are matched
    against the category templates (each bolt lying and standing; other parts
    by their box), which gives the category and a confidence.
-4. The grasp point is the footprint centre at half the object's height for a
-   lying part, and mid-height of a standing bolt's shank (seed 001 §3.2.2);
-   the tool pose that grasps it stays high enough for the fingertips to clear
-   the table.
+4. The grasp point is mid-shank for a bolt (seed 001 §3.2.2; `shank_fit`
+   finds the axis from the side of the shank the camera sees), the footprint
+   centre at half height for another lying part; the tool pose that grasps it
+   stays high enough for the fingertips to clear the table.
 
 Only the RGB-D frame and the robot state stamped on it are used.
 """
@@ -37,6 +37,7 @@ import numpy as np
 from pydantic import Field, StrictFloat, StrictInt, model_validator
 
 from pickfsm.params import CELL_M, Params
+from pickfsm.perception.shank_fit import lying_grasp, upright_axis_xy
 from pickfsm.perception.table_plane import grasp_pose, wrap_axis_angle
 from pickfsm.types import Candidate, Detection, Frame
 
@@ -106,6 +107,9 @@ class DepthSegmentationParams(Params):
         if self.min_height_m >= self.max_height_m:
             raise ValueError("min_height_m must be below max_height_m")
         return self
+
+
+BOLT_SIZES = {name: (d, length, k, s) for name, d, length, s, k in BOLTS}  # shank d, length L, head k, flats s
 
 
 @dataclass
@@ -286,11 +290,12 @@ class DepthSegmenter:
 
     def grasp_point(self, blob: Blob, tpl: SizeTemplate) -> np.ndarray:
         p = self.p
+        sizes = BOLT_SIZES.get(tpl.category)
         if tpl.upright:
-            heights = blob.points[:, 2] - p.table_z_m
-            top = blob.points[heights >= np.percentile(heights, 80)]
-            xy = top[:, :2].mean(axis=0)
+            xy = upright_axis_xy(blob.points, p.table_z_m, blob.height_m, sizes[0] if sizes else None)
             z = 0.55 * blob.height_m
+        elif sizes is not None:
+            return lying_grasp(blob.points, p.table_z_m, blob.centre_xy, blob.psi_rad, sizes)
         else:
             xy = blob.centre_xy
             z = 0.5 * blob.height_m
