@@ -10,18 +10,19 @@ cell: ../configs/pybullet_cell.yaml
 
 scenario:
   bolts:
-    # End to end along x: the M10's tip 2 mm from the M6's head.
-    - {category: M10x50, position_m: [0.44, 0.09],  yaw_rad: 0.0}
-    - {category: M6x30,  position_m: [0.495, 0.09], yaw_rad: 0.0}
-    # Side by side at their heads, the shanks apart.
-    - {category: M12x60, position_m: [0.57, -0.07], yaw_rad: 1.2}
-    - {category: M8x40,  position_m: [0.47, -0.09], yaw_rad: -0.3}
-    - {category: M4x20,  position_m: [0.52, 0.00],  yaw_rad: 0.8}
+    # Each of these three touches a part at one end (1 mm apart): depth alone sees one region,
+    # too long for any bolt.
+    - {category: M6x30,  position_m: [0.44, 0.09],   yaw_rad: 0.0}
+    - {category: M12x60, position_m: [0.57, -0.07],  yaw_rad: 1.2}
+    - {category: M8x40,  position_m: [0.47, -0.09],  yaw_rad: -0.3}
+    # These two lie apart.
+    - {category: M10x50, position_m: [0.53, 0.03],   upright: true}
+    - {category: M4x20,  position_m: [0.42, -0.01],  yaw_rad: 0.5}
   clutter:
-    - {shape: cuboid,   position_m: [0.535, 0.015], size_m: [0.016, 0.012, 0.008], yaw_rad: 0.8}
-    - {shape: cylinder, position_m: [0.42, -0.02],  size_m: [0.022, 0.022, 0.004]}
-    - {shape: cylinder, position_m: [0.60, 0.06],   size_m: [0.014, 0.014, 0.008]}
-    - {shape: soft,     position_m: [0.53, -0.12],  size_m: [0.03, 0.02, 0.015]}
+    - {shape: cylinder, position_m: [0.482, 0.09],   size_m: [0.022, 0.022, 0.004]}
+    - {shape: cuboid,   position_m: [0.564, -0.0854], size_m: [0.016, 0.012, 0.008], yaw_rad: 1.2}
+    - {shape: soft,     position_m: [0.5235, -0.1065], size_m: [0.03, 0.02, 0.015], yaw_rad: -0.3}
+    - {shape: cylinder, position_m: [0.60, 0.06],    size_m: [0.014, 0.014, 0.008]}
 
 bins:
   m4:  {position_m: [0.15, 0.45, 0.0],  categories: [M4x20]}

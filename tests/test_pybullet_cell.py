@@ -163,3 +163,41 @@ def test_clutter_needs_no_bin_and_is_not_an_object_to_place(registry):
     unsorted = {**scenario, "parts": [{"shape": "cuboid", "category": "nuts", "position_m": [0.56, -0.08]}]}
     with pytest.raises(ConfigError, match=r"scenario.parts\[0\].category: 'nuts' has no bin"):
         mission_from_data(sorting(scenario=unsorted), registry, path=ROOT / "tests" / "mission.yaml")
+
+
+CLUTTERED = ROOT / "examples" / "bolt_sorting_cluttered.yaml"
+
+
+def test_in_the_cluttered_example_depth_alone_mistakes_the_touching_bolts(registry):
+    """What makes the cluttered example need the learned detector: the three bolts that touch a
+    part are, to depth alone, regions too long for their category (no candidate, or a wrong one)."""
+    from pickfsm.build import BuildContext, bins_from_config
+
+    data = yaml.safe_load(CLUTTERED.read_text())
+    data["cell"] = str(CELL)
+    data["components"] = {"detector": {"name": "depth_segmentation"}, "pose": {"name": "depth"}}
+    loaded = mission_from_data(data, registry, path=ROOT / "tests" / "mission.yaml")
+    build = BuildContext(loaded.config, loaded.cell_dir, loaded.scenario, bins_from_config(loaded.config), 0)
+    backend = loaded.backend.info.factory(loaded.backend.params, build)
+    try:
+        frame = backend.camera.capture()
+        bolts = [o for o in backend.oracle().objects() if o.kind == "bolt"]
+        spec = loaded.components
+        detector, pose = (spec[k].info.factory(spec[k].params, build) for k in ("detector", "pose"))
+        candidates = pose.estimate(frame, detector.detect(frame))
+    finally:
+        backend.close()
+
+    def found(o):  # a candidate of the bolt's category within 5 mm of its grasp point
+        near = [c for c in candidates if np.linalg.norm(c.position_base - o.grasp_point) < 0.005]
+        return any(c.category == o.category for c in near)
+
+    missed = sorted(o.category for o in bolts if not found(o))
+    assert missed == ["M12x60", "M6x30", "M8x40"], missed
+
+
+def test_the_cluttered_example_is_sorted_with_the_learned_detector(registry):
+    mission = MissionRun(load_mission(CLUTTERED, registry), seed=0)
+    summary = mission.run()
+    assert summary["final_state"] == "Done"
+    assert summary["placed"] == summary["correct_bin"] == summary["objects"] == 5
