@@ -15,6 +15,12 @@ plain model (the peer run side by side) and check the issue's goals.
 A model is read from RUNS/NAME/best.pt, NAME one of the files in configs/detector/ (train it with
 `pickfsm train detector --data ... --config configs/detector/NAME.yaml --out runs/NAME`); a model
 not trained yet is listed as such. Every image of a test set is scored (its three subsets).
+
+Trainings take the better part of an hour each on a 2-core CPU, and runs/ is not kept, so a
+table can be built over several sessions: `--stored FILE` (an earlier `--json` output) fills the
+rows of models not trained here, marked "(stored)" (their FPS is of the machine that measured
+them). benchmarks/results/detector_e10.json holds the rows measured so far for the 10-epoch
+schedule of the README (imgsz 320, batch 16, seed 0, the README's datasets).
 """
 
 from __future__ import annotations
@@ -103,6 +109,17 @@ def _baseline_detections(detector: Any, frame: Any) -> ImageDetections:
     return ImageDetections(boxes.reshape(-1, 4), np.array([d.score for d in found]), classes)
 
 
+def with_stored(rows: dict[str, dict[str, Any] | None], stored: dict[str, Any]) -> dict[str, dict[str, Any] | None]:
+    """`rows`, each missing one taken from `stored` (and named so)."""
+    out: dict[str, dict[str, Any] | None] = {}
+    for name, row in rows.items():
+        if row is None and stored.get(name) is not None:
+            out[f"{name} (stored)"] = stored[name]
+        else:
+            out[name] = row
+    return out
+
+
 def print_table(rows: dict[str, dict[str, Any] | None]) -> None:
     head = "| model | controlled mAP50 | mAP50-95 | challenging mAP50 | mAP50-95 | params (M) |"
     head += " FPS torch 320 | ONNX 320 | torch 640 | ONNX 640 |"
@@ -126,7 +143,8 @@ def _best_fps(row: dict[str, Any]) -> float:
 
 
 def print_goals(rows: dict[str, dict[str, Any] | None]) -> None:
-    lite, plain = rows.get("boltlite"), rows.get("yolov8n")
+    lite = rows.get("boltlite") or rows.get("boltlite (stored)")
+    plain = rows.get("yolov8n") or rows.get("yolov8n (stored)")
     if lite is None:
         return
     goals = [
@@ -157,6 +175,7 @@ def main() -> None:
     ap.add_argument("--controlled", type=Path, default=ROOT / "out" / "det2" / "controlled_test")
     ap.add_argument("--challenging", type=Path, default=ROOT / "out" / "det2" / "challenging_test")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--stored", type=Path, default=None, help="an earlier --json: rows for models not trained here")
     args = ap.parse_args()
     torch.set_num_threads(1)
     sets = {"controlled": args.controlled, "challenging": args.challenging}
@@ -165,6 +184,8 @@ def main() -> None:
         path = args.runs / name / "best.pt"
         rows[name] = score_model(path, sets) if path.is_file() else None
     rows["depth_segmentation (baseline)"] = baseline_row(sets)
+    if args.stored is not None:
+        rows = with_stored(rows, json.loads(args.stored.read_text()))
     print_table(rows)
     print_goals(rows)
     if args.json is not None:
