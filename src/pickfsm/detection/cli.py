@@ -25,6 +25,7 @@ from pickfsm.signals import Interrupted
 
 if TYPE_CHECKING:
     from .batches import Loaded
+    from .checkpoint import Checkpoint
     from .model import ModelConfig
     from .train import EpochResult
 
@@ -115,7 +116,7 @@ def train_detector(
 
     if imgsz % 32:
         fail(problem("expected", option="--imgsz", value=imgsz, what="a multiple of 32"))
-    _check_start(start_weights, resume, config_path)
+    start = _start_weights(start_weights, resume, config_path)  # before the data: a bad file fails at once
     cfg, model_cfg = _train_settings(out_dir, resume, epochs, imgsz, batch, seed, threads)
     if start_weights is not None:
         cfg = cfg.model_copy(update={"start_weights": str(start_weights.resolve())})
@@ -124,7 +125,7 @@ def train_detector(
         fail(folder)
     names, train_items = _load_split(data_yaml, "train", cfg.imgsz)
     _, val_items = _load_split(data_yaml, "val", cfg.imgsz)
-    model_cfg = model_cfg or _start_model_config(start_weights, names) or _model_config(config_path, len(names))
+    model_cfg = model_cfg or _start_model_config(start, start_weights, names) or _model_config(config_path, len(names))
     out_dir.mkdir(parents=True, exist_ok=True)
     prog = Progress(cfg.epochs, "epochs")
 
@@ -149,29 +150,30 @@ def train_detector(
     click.echo(f"done: {state.epoch} epochs; weights {out_dir / 'best.pt'} (best val mAP50-95), {out_dir / 'last.pt'}")
 
 
-def _check_start(start_weights: Path | None, resume: bool, config_path: Path | None) -> None:
+def _start_weights(start_weights: Path | None, resume: bool, config_path: Path | None) -> Checkpoint | None:
+    """The weights to fine-tune from, read (None without --weights)."""
+    from .checkpoint import CheckpointError, load_checkpoint
+
     if start_weights is None:
-        return
+        return None
     why = "fine-tuning starts a run from weights; a resumed run goes on from its own"
     if resume:
         fail(problem("exclusive", option="--weights", other="--resume", why=why))
     if config_path is not None:
         fail(problem("exclusive", option="--weights", other="--config", why="the model is the weights' own"))
-
-
-def _start_model_config(start_weights: Path | None, names: tuple[str, ...]) -> ModelConfig | None:
-    """The model of the weights to fine-tune, checked against the dataset's classes."""
-    from .checkpoint import CheckpointError, load_checkpoint
-
-    if start_weights is None:
-        return None
     try:
-        ck = load_checkpoint(start_weights)
+        return load_checkpoint(start_weights)
     except CheckpointError as exc:
         fail(f"--weights: {exc}")
-    if ck.names != names:
-        fail(f"--weights {start_weights}: its classes {list(ck.names)} are not the dataset's {list(names)}")
-    return ck.model_config
+
+
+def _start_model_config(start: Checkpoint | None, path: Path | None, names: tuple[str, ...]) -> ModelConfig | None:
+    """The model of the weights to fine-tune, checked against the dataset's classes."""
+    if start is None:
+        return None
+    if start.names != names:
+        fail(f"--weights {path}: its classes {list(start.names)} are not the dataset's {list(names)}")
+    return start.model_config
 
 
 def _train_settings(

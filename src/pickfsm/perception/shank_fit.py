@@ -27,7 +27,8 @@ def circle_of_radius(points: np.ndarray, radius: float, start: np.ndarray, itera
     `start`. The start is kept where the fit would move more than a radius from it (the
     one-sided view shifts the start by less than that, so such a fit has found something else)
     or too few points are near the circle."""
-    c = np.asarray(start, dtype=float).copy()
+    start = np.asarray(start, dtype=float)
+    c = start.copy()
     if len(points) < MIN_POINTS:
         return c
     for _ in range(iterations):
@@ -36,12 +37,12 @@ def circle_of_radius(points: np.ndarray, radius: float, start: np.ndarray, itera
         residual = dist - radius
         inlier = np.abs(residual) <= OUTLIER_M
         if inlier.sum() < MIN_POINTS:
-            return np.asarray(start, dtype=float).copy()
+            return start.copy()
         J = -d[inlier] / dist[inlier, None]  # ∂(|p − c| − r)/∂c
         step, *_ = np.linalg.lstsq(J, -residual[inlier], rcond=None)
         c = c + step
         if np.linalg.norm(c - start) > radius:
-            return np.asarray(start, dtype=float).copy()
+            return start.copy()
         if np.linalg.norm(step) < 1e-6:
             break
     return c
