@@ -8,6 +8,8 @@ decided on: the state waits, and its timeout is the safe way out.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from pickfsm.engine import ContextView, Event, EventLike, keys
@@ -55,6 +57,40 @@ class Close(CellState):
             )
         if r.contact:
             return Event("contact", f"F_g {r.f_g_max_n:.2f} N > σ {sigma} N")
+        return None
+
+
+@dataclass
+class ContactSince:
+    t: float | None = None  # when contact was first seen
+
+
+class CloseAndCarryOn(CellState):
+    """Without failure handling (seed 000 §4.4's baseline): close with the commanded force and
+    carry on once the fingers stop, whatever is between them: at contact after
+    `monitors.verify_s` (the grip builds up), at full closure, or at `grasp_timeout_s`."""
+
+    outcomes = ("closed",)
+    reads = keys("contact", "grasp_force_n")
+    writes = keys("f_max_n")
+    scratch = ContactSince
+
+    def on_entry(self, ctx: ContextView) -> EventLike:
+        self.cell.contact.reset()
+        ctx.f_max_n = 0.0
+        self.cell.gripper.close(ctx.grasp_force_n)
+        return None
+
+    def on_tick(self, ctx: ContextView) -> EventLike:
+        r = grasp_reading(ctx)
+        if r is None:
+            return None
+        if r.fingers_closed(self.closed_x_f_m):
+            return Event("closed", f"fingers closed (x_f {1000 * r.x_f_m:.1f} mm); no failure handling: carry on")
+        if r.contact and ctx.local.t is None:
+            ctx.local.t = ctx.now
+        if ctx.local.t is not None and ctx.now - ctx.local.t >= self.cell.config.monitors.verify_s:
+            return Event("closed", f"F_g {r.f_g_n:.2f} N; no failure handling: carry on")
         return None
 
 

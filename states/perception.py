@@ -69,10 +69,13 @@ class Select(CellState):
     """Pick the next target: argmin J_i over the feasible candidates (or a baseline rule)."""
 
     outcomes = ("selected", "none_left")
-    reads = keys("candidates")
+    reads = keys("candidates", "placed")
     writes = keys("target", "plan", "last_position", "cycle_start_s", "attempts")
 
     def on_entry(self, ctx: ContextView) -> EventLike:
+        wanted = self.cell.config.limits.max_objects
+        if wanted is not None and len(ctx.placed) >= wanted:
+            return Event("none_left", f"{len(ctx.placed)} objects placed: limits.max_objects")
         q = self.cell.arm.joint_state().q
         feasible, plans, rejected = self.cell.plan_feasible(q, ctx.candidates)
         neighbours = np.array([c.position_base for c in ctx.candidates]).reshape(-1, 3)

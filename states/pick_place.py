@@ -24,9 +24,10 @@ from __future__ import annotations
 from typing import TypedDict
 
 from pickfsm.engine import Chart, ChartBuilder, Transition
+from pickfsm.engine.chart import Scope
 
 from .context import CellContext
-from .grasp import Close, HoldMonitor, Release, Verify
+from .grasp import Close, CloseAndCarryOn, HoldMonitor, Release, Verify
 from .motion import FollowSegment, MoveToCamera, Retreat
 from .perception import GraspWatch, Redetect, Select, Survey, TargetWatch
 from .services import CellServices
@@ -71,6 +72,51 @@ def build_pick_place_chart(s: CellServices) -> Chart:
     )
     b.state("Select", Select(s), on={"selected": "Approach", "none_left": "Done"})
 
+    if mon.handling:
+        _monitored_pick(b, s, motion)
+    else:
+        _pick_to_the_end(b, s, motion)
+
+    with b.composite(
+        "Place",
+        on={
+            "done": Transition("Reset", resets=BUDGETS, action=next_object(s)),
+            "release_failed": "Aborted",
+        },
+    ) as place:
+        place.state("Lower", FollowSegment(s, "bin_to_release"), on={"arrived": "Release"}, **motion)
+        place.state(
+            "Release",
+            Release(s),
+            on={"released": "Released"},
+            timeout=mon.release_timeout_s,
+            timeout_event="release_failed",
+        )
+        place.final("Released")
+
+    if mon.handling:
+        _relocate(b, s, motion)
+
+    b.final("Done")
+    b.abort("Aborted", SafeStop(s))
+    return b.build()
+
+
+def _approach_motion(m: Scope, s: CellServices, motion: _TimeLimit) -> None:
+    m.state("ToPreGrasp", FollowSegment(s, "cam_to_pregrasp"), on={"arrived": "Descend"}, **motion)
+    m.state("Descend", FollowSegment(s, "pregrasp_to_grasp"), on={"arrived": "AtGrasp"}, **motion)
+    m.final("AtGrasp")
+
+
+def _transport_motion(m: Scope, s: CellServices, motion: _TimeLimit) -> None:
+    m.state("Lift", FollowSegment(s, "grasp_to_lift"), on={"arrived": "ToBin"}, **motion)
+    m.state("ToBin", FollowSegment(s, "lift_to_bin"), on={"arrived": "AtBin"}, **motion)
+    m.final("AtBin")
+
+
+def _monitored_pick(b: ChartBuilder, s: CellServices, motion: _TimeLimit) -> None:
+    """Approach, Grasp and Transport, each watched by its detection phase (seed 000 §3)."""
+    mon = s.config.monitors
     with b.parallel(
         "Approach",
         join="any",
@@ -83,9 +129,7 @@ def build_pick_place_chart(s: CellServices) -> Chart:
         with approach.region("ApproachWatch") as watch:
             watch.state("TargetWatch", TargetWatch(s))
         with approach.region("ApproachMotion") as m:
-            m.state("ToPreGrasp", FollowSegment(s, "cam_to_pregrasp"), on={"arrived": "Descend"}, **motion)
-            m.state("Descend", FollowSegment(s, "pregrasp_to_grasp"), on={"arrived": "AtGrasp"}, **motion)
-            m.final("AtGrasp")
+            _approach_motion(m, s, motion)
 
     with b.composite(
         "Grasp",
@@ -115,27 +159,28 @@ def build_pick_place_chart(s: CellServices) -> Chart:
         with transport.region("TransportWatch") as watch:
             watch.state("HoldMonitor", HoldMonitor(s))
         with transport.region("TransportMotion") as m:
-            m.state("Lift", FollowSegment(s, "grasp_to_lift"), on={"arrived": "ToBin"}, **motion)
-            m.state("ToBin", FollowSegment(s, "lift_to_bin"), on={"arrived": "AtBin"}, **motion)
-            m.final("AtBin")
+            _transport_motion(m, s, motion)
 
-    with b.composite(
-        "Place",
-        on={
-            "done": Transition("Reset", resets=BUDGETS, action=next_object(s)),
-            "release_failed": "Aborted",
-        },
-    ) as place:
-        place.state("Lower", FollowSegment(s, "bin_to_release"), on={"arrived": "Release"}, **motion)
-        place.state(
-            "Release",
-            Release(s),
-            on={"released": "Released"},
-            timeout=mon.release_timeout_s,
-            timeout_event="release_failed",
+
+def _pick_to_the_end(b: ChartBuilder, s: CellServices, motion: _TimeLimit) -> None:
+    """The baseline of seed 000 §4.4: the same motions with no monitor; whatever happens, the
+    pick-and-place goes on to the bin, and the next survey finds what is still on the table."""
+    with b.composite("Approach", on={"done": "Grasp"}) as m:
+        _approach_motion(m, s, motion)
+    with b.composite("Grasp", on={"done": "Transport"}) as grasp:
+        grasp.state(
+            "Close",
+            CloseAndCarryOn(s),
+            on={"closed": "Grasped"},
+            timeout=s.config.monitors.grasp_timeout_s,
+            timeout_event="closed",
         )
-        place.final("Released")
+        grasp.final("Grasped")
+    with b.composite("Transport", on={"done": "Place"}) as m:
+        _transport_motion(m, s, motion)
 
+
+def _relocate(b: ChartBuilder, s: CellServices, motion: _TimeLimit) -> None:
     with b.composite("Relocate") as relocate:
         relocate.state(
             "Retreat",
@@ -146,11 +191,7 @@ def build_pick_place_chart(s: CellServices) -> Chart:
         relocate.state(
             "Redetect",
             Redetect(s),
-            timeout=mon.survey_timeout_s,
+            timeout=s.config.monitors.survey_timeout_s,
             timeout_event="not_found",
             on={"found": "Approach", "not_found": Transition("Reset", consumes="reset")},
         )
-
-    b.final("Done")
-    b.abort("Aborted", SafeStop(s))
-    return b.build()

@@ -51,7 +51,10 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("backends", ("pickfsm.backends",)),
     # Workflows and commands (pickfsm.log is the CLI's console logger): a package's `cli` module
     # belongs here wherever it lives.
-    ("application", ("pickfsm.mission", "pickfsm.replay", "pickfsm.datasets", "pickfsm.cli", "pickfsm.cliutil")),
+    (
+        "application",
+        ("pickfsm.mission", "pickfsm.campaign", "pickfsm.replay", "pickfsm.datasets", "pickfsm.cli", "pickfsm.cliutil"),
+    ),
 ]
 APPLICATION = ("pickfsm.entry", "pickfsm.__main__", "pickfsm.log")
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from pickfsm.backends.simdevices import SimBackend, SimCamera
@@ -42,6 +44,7 @@ class FakeBackend(SimBackend[FakeWorld]):
     def oracle(self) -> FakeOracle:
         return FakeOracle(self.world)
 
-    def evaluation(self) -> dict[str, int]:
+    def evaluation(self) -> dict[str, Any]:
         """Ground-truth outcome for summaries (evaluation only, never read by the controller)."""
-        return {"correct_bin": self.oracle().correct_bin()}
+        oracle = self.oracle()
+        return {"correct_bin": oracle.correct_bin(), "in_bin_by_category": oracle.in_bin_by_category()}

@@ -501,13 +501,18 @@ class FakeOracle:
 
     def correct_bin(self) -> int:
         """Objects that lie in a bin that takes their category."""
-        ok = 0
+        return sum(self.in_bin_by_category().values())
+
+    def in_bin_by_category(self) -> dict[str, int]:
+        """Per category, the objects lying in a bin that takes it."""
+        out: dict[str, int] = {}
         for o in self._w.objects:
             if o.state.startswith("bin:"):
                 name = o.state[4:]
                 b = next(b for b in self._w.bins if b.name == name)
-                ok += o.spec.category in b.categories
-        return ok
+                if o.spec.category in b.categories:
+                    out[o.spec.category] = out.get(o.spec.category, 0) + 1
+        return out
 
     def contact_force(self) -> float:
         g = self._w.gripper

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from pickfsm.backends.simdevices import SimBackend, SimCamera
@@ -56,19 +58,23 @@ class PybulletBackend(SimBackend[PybulletWorld]):
     def __init__(self, world: PybulletWorld, camera_rate_hz: float, rng: np.random.Generator) -> None:
         self.camera: PybulletCamera
         super().__init__(world, PybulletCamera(world, camera_rate_hz, rng))
-        self._final: dict[str, int] | None = None
+        self._final: dict[str, Any] | None = None
 
     def close(self) -> None:
         if self._final is None:
-            self._final = {"correct_bin": self.oracle().correct_bin()}
+            self._final = self._evaluate()
         self.world.close()
 
     def oracle(self) -> PybulletOracle:
         return PybulletOracle(self.world)
 
-    def evaluation(self) -> dict[str, int]:
+    def evaluation(self) -> dict[str, Any]:
         """Ground-truth outcome for summaries (evaluation only); kept from before close()."""
-        return self._final if self._final is not None else {"correct_bin": self.oracle().correct_bin()}
+        return self._final if self._final is not None else self._evaluate()
+
+    def _evaluate(self) -> dict[str, Any]:
+        oracle = self.oracle()
+        return {"correct_bin": oracle.correct_bin(), "in_bin_by_category": oracle.in_bin_by_category()}
 
     def tracking_scene(self) -> TrackingScene:
         """The cell dressed for a tracking sequence (`pickfsm dataset tracking`)."""

@@ -41,11 +41,16 @@ class PybulletOracle:
 
     def correct_bin(self) -> int:
         """Objects lying in a bin that takes their category."""
-        ok = 0
+        return sum(self.in_bin_by_category().values())
+
+    def in_bin_by_category(self) -> dict[str, int]:
+        """Per category, the objects lying in a bin that takes it."""
+        out: dict[str, int] = {}
         for o in self._w.objects:
             b = self._w.bin_of(o)
-            ok += b is not None and o.category in b.categories
-        return ok
+            if b is not None and o.category in b.categories:
+                out[o.category] = out.get(o.category, 0) + 1
+        return out
 
     def contact_force(self) -> float:
         """The true grip force: contact forces along the fingers' opening axes (mean of the two), N."""

@@ -549,6 +549,7 @@ def export_group() -> None:
 
 def _mount_subcommands() -> None:
     from pickfsm.calibration.cli import calibrate
+    from pickfsm.campaign.cli import campaign
     from pickfsm.datasets.cli import dataset
     from pickfsm.detection.cli import eval_detector, export_detector, train_detector
     from pickfsm.proprioception.cli import calibrate_contact, plot_proprio
@@ -569,6 +570,7 @@ def _mount_subcommands() -> None:
     main.add_command(dataset)
     main.add_command(replay)
     main.add_command(inspect)
+    main.add_command(campaign)
 
 
 _mount_subcommands()

@@ -25,7 +25,16 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, StrictFloat, StrictInt, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    StrictBool,
+    StrictFloat,
+    StrictInt,
+    ValidationError,
+    model_validator,
+)
 
 from pickfsm.params import (
     CELL_M,
@@ -214,6 +223,11 @@ def _seconds(default: float, description: str = "") -> Any:
 
 
 class MonitorConfig(Strict):
+    handling: StrictBool = Field(
+        True,
+        description="false: seed 000 §4.4's baseline without failure handling: the phase monitors are off, "
+        "every pick-and-place is carried to the end, and the next survey finds what is still on the table",
+    )
     moved_m: StrictFloat = Field(0.015, gt=0, le=1, description="phase 1: target displacement that counts as moved")
     lost_frames: StrictInt = Field(6, ge=1, le=10_000, description="phase 1: frames without the target before 'lost'")
     verify_s: StrictFloat = _seconds(0.3, "phase 2: shortest observation after contact")
@@ -239,6 +253,9 @@ class MissionLimits(Strict):
         900.0, gt=0, le=MAX_DURATION_S, description="watchdog: abort after this much sim time"
     )
     tick_s: StrictFloat = Field(0.01, ge=1e-4, le=1.0, description="control period")
+    max_objects: StrictInt | None = Field(
+        None, ge=1, le=MAX_OBJECTS, description="Done once this many objects are placed (seed 001 Table 6: 3 a scene)"
+    )
 
     @model_validator(mode="after")
     def _runnable(self) -> MissionLimits:

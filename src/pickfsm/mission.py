@@ -218,6 +218,9 @@ class MissionRun:
         tally = self.tally
         placed = m.context["placed"]
         objects = _call(self.backend, "object_count")
+        wanted = objects
+        if objects is not None and self.config.limits.max_objects is not None:
+            wanted = min(objects, self.config.limits.max_objects)
         out: dict[str, Any] = {
             "mission": self.config.name,
             "seed": self.seed,
@@ -226,7 +229,7 @@ class MissionRun:
             "objects": objects,
             "placed": len(placed),
             # Done with objects left means the controller stopped seeing them, not success.
-            "objects_left": None if objects is None else max(0, objects - len(placed)),
+            "objects_left": None if wanted is None else max(0, wanted - len(placed)),
             "failures_detected": dict(tally.phases),
             "failures": list(tally.failures),
             "recoveries": tally.recoveries,

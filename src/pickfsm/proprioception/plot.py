@@ -539,8 +539,8 @@ def _draw_matplotlib(data: PlotData, out: Path, size: tuple[int, int]) -> None: 
     plt.close(fig)
 
 
-def _rgb(c: tuple[int, int, int]) -> tuple[float, ...]:  # pragma: no cover - optional
-    return tuple(v / 255 for v in c)
+def _rgb(c: tuple[int, int, int]) -> tuple[float, float, float]:  # pragma: no cover - optional
+    return (c[0] / 255, c[1] / 255, c[2] / 255)
 
 
 def _mpl_panel(ax: Any, panel: Panel, data: PlotData, colours: Colours) -> None:  # pragma: no cover - optional

@@ -1,0 +1,32 @@
+# Seed 001 Table 5: grasp success and task execution time under controlled conditions,
+# one bolt a trial, per category, placement and end-effector, 50 trials each.
+#
+# End-effectors: the paper has a parallel gripper and a five-finger hand; the cell has
+# the proprioceptive soft gripper of seed 000. The rigid parallel gripper (issue 17,
+# point 6) is not built yet: when it is, it becomes a second level of `gripper`.
+#
+#   pickfsm campaign run campaigns/seed001_table5.yaml --out runs/table5 --workers 2
+#   pickfsm campaign report runs/table5
+version: 1
+name: seed001-table5
+description: Controlled single-bolt grasps per category, placement and end-effector (seed 001 Table 5).
+mission: missions/one_object.yaml
+seed: 0
+trials: 50
+timeout_s: 900
+report: seed001_table5
+factors:
+  gripper:
+    levels:
+      soft: {}
+  placement:
+    key: scenario.random_bolts.placement
+    levels: [upright, horizontal]
+  category:
+    levels:
+      M4x20:  {scenario.random_bolts.categories: [M4x20]}
+      M6x30:  {scenario.random_bolts.categories: [M6x30]}
+      M8x40:  {scenario.random_bolts.categories: [M8x40]}
+      M10x50: {scenario.random_bolts.categories: [M10x50]}
+      M12x60: {scenario.random_bolts.categories: [M12x60]}
+quick: {trials: 1}

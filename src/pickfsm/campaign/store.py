@@ -1,0 +1,142 @@
+"""The results store of a campaign: one SQLite file (`DIR/results.sqlite`), one row per trial.
+
+Only the coordinator writes it, one committed transaction per finished trial,
+so a Ctrl-C or a kill at any moment leaves every finished trial in and no
+half row (SQLite's rollback journal; at rest the store is the one file). The
+`meta` table names the campaign and its fingerprint (every trial's id, seed and
+overrides), so `--resume` can refuse a folder that holds another campaign.
+
+The `trials` columns (lists and mappings as JSON text):
+
+    trial_id, cell (factor -> level), trial_index, seed, outcome (done, incomplete,
+    aborted, timeout, error), final_state, objects, placed, correct_bin, targets,
+    first_try_successes, attempts, phase1, phase2, phase3 (failures detected),
+    recoveries, sim_time_s, time_cost_s, per_object, attempt_log, error, log_path,
+    code_version, wall_time_s, finished_at
+
+Query it with any SQLite tool: `sqlite3 DIR/results.sqlite "select outcome, count(*)
+from trials group by outcome"`; a factor's level is `json_extract(cell, '$.failure')`.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from collections.abc import Iterator
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+STORE_NAME = "results.sqlite"
+SCHEMA_VERSION = "1"
+
+# column -> SQL type; JSON columns hold text.
+COLUMNS: dict[str, str] = {
+    "trial_id": "TEXT PRIMARY KEY",
+    "cell": "TEXT NOT NULL",
+    "trial_index": "INTEGER NOT NULL",
+    "seed": "INTEGER NOT NULL",
+    "outcome": "TEXT NOT NULL",
+    "final_state": "TEXT",
+    "objects": "INTEGER",
+    "placed": "INTEGER",
+    "correct_bin": "INTEGER",
+    "targets": "INTEGER",
+    "first_try_successes": "INTEGER",
+    "attempts": "INTEGER",
+    "phase1": "INTEGER",
+    "phase2": "INTEGER",
+    "phase3": "INTEGER",
+    "recoveries": "INTEGER",
+    "sim_time_s": "REAL",
+    "time_cost_s": "REAL",
+    "per_object": "TEXT",
+    "attempt_log": "TEXT",
+    "error": "TEXT",
+    "log_path": "TEXT",
+    "code_version": "TEXT",
+    "wall_time_s": "REAL",
+    "finished_at": "TEXT",
+}
+JSON_COLUMNS = ("cell", "per_object", "attempt_log")
+# What differs between two runs of the same campaign: when and how fast it ran.
+WALL_CLOCK_COLUMNS = ("wall_time_s", "finished_at")
+
+
+class StoreMismatch(ValueError):
+    """The folder's store holds another campaign (or another version of this one)."""
+
+
+class ResultStore:
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        # isolation_level=None: each statement is committed on its own unless in `with self._db`.
+        self._db = sqlite3.connect(path, isolation_level=None)
+        self._db.execute("PRAGMA journal_mode=DELETE")
+        self._db.execute("PRAGMA synchronous=FULL")
+        self._db.execute(f"CREATE TABLE IF NOT EXISTS trials ({', '.join(f'{k} {v}' for k, v in COLUMNS.items())})")
+        self._db.execute("CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)")
+
+    @classmethod
+    def open(cls, folder: Path, meta: dict[str, str], *, resume: bool) -> ResultStore:
+        """The store in `folder` for the campaign `meta` describes. A new folder (or an empty
+        store) gets a new one; an existing store needs `resume` and the same fingerprint."""
+        folder.mkdir(parents=True, exist_ok=True)
+        store = cls(folder / STORE_NAME)
+        old = store.meta()
+        if not old:
+            store._write_meta({**meta, "schema": SCHEMA_VERSION})
+            return store
+        store.close()
+        if not resume:
+            raise StoreMismatch(
+                f"{folder}: holds results of campaign {old.get('name')!r}; use --resume, or another --out"
+            )
+        if old.get("fingerprint") != meta["fingerprint"] or old.get("schema") != SCHEMA_VERSION:
+            raise StoreMismatch(
+                f"{folder}: holds campaign {old.get('name')!r} with other trials (fingerprint "
+                f"{old.get('fingerprint')}, this file {meta['fingerprint']}); resume only the campaign that made it, "
+                "or use another --out"
+            )
+        return cls(folder / STORE_NAME)
+
+    @classmethod
+    def read(cls, folder: Path) -> ResultStore:
+        path = folder / STORE_NAME if folder.is_dir() else folder
+        if not path.is_file():
+            raise FileNotFoundError(f"{folder}: no {STORE_NAME} (run `pickfsm campaign run FILE --out {folder}`)")
+        return cls(path)
+
+    def meta(self) -> dict[str, str]:
+        return dict(self._db.execute("SELECT key, value FROM meta").fetchall())
+
+    def _write_meta(self, meta: dict[str, str]) -> None:
+        with self._db:
+            self._db.execute("BEGIN")
+            self._db.executemany("INSERT OR REPLACE INTO meta VALUES (?, ?)", sorted(meta.items()))
+
+    def done_ids(self) -> set[str]:
+        return {r[0] for r in self._db.execute("SELECT trial_id FROM trials")}
+
+    def add(self, row: dict[str, Any]) -> None:
+        """One finished trial, committed at once (a second row with the same id replaces it)."""
+        values = {k: row.get(k) for k in COLUMNS}
+        values["finished_at"] = values["finished_at"] or datetime.now(UTC).isoformat(timespec="seconds")
+        for k in JSON_COLUMNS:
+            values[k] = json.dumps(values[k], sort_keys=True, ensure_ascii=False)
+        marks = ", ".join("?" for _ in COLUMNS)
+        self._db.execute(
+            f"INSERT OR REPLACE INTO trials ({', '.join(COLUMNS)}) VALUES ({marks})", list(values.values())
+        )
+
+    def rows(self) -> Iterator[dict[str, Any]]:
+        """Every trial, in trial-id order, with the JSON columns read back."""
+        cur = self._db.execute(f"SELECT {', '.join(COLUMNS)} FROM trials ORDER BY trial_id")
+        for values in cur:
+            row = dict(zip(COLUMNS, values, strict=True))
+            for k in JSON_COLUMNS:
+                row[k] = json.loads(row[k]) if row[k] is not None else None
+            yield row
+
+    def close(self) -> None:
+        self._db.close()

@@ -1,0 +1,276 @@
+"""Campaigns: files, seeds, the runner on local processes and on Ray, the store, resume."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from pickfsm.campaign.runner import LocalPool, run_campaign
+from pickfsm.campaign.spec import expand, load_campaign, trial_seed
+from pickfsm.campaign.store import COLUMNS, WALL_CLOCK_COLUMNS, ResultStore, StoreMismatch
+from pickfsm.campaign.trial import AttemptLog, TrialTask, first_try_successes, run_trial
+from pickfsm.cli import main
+from pickfsm.config import ConfigError
+from pickfsm.engine import TransitionRecord
+
+from conftest import ROOT
+
+DATA = ROOT / "tests" / "data" / "campaign"
+CAMPAIGN = DATA / "fake_campaign.yaml"
+
+
+def _store_content(folder: Path) -> list[tuple[object, ...]]:
+    """Every row of the store but its wall-clock columns, in trial order."""
+    kept = [c for c in COLUMNS if c not in WALL_CLOCK_COLUMNS]
+    with sqlite3.connect(folder / "results.sqlite") as db:
+        return db.execute(f"SELECT {', '.join(kept)} FROM trials ORDER BY trial_id").fetchall()
+
+
+def _run(registry, out: Path, workers: int, path: Path = CAMPAIGN, quick: bool = False) -> None:
+    from pickfsm.campaign.runner import campaign_meta
+
+    camp = load_campaign(path, registry, quick=quick)
+    store = ResultStore.open(out, campaign_meta(camp), resume=False)
+    pool = LocalPool(workers)
+    try:
+        run_campaign(camp, store, pool, record="none", record_dir=None)
+    finally:
+        pool.close()
+        store.close()
+
+
+# ----------------------------------------------------------------------- files and seeds
+
+
+def test_the_grid_is_the_product_of_the_levels_and_seeds_follow_cell_and_index(registry):
+    camp = load_campaign(CAMPAIGN, registry)
+    assert len(camp.trials) == 2 * 2 * 3
+    assert [t.trial_id for t in camp.trials[:3]] == [f"failure=none,selector=optimization#{i}" for i in range(3)]
+    drop = next(t for t in camp.trials if t.cell["failure"] == "drop")
+    assert drop.overrides["scenario.failures"][0]["kind"] == "drop"
+    assert {t.overrides["components.selector.name"] for t in camp.trials} == {"optimization", "random"}
+    # `paired: [selector]`: both selectors see the same scenes; other factors and indices do not.
+    seeds = {(t.cell["failure"], t.cell["selector"], t.index): t.seed for t in camp.trials}
+    assert seeds[("none", "optimization", 1)] == seeds[("none", "random", 1)]
+    assert seeds[("none", "optimization", 1)] != seeds[("drop", "optimization", 1)]
+    assert len({seeds[("none", "random", i)] for i in range(3)}) == 3
+    # The seed is a function of its inputs only (not of the order the grid is built in).
+    assert drop.seed == trial_seed(7, {"failure": "drop", "selector": "whatever"}, drop.index, ["selector"])
+    assert expand(camp.config) == camp.trials
+
+
+def test_quick_scale_keeps_the_named_levels_and_fewer_trials(registry):
+    camp = load_campaign(CAMPAIGN, registry, quick=True)
+    assert [t.trial_id for t in camp.trials] == [
+        "failure=none,selector=optimization#0",
+        "failure=drop,selector=optimization#0",
+    ]
+    assert camp.fingerprint() != load_campaign(CAMPAIGN, registry).fingerprint()
+
+
+def test_a_bad_campaign_file_exits_2_with_one_line_per_problem(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(
+        "version: 1\nname: bad\nmission: missing.yaml\ntrials: 0\nspeed: 3\n"
+        "factors: {selector: {levels: [a, b]}}\npaired: [nothing]\n"
+    )
+    result = CliRunner().invoke(main, ["campaign", "run", str(bad), "--out", str(tmp_path / "out")])
+    assert result.exit_code == 2
+    lines = [ln for ln in result.output.splitlines() if ln.startswith("error:")]
+    assert any("trials" in ln and ">= 1" in ln for ln in lines), lines
+    assert any("speed" in ln for ln in lines), lines
+    assert any("factors.selector" in ln and "key" in ln for ln in lines), lines
+    assert len(lines) == 3, lines  # `paired` is checked once the factors are valid
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_level_that_breaks_the_mission_is_refused_before_any_trial(tmp_path, registry):
+    text = CAMPAIGN.read_text().replace("levels: [optimization, random]", "levels: [optimization, no_such_selector]")
+    path = tmp_path / "c.yaml"
+    path.write_text(text.replace("mission: fake_mission.yaml", f"mission: {DATA / 'fake_mission.yaml'}"))
+    with pytest.raises(ConfigError) as exc:
+        load_campaign(path, registry)
+    assert any("selector=no_such_selector" in p and "components.selector.name" in p for p in exc.value.problems)
+    assert not any("selector=optimization" in p for p in exc.value.problems)
+
+
+# ----------------------------------------------------------------------- trials and their rows
+
+
+def _rec(t: float, event: str, source: str = "S") -> TransitionRecord:
+    return TransitionRecord(t=t, source=source, target="T", event=event, reason="", via=source)
+
+
+def test_attempts_start_at_selection_and_end_at_release_or_a_detected_failure():
+    log = AttemptLog()
+    for rec in [
+        _rec(1, "selected"),
+        _rec(3, "contact_lost"),
+        _rec(4, "found"),
+        _rec(9, "released"),
+        _rec(10, "selected"),
+    ]:
+        log(rec)
+    log.finish(12.0, "Aborted")
+    assert [(a["t0"], a["t1"], a["result"], a["first"]) for a in log.attempts] == [
+        (1, 3, "phase3:contact_lost", True),
+        (4, 9, "released", False),
+        (10, 12.0, "aborted", True),
+    ]
+
+
+def test_first_try_successes_need_the_object_in_its_bin():
+    per_object = [
+        {"category": "M6", "attempts": 1},
+        {"category": "M6", "attempts": 1},
+        {"category": "M8", "attempts": 2},
+    ]
+    assert first_try_successes(per_object, {"M6": 2, "M8": 1}) == 2
+    assert first_try_successes(per_object, {"M6": 1, "M8": 1}) == 1  # one M6 was released but is not in its bin
+    assert first_try_successes(per_object, {"M6": 2}) == 2
+    assert first_try_successes(per_object, None) == 0
+
+
+def test_a_trial_that_raises_is_a_row_with_its_error(tmp_path, monkeypatch):
+    import pickfsm.mission
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("the cell's driver is gone")
+
+    monkeypatch.setattr(pickfsm.mission.MissionRun, "run", broken)
+    row = run_trial(TrialTask("a#0", str(DATA / "fake_mission.yaml"), {}, 1, 30.0))
+    assert row["outcome"] == "error"
+    assert "RuntimeError: the cell's driver is gone" in row["error"]
+    assert row["trial_id"] == "a#0" and row["wall_time_s"] >= 0
+
+
+def test_a_trial_past_its_wall_time_is_stopped_through_the_chart():
+    row = run_trial(TrialTask("a#0", str(DATA / "fake_mission.yaml"), {}, 1, timeout_s=0.05))
+    assert row["outcome"] == "timeout", row
+    assert "trial timeout" in row["error"]
+    assert row["final_state"] == "Aborted"
+
+
+# ----------------------------------------------------------------------- the runner and the store
+
+
+@pytest.mark.slow
+def test_one_and_two_workers_give_the_same_store(tmp_path, registry):
+    _run(registry, tmp_path / "one", workers=1)
+    _run(registry, tmp_path / "two", workers=2)
+    one, two = _store_content(tmp_path / "one"), _store_content(tmp_path / "two")
+    assert len(one) == 12 and one == two
+    outcomes = {row[4] for row in one}
+    assert outcomes == {"done"}
+
+
+@pytest.mark.slow
+def test_a_trial_that_raises_in_a_worker_is_recorded_and_the_campaign_goes_on(tmp_path, registry):
+    mission = tmp_path / "m.yaml"
+    mission.write_text((DATA / "fake_mission.yaml").read_text().replace("../../../configs", str(ROOT / "configs")))
+    path = tmp_path / "c.yaml"
+    path.write_text(CAMPAIGN.read_text().replace("mission: fake_mission.yaml", f"mission: {mission}"))
+    camp = load_campaign(path, registry, quick=True)
+    mission.write_text("version: 1\nname: [broken\n")  # the file is edited while the campaign runs
+    from pickfsm.campaign.runner import campaign_meta
+
+    store = ResultStore.open(tmp_path / "out", campaign_meta(camp), resume=False)
+    pool = LocalPool(1)
+    try:
+        tally = run_campaign(camp, store, pool, record="none", record_dir=None)
+        rows = list(store.rows())
+    finally:
+        pool.close()
+        store.close()
+    assert tally.done == tally.total == 2 and tally.errors == 2
+    assert all(r["outcome"] == "error" and "m.yaml" in r["error"] for r in rows), rows
+
+
+def _campaign_process(out: Path, *extra: str) -> subprocess.Popen[str]:
+    cmd = [sys.executable, "-m", "pickfsm", "campaign", "run", str(CAMPAIGN), "--out", str(out), "--record", "none"]
+    return subprocess.Popen(
+        [*cmd, *extra], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True
+    )
+
+
+def _wait_for_rows(out: Path, n: int, proc: subprocess.Popen[str], limit_s: float = 120) -> None:
+    deadline = time.monotonic() + limit_s
+    while time.monotonic() < deadline and proc.poll() is None:
+        try:
+            with sqlite3.connect(out / "results.sqlite", timeout=1) as db:
+                if db.execute("SELECT count(*) FROM trials").fetchone()[0] >= n:
+                    return
+        except sqlite3.OperationalError:
+            pass  # not made yet
+        time.sleep(0.05)
+    raise AssertionError(f"fewer than {n} rows in the store after {limit_s} s")
+
+
+@pytest.mark.slow
+def test_ctrl_c_and_kill_keep_the_store_and_resume_runs_only_the_missing_trials(tmp_path, registry):
+    _run(registry, tmp_path / "whole", workers=1)
+    out = tmp_path / "broken"
+    # Ctrl-C: the coordinator stops, says how many are left, exits 130.
+    proc = _campaign_process(out)
+    _wait_for_rows(out, 2, proc)
+    os.kill(proc.pid, signal.SIGINT)
+    text, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 130, text
+    assert "--resume" in text
+    # A kill of the whole process group: no handler runs at all.
+    proc = _campaign_process(out, "--resume")
+    _wait_for_rows(out, len(_store_content(out)) + 2, proc)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.communicate(timeout=60)
+    have = len(_store_content(out))
+    assert 4 <= have < 12
+    # A plain run refuses the folder; --resume runs exactly the rest.
+    again = _campaign_process(out)
+    text, _ = again.communicate(timeout=60)
+    assert again.returncode == 2 and "--resume" in text
+    proc = _campaign_process(out, "--resume")
+    text, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 0, text
+    assert f"12 trials, {12 - have} to run" in text
+    assert _store_content(out) == _store_content(tmp_path / "whole")
+
+
+def test_resume_refuses_a_store_of_another_campaign(tmp_path, registry):
+    from pickfsm.campaign.runner import campaign_meta
+
+    full, quick = load_campaign(CAMPAIGN, registry), load_campaign(CAMPAIGN, registry, quick=True)
+    ResultStore.open(tmp_path, campaign_meta(full), resume=False).close()
+    with pytest.raises(StoreMismatch, match="fingerprint"):
+        ResultStore.open(tmp_path, campaign_meta(quick), resume=True)
+    ResultStore.open(tmp_path, campaign_meta(full), resume=True).close()
+
+
+# ----------------------------------------------------------------------- Ray
+
+
+@pytest.mark.slow
+def test_the_ray_path_runs_the_same_trials_as_the_process_pool(tmp_path, registry):
+    pytest.importorskip("ray", reason='the Ray extra is not installed (pip install -e ".[ray]")')
+    from pickfsm.campaign.runner import RayPool, campaign_meta
+
+    camp = load_campaign(CAMPAIGN, registry)
+    camp = type(camp)(camp.config, camp.path, camp.mission_path, camp.trials[:4], camp.quick)
+    for name, make in (("pool", lambda: LocalPool(2)), ("ray", lambda: RayPool(None, 2))):
+        store = ResultStore.open(tmp_path / name, campaign_meta(camp), resume=False)
+        executor = make()
+        try:
+            tally = run_campaign(camp, store, executor, record="none", record_dir=None, stop=threading.Event())
+        finally:
+            executor.close()
+            store.close()
+        assert tally.done == 4 and tally.errors == 0
+    assert _store_content(tmp_path / "ray") == _store_content(tmp_path / "pool")
