@@ -130,14 +130,16 @@ def test_attempts_start_at_selection_and_end_at_release_or_a_detected_failure():
 
 def test_first_try_successes_need_the_object_in_its_bin():
     per_object = [
-        {"category": "M6", "attempts": 1},
-        {"category": "M6", "attempts": 1},
-        {"category": "M8", "attempts": 2},
+        {"category": "M6", "attempts": 1, "t": 10.0},
+        {"category": "M8", "attempts": 2, "t": 20.0},
+        {"category": "M6", "attempts": 1, "t": 30.0},
     ]
-    assert first_try_successes(per_object, {"M6": 2, "M8": 1}) == 2
-    assert first_try_successes(per_object, {"M6": 1, "M8": 1}) == 1  # one M6 was released but is not in its bin
-    assert first_try_successes(per_object, {"M6": 2}) == 2
-    assert first_try_successes(per_object, None) == 0
+    assert first_try_successes(per_object, {"M6": 2, "M8": 1}) == [per_object[0], per_object[2]]
+    # One M6 was released but is not in its bin: the later release is the one that placed it.
+    assert first_try_successes(per_object, {"M6": 1, "M8": 1}) == [per_object[2]]
+    assert first_try_successes(per_object, {"M6": 2}) == [per_object[0], per_object[2]]
+    assert first_try_successes(per_object, {"M8": 1}) == []
+    assert first_try_successes(per_object, None) == []
 
 
 def test_a_trial_that_raises_is_a_row_with_its_error(tmp_path, monkeypatch):

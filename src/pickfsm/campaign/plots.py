@@ -55,7 +55,7 @@ def _times_plot(plt: Any, cells: dict[tuple[str, ...], list[Row]], labels: list[
         (axes[0], [task_times(rs) for rs in cells.values()], "task time (selection to release), s"),
         (axes[1], [time_costs(rs) for rs in cells.values()], "time-cost (first planning to placement), s"),
     ):
-        ax.boxplot([v or [float("nan")] for v in values], vert=False, widths=0.6)
+        ax.boxplot([v or [float("nan")] for v in values], orientation="horizontal", widths=0.6)
         ax.set_xlabel(name)
     axes[0].set_yticks(range(1, len(labels) + 1), labels, fontsize=8)
     axes[0].invert_yaxis()

@@ -63,7 +63,7 @@ def grasp_success(rows: Iterable[Row]) -> Rate:
 
 
 def task_times(rows: Iterable[Row]) -> list[float]:
-    return [p["cycle_time_s"] for r in counted(rows) for p in r["per_object"] or [] if p["attempts"] == 1]
+    return [t for r in counted(rows) for t in r["task_times_s"] or []]
 
 
 def time_costs(rows: Iterable[Row]) -> list[float]:

@@ -11,7 +11,8 @@ The `trials` columns (lists and mappings as JSON text):
     trial_id, cell (factor -> level), trial_index, seed, outcome (done, incomplete,
     aborted, timeout, error), final_state, objects, placed, correct_bin, targets,
     first_try_successes, attempts, phase1, phase2, phase3 (failures detected),
-    recoveries, sim_time_s, time_cost_s, per_object, attempt_log, error, log_path,
+    recoveries, sim_time_s, time_cost_s, task_times_s (of the first-try successes), per_object,
+    attempt_log, error, log_path,
     code_version, wall_time_s, finished_at
 
 Query it with any SQLite tool: `sqlite3 DIR/results.sqlite "select outcome, count(*)
@@ -50,6 +51,7 @@ COLUMNS: dict[str, str] = {
     "recoveries": "INTEGER",
     "sim_time_s": "REAL",
     "time_cost_s": "REAL",
+    "task_times_s": "TEXT",
     "per_object": "TEXT",
     "attempt_log": "TEXT",
     "error": "TEXT",
@@ -58,7 +60,7 @@ COLUMNS: dict[str, str] = {
     "wall_time_s": "REAL",
     "finished_at": "TEXT",
 }
-JSON_COLUMNS = ("cell", "per_object", "attempt_log")
+JSON_COLUMNS = ("cell", "task_times_s", "per_object", "attempt_log")
 # What differs between two runs of the same campaign: when and how fast it ran.
 WALL_CLOCK_COLUMNS = ("wall_time_s", "finished_at")
 

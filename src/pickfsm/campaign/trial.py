@@ -126,6 +126,7 @@ def trial_row(summary: dict[str, Any], attempts: list[dict[str, Any]]) -> dict[s
     targets = [a for a in attempts if a["first"]]
     per_object = summary.get("per_object", [])
     successes = first_try_successes(per_object, summary.get("in_bin_by_category"))
+    times = [p["cycle_time_s"] for p in successes]
     return {
         "outcome": outcome,
         "final_state": final,
@@ -133,7 +134,8 @@ def trial_row(summary: dict[str, Any], attempts: list[dict[str, Any]]) -> dict[s
         "placed": placed,
         "correct_bin": summary.get("correct_bin"),
         "targets": len(targets),
-        "first_try_successes": successes,
+        "first_try_successes": len(successes),
+        "task_times_s": times,
         "attempts": len(attempts),
         "phase1": summary["failures_detected"]["phase1"],
         "phase2": summary["failures_detected"]["phase2"],
@@ -147,16 +149,21 @@ def trial_row(summary: dict[str, Any], attempts: list[dict[str, Any]]) -> dict[s
     }
 
 
-def first_try_successes(per_object: list[dict[str, Any]], in_bin: dict[str, int] | None) -> int:
-    """Targets placed on their first attempt whose object ends in a bin of its category (counted
-    per category against the oracle: an object the controller released that is not in its bin
-    was dropped, or never held)."""
+def first_try_successes(per_object: list[dict[str, Any]], in_bin: dict[str, int] | None) -> list[dict[str, Any]]:
+    """The targets placed on their first attempt whose object ends in a bin of its category,
+    counted per category against the oracle: an object the controller released that is not in
+    its bin was dropped, or never held. Placements after a recovery fill a category's bin
+    first; of the first tries, the latest are kept (a release with nothing held comes before
+    the pick that finally places the object)."""
     if in_bin is None:
-        return 0
-    placed_first = Counter(p["category"] for p in per_object if p["attempts"] == 1)
-    placed_later = Counter(p["category"] for p in per_object if p["attempts"] > 1)
-    # Later placements of a category fill its bin first: a first try counts only if its object is there too.
-    return sum(max(0, min(n, in_bin.get(c, 0) - placed_later[c])) for c, n in placed_first.items())
+        return []
+    later = Counter(p["category"] for p in per_object if p["attempts"] > 1)
+    out = []
+    for category in dict.fromkeys(p["category"] for p in per_object):
+        first = [p for p in per_object if p["category"] == category and p["attempts"] == 1]
+        keep = max(0, min(len(first), in_bin.get(category, 0) - later[category]))
+        out += first[len(first) - keep :]
+    return sorted(out, key=lambda p: p["t"])
 
 
 def time_cost(summary: dict[str, Any], attempts: list[dict[str, Any]]) -> float | None:
