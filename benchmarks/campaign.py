@@ -76,11 +76,18 @@ def main() -> int:
         ray = runs["ray, 2 CPUs"][0]
         change = 100 * (ray - two) / two
         print(f"ray / pool (2 each): {two / ray:.2f}x throughput ({change:+.1f} % wall; goal within 10 %)")
-    rows = runs["pool, 1 worker"][1]
-    sim = sum(r["sim_time_s"] or 0 for r in rows)
-    wall = sum(r["wall_time_s"] or 0 for r in rows)
     print(f"stores identical but for wall times: {same}")
-    print(f"sim/wall inside a trial (1 worker, setup included): {sim / wall:.2f} (goal >= 3)")
+    rows = runs["pool, 1 worker"][1]
+    # The monitors render the camera while approaching and grasping; the no-handling baseline
+    # renders only its surveys, so its trials are shown apart.
+    for label, part in (
+        ("all trials", rows),
+        ("monitored (handling on)", [r for r in rows if r["cell"].get("handling", "on") == "on"]),
+    ):
+        sim = sum(r["sim_time_s"] or 0 for r in part)
+        wall = sum(r["wall_time_s"] or 0 for r in part)
+        if wall:
+            print(f"sim/wall inside a trial, {label} (1 worker, setup included): {sim / wall:.2f} (goal >= 3)")
     return 0 if same else 1
 
 
