@@ -17,6 +17,11 @@
 
 Every recovery edge spends its own retry budget (`retries:` in the mission);
 a placement refills them all.
+
+With `monitors.handling: false` (the baseline of seed 000 §4.4) Approach, Grasp
+and Transport are plain sequences with no monitor (Close carries on whatever it
+feels) and there is no Relocate: every pick-and-place goes to the bin, and the
+next Survey finds what is still on the table.
 """
 
 from __future__ import annotations

@@ -197,6 +197,31 @@ def test_a_trial_that_raises_in_a_worker_is_recorded_and_the_campaign_goes_on(tm
     assert all(r["outcome"] == "error" and "m.yaml" in r["error"] for r in rows), rows
 
 
+def dies_or_hangs(task: TrialTask) -> dict:
+    """A trial function for the pool's rescue paths (module level: spawned workers import it)."""
+    if task.trial_id == "dies#0":
+        os._exit(3)  # a simulator that segfaults takes its worker with it
+    if task.trial_id == "hangs#0":
+        time.sleep(600)  # stuck where the chart cannot stop it
+    return {"trial_id": task.trial_id, "seed": task.seed, "outcome": "done", "wall_time_s": 0.0}
+
+
+@pytest.mark.slow
+def test_a_dead_worker_and_a_hung_trial_are_recorded_and_the_others_run():
+    tasks = [
+        TrialTask(name, "unused.yaml", {}, 1, timeout_s=0.5) for name in ("a#0", "dies#0", "b#0", "hangs#0", "c#0")
+    ]
+    pool = LocalPool(2, trial=dies_or_hangs, hung_grace_s=2.0)
+    try:
+        rows = {r["trial_id"]: r for r in pool.run(tasks, threading.Event())}
+    finally:
+        pool.close()
+    assert sorted(rows) == sorted(t.trial_id for t in tasks)
+    assert rows["dies#0"]["outcome"] == "error" and "died" in rows["dies#0"]["error"]
+    assert rows["hangs#0"]["outcome"] == "timeout" and "killed" in rows["hangs#0"]["error"]
+    assert all(rows[k]["outcome"] == "done" for k in ("a#0", "b#0", "c#0"))
+
+
 def _campaign_process(out: Path, *extra: str) -> subprocess.Popen[str]:
     cmd = [sys.executable, "-m", "pickfsm", "campaign", "run", str(CAMPAIGN), "--out", str(out), "--record", "none"]
     return subprocess.Popen(

@@ -15,8 +15,8 @@ both executors:
 A trial that runs past `timeout_s` is first stopped by itself, safely, through
 the chart (`run_trial`); one that does not come back within a grace period
 after that (a simulator stuck in C) is killed and recorded as a timeout. A
-worker that dies takes the trials it was running with it: they run again, and
-a trial that was running at two deaths is recorded as an error.
+worker that dies takes the trials in flight with it: each runs again alone, and
+the one whose worker dies while it runs alone is recorded as an error.
 """
 
 from __future__ import annotations
@@ -152,6 +152,25 @@ def failed_row(task: TrialTask, outcome: str, error: str) -> dict[str, Any]:
 # ----------------------------------------------------------------------- local processes
 
 
+@dataclass
+class _InFlight:
+    task: TrialTask
+    alone: bool = False  # run by itself, after a worker died beside it
+    started: float | None = None  # when the pool reported it running (monotonic)
+
+
+def _result(fut: Future[dict[str, Any]], entry: _InFlight) -> tuple[dict[str, Any] | None, bool]:
+    """(the row, or None when it must run again; whether its worker died)."""
+    try:
+        return fut.result(), False
+    except BrokenProcessPool:
+        if entry.alone:
+            return failed_row(entry.task, "error", "the worker process died running this trial alone"), True
+        return None, True
+    except Exception as exc:  # noqa: BLE001 - a task that cannot be sent or received is a row
+        return failed_row(entry.task, "error", f"{type(exc).__name__}: {exc}"), False
+
+
 def _worker_init(threads: int) -> None:
     # Ctrl-C reaches the whole process group: the coordinator takes it and stops the workers.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -165,10 +184,17 @@ def _worker_init(threads: int) -> None:
         pass
 
 
+TrialFunction = Callable[[TrialTask], dict[str, Any]]
+
+
 class LocalPool(Executor):
-    def __init__(self, workers: int) -> None:
+    """`trial`: the function each worker runs (a module-level one: workers are spawned)."""
+
+    def __init__(self, workers: int, *, trial: TrialFunction = run_trial, hung_grace_s: float = HUNG_GRACE_S) -> None:
         self.workers = workers
         self.threads = max(1, (os.cpu_count() or 1) // workers)
+        self.trial = trial
+        self.hung_grace_s = hung_grace_s
         self._pool: ProcessPoolExecutor | None = None
 
     def _new_pool(self) -> ProcessPoolExecutor:
@@ -179,54 +205,56 @@ class LocalPool(Executor):
             initargs=(self.threads,),
         )
 
-    def run(self, tasks: list[TrialTask], stop: threading.Event) -> Iterator[dict[str, Any]]:  # noqa: C901 - one loop: submit, collect, rescue crashed and hung workers
+    def run(self, tasks: list[TrialTask], stop: threading.Event) -> Iterator[dict[str, Any]]:
         queue = list(reversed(tasks))
-        deaths: dict[str, int] = {}
-        running: dict[Future[dict[str, Any]], tuple[TrialTask, float | None]] = {}
+        suspects: list[TrialTask] = []  # in flight when a worker died: each runs again, alone
+        running: dict[Future[dict[str, Any]], _InFlight] = {}
         self._pool = self._new_pool()
         try:
-            while (queue or running) and not stop.is_set():
-                while queue and len(running) < 2 * self.workers:
-                    task = queue.pop()
-                    running[self._pool.submit(run_trial, task)] = (task, None)
+            while (queue or suspects or running) and not stop.is_set():
+                self._submit(queue, suspects, running)
                 finished, _ = wait(running, timeout=POLL_S, return_when=FIRST_COMPLETED)
-                broken = False
+                crashed = False
                 for fut in finished:
-                    task, _ = running.pop(fut)
-                    try:
-                        yield fut.result()
-                    except BrokenProcessPool:
-                        broken = True
-                        deaths[task.trial_id] = deaths.get(task.trial_id, 0) + 1
-                        if deaths[task.trial_id] >= 2:
-                            yield failed_row(task, "error", "the worker process died running this trial (twice)")
-                        else:
-                            queue.append(task)
-                    except Exception as exc:  # noqa: BLE001 - a task that cannot be sent or received is a row
-                        yield failed_row(task, "error", f"{type(exc).__name__}: {exc}")
+                    entry = running.pop(fut)
+                    row, died = _result(fut, entry)
+                    crashed |= died
+                    if row is not None:
+                        yield row
+                    elif died:
+                        suspects.append(entry.task)
                 hung = self._overdue(running)
-                if hung:
-                    for fut in hung:
-                        task, _ = running.pop(fut)
-                        yield failed_row(
-                            task, "timeout", f"did not stop within {HUNG_GRACE_S:g} s of its timeout: killed"
-                        )
-                    broken = True
-                if broken:
-                    # Every other running trial goes back to the queue and the pool starts anew.
-                    queue.extend(t for t, _ in running.values())
+                for fut in hung:
+                    why = f"did not stop within {self.hung_grace_s:g} s of its timeout: killed"
+                    yield failed_row(running.pop(fut).task, "timeout", why)
+                if crashed or hung:
+                    # The pool starts anew; what was still running runs again (alone, after a death).
+                    (suspects if crashed else queue).extend(e.task for e in running.values())
                     running.clear()
                     self._kill()
                     self._pool = self._new_pool()
         finally:
             self._kill()
 
-    def _overdue(self, running: dict[Future[dict[str, Any]], tuple[TrialTask, float | None]]) -> list[Future[Any]]:
+    def _submit(
+        self, queue: list[TrialTask], suspects: list[TrialTask], running: dict[Future[dict[str, Any]], _InFlight]
+    ) -> None:
+        assert self._pool is not None
+        if suspects:
+            if not running:
+                task = suspects.pop()
+                running[self._pool.submit(self.trial, task)] = _InFlight(task, alone=True)
+            return
+        while queue and len(running) < 2 * self.workers:
+            task = queue.pop()
+            running[self._pool.submit(self.trial, task)] = _InFlight(task)
+
+    def _overdue(self, running: dict[Future[dict[str, Any]], _InFlight]) -> list[Future[dict[str, Any]]]:
         now, out = time.monotonic(), []
-        for fut, (task, started) in list(running.items()):
-            if started is None and fut.running():
-                running[fut] = (task, now)
-            elif started is not None and now - started > task.timeout_s + HUNG_GRACE_S:
+        for fut, entry in running.items():
+            if entry.started is None and fut.running():
+                entry.started = now
+            elif entry.started is not None and now - entry.started > entry.task.timeout_s + self.hung_grace_s:
                 out.append(fut)
         return out
 
