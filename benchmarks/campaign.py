@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def timed_run(camp, folder: Path, executor) -> tuple[float, list[dict]]:  # type: ignore[no-untyped-def]
-    store = ResultStore.open(folder, campaign_meta(camp), resume=False)
+    store = ResultStore.open(folder, campaign_meta(camp), camp.spec_hashes(), resume=False)
     t0 = time.perf_counter()
     try:
         run_campaign(camp, store, executor, record="none", record_dir=None)

@@ -39,7 +39,7 @@ def _run(registry, out: Path, workers: int, path: Path = CAMPAIGN, quick: bool =
     from pickfsm.campaign.runner import campaign_meta
 
     camp = load_campaign(path, registry, quick=quick)
-    store = ResultStore.open(out, campaign_meta(camp), resume=False)
+    store = ResultStore.open(out, campaign_meta(camp), camp.spec_hashes(), resume=False)
     pool = LocalPool(workers)
     try:
         run_campaign(camp, store, pool, record="none", record_dir=None)
@@ -74,7 +74,7 @@ def test_quick_scale_keeps_the_named_levels_and_fewer_trials(registry):
         "failure=none,selector=optimization#0",
         "failure=drop,selector=optimization#0",
     ]
-    assert camp.fingerprint() != load_campaign(CAMPAIGN, registry).fingerprint()
+    assert set(camp.spec_hashes()) < set(load_campaign(CAMPAIGN, registry).spec_hashes())
 
 
 def test_a_bad_campaign_file_exits_2_with_one_line_per_problem(tmp_path):
@@ -185,7 +185,7 @@ def test_a_trial_that_raises_in_a_worker_is_recorded_and_the_campaign_goes_on(tm
     mission.write_text("version: 1\nname: [broken\n")  # the file is edited while the campaign runs
     from pickfsm.campaign.runner import campaign_meta
 
-    store = ResultStore.open(tmp_path / "out", campaign_meta(camp), resume=False)
+    store = ResultStore.open(tmp_path / "out", campaign_meta(camp), camp.spec_hashes(), resume=False)
     pool = LocalPool(1)
     try:
         tally = run_campaign(camp, store, pool, record="none", record_dir=None)
@@ -271,14 +271,38 @@ def test_ctrl_c_and_kill_keep_the_store_and_resume_runs_only_the_missing_trials(
     assert _store_content(out) == _store_content(tmp_path / "whole")
 
 
-def test_resume_refuses_a_store_of_another_campaign(tmp_path, registry):
+def test_resume_grows_a_campaign_and_refuses_rows_its_file_no_longer_describes(tmp_path, registry):
+    quick = load_campaign(CAMPAIGN, registry, quick=True)
+    _run(registry, tmp_path, workers=1, quick=True)
+    # The full scale holds the quick trials (same ids, seeds, overrides): it resumes into the store.
+    full = load_campaign(CAMPAIGN, registry)
+    assert set(quick.spec_hashes()) < set(full.spec_hashes())
     from pickfsm.campaign.runner import campaign_meta
 
-    full, quick = load_campaign(CAMPAIGN, registry), load_campaign(CAMPAIGN, registry, quick=True)
-    ResultStore.open(tmp_path, campaign_meta(full), resume=False).close()
-    with pytest.raises(StoreMismatch, match="fingerprint"):
-        ResultStore.open(tmp_path, campaign_meta(quick), resume=True)
-    ResultStore.open(tmp_path, campaign_meta(full), resume=True).close()
+    store = ResultStore.open(tmp_path, campaign_meta(full), full.spec_hashes(), resume=True)
+    pool = LocalPool(1)
+    try:
+        tally = run_campaign(full, store, pool, record="none", record_dir=None)
+    finally:
+        pool.close()
+        store.close()
+    assert (tally.total, tally.done) == (12, 12)
+    assert _store_content(tmp_path) == _store_content(_fresh(registry, tmp_path / "fresh"))
+    # Another seed changes what every trial ran: refused, with the trials named.
+    reseeded = tmp_path / "reseeded.yaml"
+    reseeded.write_text(
+        CAMPAIGN.read_text().replace("seed: 7", "seed: 8").replace("fake_mission.yaml", str(DATA / "fake_mission.yaml"))
+    )
+    other = load_campaign(reseeded, registry)
+    with pytest.raises(StoreMismatch, match="12 stored trials"):
+        ResultStore.open(tmp_path, campaign_meta(other), other.spec_hashes(), resume=True)
+    with pytest.raises(StoreMismatch, match="--resume"):
+        ResultStore.open(tmp_path, campaign_meta(full), full.spec_hashes(), resume=False)
+
+
+def _fresh(registry, folder: Path) -> Path:
+    _run(registry, folder, workers=2)
+    return folder
 
 
 # ----------------------------------------------------------------------- Ray
@@ -292,7 +316,7 @@ def test_the_ray_path_runs_the_same_trials_as_the_process_pool(tmp_path, registr
     camp = load_campaign(CAMPAIGN, registry)
     camp = type(camp)(camp.config, camp.path, camp.mission_path, camp.trials[:4], camp.quick)
     for name, make in (("pool", lambda: LocalPool(2)), ("ray", lambda: RayPool(None, 2))):
-        store = ResultStore.open(tmp_path / name, campaign_meta(camp), resume=False)
+        store = ResultStore.open(tmp_path / name, campaign_meta(camp), camp.spec_hashes(), resume=False)
         executor = make()
         try:
             tally = run_campaign(camp, store, executor, record="none", record_dir=None, stop=threading.Event())

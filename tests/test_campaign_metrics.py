@@ -124,9 +124,7 @@ def test_a_layout_whose_factors_are_missing_falls_back_to_the_generic_table():
 
 
 def test_campaign_report_reads_a_store_and_writes_json_and_plots(tmp_path):
-    store = ResultStore.open(
-        tmp_path, {"name": "t", "fingerprint": "f", "report": "generic", "trials": "2"}, resume=False
-    )
+    store = ResultStore.open(tmp_path, {"name": "t", "report": "generic", "trials": "2"}, {}, resume=False)
     for r in (_row("a#0", {"selector": "random"}, 9.0), _row("a#1", {"selector": "nearest"}, 8.0, successes=0)):
         store.add(r)
     store.close()

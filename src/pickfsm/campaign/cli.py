@@ -89,7 +89,7 @@ def run_campaign_command(
     if problem:
         fail(problem)
     try:
-        store = ResultStore.open(out_dir, campaign_meta(camp), resume=resume)
+        store = ResultStore.open(out_dir, campaign_meta(camp), camp.spec_hashes(), resume=resume)
     except StoreMismatch as exc:
         fail(str(exc))
     except OSError as exc:
@@ -122,7 +122,7 @@ def _run(camp: Any, store: Any, workers: int, ray_address: str | None, record: s
     stop = threading.Event()
     signals = StopSignals.install().reset()
     executor = _executor(workers, ray_address)
-    todo = len(camp.trials) - len(store.done_ids())
+    todo = len(set(camp.spec_hashes()) - store.done_ids())
     where = f"{len(camp.trials)} trials, {todo} to run, on {'Ray' if ray_address else f'{workers} worker(s)'}"
     click.echo(f"campaign {camp.config.name}: {where}", err=True)
     bar = Progress(todo, "trials")
@@ -142,7 +142,7 @@ def _run(camp: Any, store: Any, workers: int, ray_address: str | None, record: s
         signals.finalising = True
         executor.close()
         signals.detach()
-    left = len(camp.trials) - len(store.done_ids())
+    left = len(set(camp.spec_hashes()) - store.done_ids())
     click.echo(f"{tally.done} of {tally.total} trials in {store.path}: {tally.note()}", err=True)
     if signals.received is not None:
         name = NAMES.get(signals.received, signals.received)
@@ -201,6 +201,6 @@ def show_command(file: str, quick: bool, sets: tuple[str, ...]) -> None:
     camp = _load(file, quick, sets)
     per_cell = camp.config.quick.trials if quick else camp.config.trials
     click.echo(f"campaign {camp.config.name}: {len(camp.cells)} cells x {per_cell} trials = {len(camp.trials)} trials")
-    click.echo(f"mission {camp.mission_path}; fingerprint {camp.fingerprint()}")
+    click.echo(f"mission {camp.mission_path} (sha256 {camp.mission_sha})")
     for cell in camp.cells:
         click.echo("  " + (", ".join(f"{k}={v}" for k, v in cell.items()) or "(one cell)"))

@@ -80,7 +80,7 @@ def code_version() -> str:
 def campaign_meta(campaign: Campaign) -> dict[str, str]:
     return {
         "name": campaign.config.name,
-        "fingerprint": campaign.fingerprint(),
+        "mission_sha": campaign.mission_sha,
         "campaign_file": str(campaign.path.resolve()),
         "campaign_text": campaign.path.read_text(encoding="utf-8"),
         "mission_file": str(campaign.mission_path),
@@ -103,7 +103,8 @@ def run_campaign(
     """Run every trial the store lacks; returns the tally of this run. Stops early (the
     store consistent, running trials dropped) when `stop` is set."""
     version = code_version()
-    done = store.done_ids()
+    hashes = campaign.spec_hashes()
+    done = store.done_ids() & set(hashes)
     specs = {t.trial_id: t for t in campaign.trials if t.trial_id not in done}
     progress = CampaignProgress(total=len(campaign.trials), done=len(done))
     tasks = [
@@ -120,7 +121,7 @@ def run_campaign(
     ]
     for row in executor.run(tasks, stop or threading.Event()):
         spec = specs[row["trial_id"]]
-        full = complete_row(row, spec, version)
+        full = {**complete_row(row, spec, version), "spec_hash": hashes[spec.trial_id]}
         store.add(full)
         progress.done += 1
         progress.targets += full.get("targets") or 0

@@ -126,6 +126,11 @@ class TrialSpec:
     seed: int
     overrides: dict[str, Any] = field(default_factory=dict)
 
+    def spec_hash(self, mission_sha: str) -> str:
+        """What makes a stored row this trial's: its id, seed and overrides, and the base mission."""
+        blob = json.dumps([self.trial_id, self.seed, self.overrides, mission_sha], sort_keys=True, default=str)
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
 
 @dataclass(frozen=True)
 class Campaign:
@@ -142,12 +147,14 @@ class Campaign:
             seen.setdefault(cell_key(t.cell), t.cell)
         return list(seen.values())
 
-    def fingerprint(self) -> str:
-        """What makes two runs the same campaign: every trial's id, seed and overrides."""
-        blob = json.dumps(
-            [[t.trial_id, t.seed, t.overrides] for t in self.trials], sort_keys=True, default=str
-        ).encode()
-        return hashlib.sha256(blob).hexdigest()[:16]
+    @property
+    def mission_sha(self) -> str:
+        return hashlib.sha256(self.mission_path.read_bytes()).hexdigest()[:16]
+
+    def spec_hashes(self) -> dict[str, str]:
+        """trial id -> the hash a stored row of it must carry (`--resume` checks them)."""
+        sha = self.mission_sha
+        return {t.trial_id: t.spec_hash(sha) for t in self.trials}
 
 
 def cell_key(cell: dict[str, str]) -> str:

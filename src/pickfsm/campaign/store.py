@@ -3,8 +3,10 @@
 Only the coordinator writes it, one committed transaction per finished trial,
 so a Ctrl-C or a kill at any moment leaves every finished trial in and no
 half row (SQLite's rollback journal; at rest the store is the one file). The
-`meta` table names the campaign and its fingerprint (every trial's id, seed and
-overrides), so `--resume` can refuse a folder that holds another campaign.
+`meta` table names the campaign, and each row carries the hash of what its trial
+ran (id, seed, overrides, base mission), so `--resume` refuses a folder that holds
+another campaign, or rows of this one that its file no longer describes; a campaign
+grown by more trials or levels resumes into the same store.
 
 The `trials` columns (lists and mappings as JSON text):
 
@@ -13,7 +15,7 @@ The `trials` columns (lists and mappings as JSON text):
     first_try_successes, attempts, phase1, phase2, phase3 (failures detected),
     recoveries, sim_time_s, time_cost_s, task_times_s (of the first-try successes), per_object,
     attempt_log, error, log_path,
-    code_version, wall_time_s, finished_at
+    code_version, spec_hash (what the trial ran), wall_time_s, finished_at
 
 Query it with any SQLite tool: `sqlite3 DIR/results.sqlite "select outcome, count(*)
 from trials group by outcome"`; a factor's level is `json_extract(cell, '$.failure')`.
@@ -57,6 +59,7 @@ COLUMNS: dict[str, str] = {
     "error": "TEXT",
     "log_path": "TEXT",
     "code_version": "TEXT",
+    "spec_hash": "TEXT",
     "wall_time_s": "REAL",
     "finished_at": "TEXT",
 }
@@ -78,29 +81,45 @@ class ResultStore:
         self._db.execute("PRAGMA synchronous=FULL")
         self._db.execute(f"CREATE TABLE IF NOT EXISTS trials ({', '.join(f'{k} {v}' for k, v in COLUMNS.items())})")
         self._db.execute("CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)")
+        # A store made by an earlier version lacks the columns added since: they are added, empty.
+        have = {r[1] for r in self._db.execute("PRAGMA table_info(trials)")}
+        for name, kind in COLUMNS.items():
+            if name not in have:
+                self._db.execute(f"ALTER TABLE trials ADD COLUMN {name} {kind}")
 
     @classmethod
-    def open(cls, folder: Path, meta: dict[str, str], *, resume: bool) -> ResultStore:
-        """The store in `folder` for the campaign `meta` describes. A new folder (or an empty
-        store) gets a new one; an existing store needs `resume` and the same fingerprint."""
+    def open(cls, folder: Path, meta: dict[str, str], trials: dict[str, str], *, resume: bool) -> ResultStore:
+        """The store in `folder` for the campaign `meta` names, whose trials are `trials` (id -> spec
+        hash). A new folder (or an empty store) gets a new one; an existing one needs `resume`, the
+        same campaign name, and every stored row of these trial ids made by the same spec."""
         folder.mkdir(parents=True, exist_ok=True)
         store = cls(folder / STORE_NAME)
-        old = store.meta()
-        if not old:
-            store._write_meta({**meta, "schema": SCHEMA_VERSION})
-            return store
-        store.close()
+        try:
+            old = store.meta()
+            if old:
+                store._check(folder, old, meta, trials, resume)
+            store._write_meta({**old, **meta, "schema": SCHEMA_VERSION})
+        except BaseException:
+            store.close()
+            raise
+        return store
+
+    def _check(
+        self, folder: Path, old: dict[str, str], meta: dict[str, str], trials: dict[str, str], resume: bool
+    ) -> None:
+        name = old.get("name")
         if not resume:
+            raise StoreMismatch(f"{folder}: holds results of campaign {name!r}; use --resume, or another --out")
+        if name != meta["name"] or old.get("schema") != SCHEMA_VERSION:
+            raise StoreMismatch(f"{folder}: holds campaign {name!r}, not {meta['name']!r}; use another --out")
+        stored = dict(self._db.execute("SELECT trial_id, spec_hash FROM trials").fetchall())
+        changed = sorted(t for t, h in stored.items() if t in trials and trials[t] != h)
+        if changed:
+            shown = ", ".join(changed[:3]) + (f" and {len(changed) - 3} more" if len(changed) > 3 else "")
             raise StoreMismatch(
-                f"{folder}: holds results of campaign {old.get('name')!r}; use --resume, or another --out"
+                f"{folder}: {len(changed)} stored trials ({shown}) ran another seed, overrides or base mission "
+                "than this file gives them; use another --out"
             )
-        if old.get("fingerprint") != meta["fingerprint"] or old.get("schema") != SCHEMA_VERSION:
-            raise StoreMismatch(
-                f"{folder}: holds campaign {old.get('name')!r} with other trials (fingerprint "
-                f"{old.get('fingerprint')}, this file {meta['fingerprint']}); resume only the campaign that made it, "
-                "or use another --out"
-            )
-        return cls(folder / STORE_NAME)
 
     @classmethod
     def read(cls, folder: Path) -> ResultStore:
