@@ -1,9 +1,10 @@
 # Seed 001 Table 5: grasp success and task execution time under controlled conditions,
 # one bolt a trial, per category, placement and end-effector, 50 trials each.
 #
-# End-effectors: the paper has a parallel gripper and a five-finger hand; the cell has
-# the proprioceptive soft gripper of seed 000. The rigid parallel gripper (issue 17,
-# point 6) is not built yet: when it is, it becomes a second level of `gripper`.
+# End-effectors: the paper has a parallel gripper and a five-finger hand; the cell has the
+# proprioceptive soft gripper of seed 000 and a rigid parallel gripper (the Panda's own
+# fingers under position control with a force limit, finger position only), which stands
+# beside the paper's parallel gripper. 5 x 2 x 2 x 50 = 1000 trials, as in the paper.
 #
 #   pickfsm campaign run campaigns/seed001_table5.yaml --out runs/table5 --workers 2
 #   pickfsm campaign report runs/table5
@@ -19,6 +20,7 @@ factors:
   gripper:
     levels:
       soft: {}
+      rigid: {cell.backend.gripper: rigid, components.contact: {name: finger_position}}
   placement:
     key: scenario.random_bolts.placement
     levels: [upright, horizontal]

@@ -8,6 +8,7 @@ decided on: the state waits, and its timeout is the safe way out.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,6 +57,8 @@ class Close(CellState):
                 "grasp_failed", f"fingers closed (x_f {1000 * r.x_f_m:.1f} mm) without contact: nothing between them"
             )
         if r.contact:
+            if not self.measures_force:
+                return Event("contact", f"fingers at rest at x_f {1000 * r.x_f_m:.1f} mm (no force sensing)")
             return Event("contact", f"F_g {r.f_g_max_n:.2f} N > σ {sigma} N")
         return None
 
@@ -111,6 +114,8 @@ class Verify(CellState):
         if r is None:
             return None
         c = self.cell.contact
+        if not self.measures_force:
+            return self._by_finger_position(ctx, r)
         if r.contact_lost:
             return Event(
                 "grasp_failed", f"contact lost while grasping: ΔF_g({c.k}T) = {r.delta_min_n:.2f} N < -Δ {c.delta_n} N"
@@ -136,6 +141,18 @@ class Verify(CellState):
         if not settled and elapsed < mon.verify_max_s:
             return None
         return Event("verified", f"{detail} <= μ0 {self.cell.fusion.mu0}")
+
+    def _by_finger_position(self, ctx: ContextView, r: ContactReading) -> EventLike:
+        """Without proprioception phase 2 has one cue: the fingers must not close on through."""
+        if r.fingers_closed(self.closed_x_f_m):
+            return Event("grasp_failed", f"fingers closed (x_f {1000 * r.x_f_m:.1f} mm): the part slipped out")
+        if ctx.elapsed < self.cell.config.monitors.verify_s:
+            return None
+        return Event(
+            "verified",
+            f"fingers held at x_f {1000 * r.x_f_m:.1f} mm; no proprioception: the F_g and μ* checks "
+            "(eq. 12-16) need the soft gripper",
+        )
 
 
 class HoldMonitor(CellState):
@@ -164,20 +181,32 @@ class HoldMonitor(CellState):
         return Event("contact_lost", f"{why} with {ctx.grasp_force_n:.1f} N commanded")
 
 
+@dataclass
+class ReleaseFrom:
+    x_f_m: float = float("nan")  # the fingers' position when the release began
+
+
 class Release(CellState):
-    """Open over the bin; the release is verified when F_g falls below σ."""
+    """Open over the bin; the release is verified when F_g falls below σ (without force
+    sensing: when the fingers have opened `OPENED_M` from where they held the part)."""
+
+    OPENED_M = 0.002
 
     outcomes = ("released",)
     reads = keys("contact", "target", "plan", "cycle_start_s", "attempts")
     writes = keys("placed")
 
+    scratch = ReleaseFrom
+
     def on_entry(self, ctx: ContextView) -> EventLike:
+        r = ctx.contact
+        ctx.local.x_f_m = r.x_f_m if r is not None and r.valid else float("nan")
         self.cell.gripper.open()
         return None
 
     def on_tick(self, ctx: ContextView) -> EventLike:
         r = ctx.contact
-        if r is None or not r.valid or r.f_g_n >= self.cell.contact.sigma_n:
+        if r is None or not r.valid or not self._let_go(r, ctx.local.x_f_m):
             return None
         target = ctx.target
         start = ctx.cycle_start_s if ctx.cycle_start_s is not None else ctx.now
@@ -187,3 +216,10 @@ class Release(CellState):
             "released",
             f"{target.category} in bin {ctx.plan.bin_name} after {record.cycle_time_s:.1f} s ({ctx.attempts} attempts)",
         )
+
+    def _let_go(self, r: ContactReading, x_f_start: float) -> bool:
+        if self.measures_force:
+            return r.f_g_n < self.cell.contact.sigma_n
+        if math.isnan(x_f_start):
+            return True  # no position to start from: the fingers were commanded open
+        return r.x_f_m >= x_f_start + self.OPENED_M

@@ -70,3 +70,8 @@ class CellState(State):
     def closed_x_f_m(self) -> float:
         """The finger position at which the fingers have met (the cell's gripper model)."""
         return self.cell.config.cell.gripper.closed_x_f_m
+
+    @property
+    def measures_force(self) -> bool:
+        """Does the contact estimator give F_g? (An estimator written before the attribute does.)"""
+        return bool(getattr(self.cell.contact, "measures_force", True))

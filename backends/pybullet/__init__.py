@@ -26,8 +26,31 @@ def make_backend(params: PybulletBackendParams, build: BuildContext) -> Any:
     return PybulletBackend(world, cell.camera.rate_hz, build.rng("pybullet-camera"))
 
 
+# Contact estimators that need only the finger position (a gripper without proprioception).
+POSITION_ONLY_CONTACT = ("finger_position",)
+
+
 def preflight(params: PybulletBackendParams, build: BuildContext, planner: Any) -> list[str]:
-    """What the world would refuse when built, checked on the planner's robot model."""
+    """What the world would refuse when built, checked on the planner's robot model; and a
+    contact estimator that needs pressures the gripper does not have."""
+    problems = _gripper_problems(params, build)
+    return problems + _camera_problems(params, build, planner)
+
+
+def _gripper_problems(params: PybulletBackendParams, build: BuildContext) -> list[str]:
+    from pickfsm.config import DEFAULT_COMPONENTS
+
+    spec = build.mission.components.get("contact")
+    name = spec.name if spec is not None else DEFAULT_COMPONENTS["contact"]
+    if params.gripper == "rigid" and name not in POSITION_ONLY_CONTACT:
+        return [
+            f"components.contact: {name!r} needs the soft gripper's pressures; the rigid gripper "
+            f"(backend.gripper) gives the finger position only: use {' or '.join(POSITION_ONLY_CONTACT)}"
+        ]
+    return []
+
+
+def _camera_problems(params: PybulletBackendParams, build: BuildContext, planner: Any) -> list[str]:
     from .world import DEFAULT_FLANGE, camera_view_problem
 
     arm = getattr(planner, "arm", None)
@@ -48,7 +71,7 @@ def register(registry: Registry) -> None:
         "pybullet",
         make_backend,
         PybulletBackendParams,
-        "simulated Panda cell with soft gripper, RGB-D camera, bolts (headless)",
+        "simulated Panda cell with soft (or rigid) gripper, RGB-D camera, bolts (headless)",
         scenario=PybulletScenario,
         preflight=preflight,
     )

@@ -103,3 +103,31 @@ def finger_closing_speed(model: GripperModel, fill_rate_kpa_s: float) -> float:
     """Free-closing speed of a fingertip (m/s) when the valve fills at its limit (spring balance)."""
     dy_dt = fill_rate_kpa_s * KPA * model.area_m2 / model.k_a_n_per_m
     return dy_dt * model.r_x_m_per_rad / model.r_y_m_per_rad if math.isfinite(dy_dt) else 0.0
+
+
+class RigidFingers:
+    """A rigid parallel gripper: the Panda's own fingers under position control with a force
+    limit (the world sends the commands). Closing drives both fingers towards 0 at `speed_m_s`
+    until the part stops them at the commanded force; opening drives them back to `x_open_m`.
+    It has no proprioception: no pressures (NaN in the samples), only the finger position."""
+
+    p1 = math.nan
+    p2 = math.nan
+
+    def __init__(self, speed_m_s: float, open_force_n: float, x_open_m: float) -> None:
+        self.speed_m_s = speed_m_s
+        self.open_force_n = open_force_n
+        self.x_open_m = x_open_m
+        self.f_cmd = 0.0
+        self.closing = False
+
+    def close(self, force_n: float) -> None:
+        self.closing = True
+        self.f_cmd = float(force_n)
+
+    def open(self) -> None:
+        self.closing = False
+
+    def target(self) -> tuple[float, float]:
+        """(finger position target, force limit) of the command now."""
+        return (0.0, self.f_cmd) if self.closing else (self.x_open_m, self.open_force_n)

@@ -8,7 +8,7 @@ from typing import Any, Literal
 from pydantic import Field, StrictFloat, StrictInt, field_validator, model_validator
 
 from pickfsm.backends.failures import MAX_FAILURES, Failure, ObjectSize
-from pickfsm.params import MAX_ANGLE_RAD, MAX_GAIN, MAX_PRESSURE_KPA, Coordinate, Params
+from pickfsm.params import MAX_ANGLE_RAD, MAX_FORCE_N, MAX_GAIN, MAX_PRESSURE_KPA, Coordinate, Params
 
 from .bolts import CATEGORIES
 
@@ -175,6 +175,13 @@ class PybulletBackendParams(_Strict):
         1e-4, ge=1e-5, le=0.01, description="z16 depth step (D435 default 1 mm; 0.1 mm here)"
     )
     settle_s: StrictFloat = Field(0.5, ge=0, le=60)
+    gripper: Literal["soft", "rigid"] = Field(
+        "soft",
+        description="soft: the proprioceptive pneumatic gripper of seed 000; rigid: the Panda's own fingers "
+        "under position control with a force limit, finger position only (components.contact: finger_position)",
+    )
+    rigid_speed_m_s: StrictFloat = Field(0.05, gt=0, le=1, description="rigid: finger speed")
+    rigid_open_force_n: StrictFloat = Field(20.0, gt=0, le=MAX_FORCE_N, description="rigid: force limit opening")
     # The simulated gripper (true parameters come from the cell's nominal ones and the mismatch).
     pressure_rate_kpa_s: StrictFloat = Field(
         100.0, gt=0, le=MAX_PRESSURE_KPA * 100, description="valve flow limit while filling"

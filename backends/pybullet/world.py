@@ -33,7 +33,7 @@ from pickfsm.types import BinSpec, Trajectory
 
 from .bolts import CATEGORIES, BoltCategory, grasp_point_local, resting_height, visual_mesh
 from .camera import RenderedView, render
-from .gripper import BellowsActuator, mismatched
+from .gripper import BellowsActuator, RigidFingers, mismatched
 from .quiet import pb
 from .scenario import PartSpec, PybulletBackendParams, PybulletScenario
 
@@ -225,13 +225,17 @@ class PybulletWorld(ScriptedWorld):
         p = self.params
         signs = tuple(float(s) for s in self.rng.choice([-1.0, 1.0], size=3))
         self.gripper_model = mismatched(cell.gripper, scenario.gripper_mismatch, signs)  # type: ignore[arg-type]
-        self.actuator = BellowsActuator(
-            self.gripper_model,
-            fill_rate_kpa_s=p.pressure_rate_kpa_s,
-            exhaust_rate_kpa_s=p.exhaust_rate_kpa_s,
-            time_constant_s=p.pneumatic_time_constant_s,
-            bellows_length_m=p.bellows_length_m,
-        )
+        self.actuator: BellowsActuator | RigidFingers
+        if p.gripper == "rigid":
+            self.actuator = RigidFingers(p.rigid_speed_m_s, p.rigid_open_force_n, self.gripper_model.x_open_m)
+        else:
+            self.actuator = BellowsActuator(
+                self.gripper_model,
+                fill_rate_kpa_s=p.pressure_rate_kpa_s,
+                exhaust_rate_kpa_s=p.exhaust_rate_kpa_s,
+                time_constant_s=p.pneumatic_time_constant_s,
+                bellows_length_m=p.bellows_length_m,
+            )
         self._samples: list[tuple[float, float, float, float]] = []
         self._truth: list[tuple[float, float]] = []  # (t, true fingertip force) while the gripper acts
         self._truth_open_until = -1.0
@@ -597,11 +601,7 @@ class PybulletWorld(ScriptedWorld):
             self._command_arm(self.q_hold, np.zeros(len(self.arm_joints)))
             self._arm_dirty = False
         x_f, v_f = self.finger_state()
-        force = self.actuator.step(self.h, x_f)
-        b = self.params.finger_damping_n_s_per_m
-        pb.setJointMotorControlArray(
-            self.robot, self.finger_joints, pb.TORQUE_CONTROL, forces=[-force - b * v_f] * 2, physicsClientId=c
-        )
+        self._drive_fingers(x_f, v_f)
         for t0, t1, body, f in self._pushes:
             if t0 <= t < t1:
                 at = pb.getBasePositionAndOrientation(body, physicsClientId=c)[0]
@@ -612,6 +612,27 @@ class PybulletWorld(ScriptedWorld):
             self._samples.append((t, self.actuator.p1, self.actuator.p2, x_f))
             if self.actuator.closing or self._truth_open_until > t:
                 self._truth.append((t, self.finger_contact_force()))
+
+    def _drive_fingers(self, x_f: float, v_f: float) -> None:
+        c, fingers = self.cid, self.finger_joints
+        if isinstance(self.actuator, RigidFingers):
+            target, limit = self.actuator.target()
+            for j in fingers:
+                pb.setJointMotorControl2(
+                    self.robot,
+                    j,
+                    pb.POSITION_CONTROL,
+                    targetPosition=target,
+                    force=limit,
+                    maxVelocity=self.actuator.speed_m_s,
+                    physicsClientId=c,
+                )
+            return
+        force = self.actuator.step(self.h, x_f)
+        b = self.params.finger_damping_n_s_per_m
+        pb.setJointMotorControlArray(
+            self.robot, fingers, pb.TORQUE_CONTROL, forces=[-force - b * v_f] * 2, physicsClientId=c
+        )
 
     def _command_arm(self, q: np.ndarray, qd: np.ndarray) -> None:
         pb.setJointMotorControlArray(

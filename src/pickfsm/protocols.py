@@ -116,6 +116,9 @@ class ContactEstimator(Protocol):
     sigma_n: float  # contact threshold σ (eq. 11)
     delta_n: float  # contact-loss threshold Δ (eq. 12)
     k: int  # contact-loss difference interval, in samples (eq. 12)
+    # False for a gripper without proprioception (finger position only): F_g is NaN and the
+    # states decide on x_f alone, saying so.
+    measures_force: bool
 
     def reset(self) -> None: ...
 

@@ -11,6 +11,7 @@ if TYPE_CHECKING:
 def register(registry: Registry) -> None:
     """The contact estimators (the `pickfsm` entry point `proprioception`), each on the cell's gripper model."""
     from .contact import ContactThresholds, QuasiStaticContactEstimator
+    from .finger_position import FingerPositionContact, FingerPositionParams
     from .observer import MomentumObserverEstimator, MomentumObserverParams
 
     registry.add(
@@ -19,6 +20,13 @@ def register(registry: Registry) -> None:
         lambda params, build: QuasiStaticContactEstimator(params, build.mission.cell.gripper),
         ContactThresholds,
         "F_g from the static gripper balance; contact (eq. 11) and loss (eq. 12)",
+    )
+    registry.add(
+        "contact_estimator",
+        "finger_position",
+        lambda params, build: FingerPositionContact(params, build.mission.cell.gripper),
+        FingerPositionParams,
+        "a gripper without proprioception: contact when the fingers rest open; no force (rigid gripper)",
     )
     registry.add(
         "contact_estimator",

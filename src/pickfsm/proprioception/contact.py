@@ -33,6 +33,8 @@ class ContactThresholds(Params):
 class ContactEstimatorBase:
     """Shared decision logic; subclasses say how F_g comes from the samples."""
 
+    measures_force = True
+
     def __init__(self, thresholds: ContactThresholds, model: GripperModel) -> None:
         self.sigma_n = thresholds.sigma_n
         self.delta_n = thresholds.delta_n
