@@ -75,6 +75,18 @@ def test_quick_scale_keeps_the_named_levels_and_fewer_trials(registry):
         "failure=drop,selector=optimization#0",
     ]
     assert set(camp.spec_hashes()) < set(load_campaign(CAMPAIGN, registry).spec_hashes())
+    # --trials N: the first N of every cell, the very trials of the full campaign.
+    first = load_campaign(CAMPAIGN, registry, trials=1)
+    assert [t.trial_id for t in first.trials] == [
+        f"{c}#0"
+        for c in (
+            "failure=none,selector=optimization",
+            "failure=none,selector=random",
+            "failure=drop,selector=optimization",
+            "failure=drop,selector=random",
+        )
+    ]
+    assert set(first.spec_hashes().items()) < set(load_campaign(CAMPAIGN, registry).spec_hashes().items())
 
 
 def test_a_bad_campaign_file_exits_2_with_one_line_per_problem(tmp_path):

@@ -27,16 +27,22 @@ def campaign() -> None:
     """Run the papers' experiments (or your own) as reproducible trial campaigns."""
 
 
-def _load(file: str, quick: bool, sets: tuple[str, ...]) -> Any:
+def _load(file: str, quick: bool, sets: tuple[str, ...], trials: int | None = None) -> Any:
     from pickfsm.campaign.spec import load_campaign
 
     try:
-        return load_campaign(file, load_registry_with_warnings(), quick=quick, sets=parse_sets(sets))
+        return load_campaign(file, load_registry_with_warnings(), quick=quick, sets=parse_sets(sets), trials=trials)
     except ConfigError as exc:
         fail(exc.problems, None if exc.located else file)
 
 
 _quick = click.option("--quick", is_flag=True, help="the campaign's quick scale (its `quick:` section)")
+_trials = click.option(
+    "--trials",
+    type=click.IntRange(1),
+    default=None,
+    help="only the first N trials of each cell (the full campaign's own: --resume grows them)",
+)
 _sets = click.option(
     "--set", "sets", multiple=True, metavar="KEY=VALUE", help="override a mission value in every trial"
 )
@@ -63,6 +69,7 @@ _sets = click.option(
     help="keep MCAP logs (DIR/logs) of failed trials, of all, or none [default: the campaign's, else failed]",
 )
 @_quick
+@_trials
 @_sets
 def run_campaign_command(
     file: str,
@@ -72,6 +79,7 @@ def run_campaign_command(
     resume: bool,
     record: str | None,
     quick: bool,
+    trials: int | None,
     sets: tuple[str, ...],
 ) -> None:
     """Run a campaign's trials into DIR/results.sqlite, with a progress bar.
@@ -84,7 +92,7 @@ def run_campaign_command(
     from pickfsm.campaign.runner import campaign_meta
     from pickfsm.campaign.store import ResultStore, StoreMismatch
 
-    camp = _load(file, quick, sets)
+    camp = _load(file, quick, sets, trials)
     problem = output_folder_problem("--out", out_dir)
     if problem:
         fail(problem)
@@ -195,11 +203,12 @@ def report_command(folder: Path, fmt: str, out_path: Path | None, plots: bool) -
 @campaign.command("show")
 @click.argument("file", type=click.Path(dir_okay=False))
 @_quick
+@_trials
 @_sets
-def show_command(file: str, quick: bool, sets: tuple[str, ...]) -> None:
+def show_command(file: str, quick: bool, trials: int | None, sets: tuple[str, ...]) -> None:
     """Check a campaign file (and the mission of every cell) and list its grid."""
-    camp = _load(file, quick, sets)
-    per_cell = camp.config.quick.trials if quick else camp.config.trials
+    camp = _load(file, quick, sets, trials)
+    per_cell = len(camp.trials) // max(1, len(camp.cells))
     click.echo(f"campaign {camp.config.name}: {len(camp.cells)} cells x {per_cell} trials = {len(camp.trials)} trials")
     click.echo(f"mission {camp.mission_path} (sha256 {camp.mission_sha})")
     for cell in camp.cells:

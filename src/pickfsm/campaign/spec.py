@@ -168,8 +168,9 @@ def trial_seed(campaign_seed: int, cell: dict[str, str], index: int, paired: lis
     return int.from_bytes(hashlib.sha256(text.encode()).digest()[:4], "big") & 0x7FFFFFFF
 
 
-def expand(config: CampaignConfig, *, quick: bool = False) -> list[TrialSpec]:
-    """Every trial of the grid, cell by cell in file order, then trial by trial."""
+def expand(config: CampaignConfig, *, quick: bool = False, trials: int | None = None) -> list[TrialSpec]:
+    """Every trial of the grid, cell by cell in file order, then trial by trial; `trials`: only
+    the first so many of each cell (the same trials as the full campaign's: it resumes into them)."""
     axes = []
     for name, factor in config.factors.items():
         levels = factor.overrides()
@@ -177,6 +178,8 @@ def expand(config: CampaignConfig, *, quick: bool = False) -> list[TrialSpec]:
             levels = {k: levels[k] for k in config.quick.levels[name]}
         axes.append([(name, level, sets) for level, sets in levels.items()])
     trials_per_cell = config.quick.trials if quick else config.trials
+    if trials is not None:
+        trials_per_cell = min(trials_per_cell, trials)
     out = []
     for combo in itertools.product(*axes):
         cell = {name: level for name, level, _ in combo}
@@ -190,7 +193,12 @@ def expand(config: CampaignConfig, *, quick: bool = False) -> list[TrialSpec]:
 
 
 def load_campaign(
-    path: str | Path, registry: Registry, *, quick: bool = False, sets: dict[str, Any] | None = None
+    path: str | Path,
+    registry: Registry,
+    *,
+    quick: bool = False,
+    sets: dict[str, Any] | None = None,
+    trials: int | None = None,
 ) -> Campaign:
     """Read and check a campaign file: its schema, and the mission of every cell of its grid
     (checked as `pickfsm validate` checks a mission, before any trial runs: schema, components,
@@ -210,9 +218,9 @@ def load_campaign(
         mission_data = read_yaml(mission_path)
     except ConfigError as exc:
         raise ConfigError([f"{path}: mission: {line}" for line in exc.problems], located=True) from None
-    trials = expand(config, quick=quick)
+    specs = expand(config, quick=quick, trials=trials)
     problems: list[str] = []
-    for cell in _unique_cells(trials):
+    for cell in _unique_cells(specs):
         where = cell_key(cell.cell) or "every trial"
         try:
             loaded = mission_from_data(mission_data, registry, path=mission_path, overrides=cell.overrides)
@@ -222,7 +230,7 @@ def load_campaign(
         problems += [f"{path}: {where}: {line}" for line in preflight(loaded)]
     if problems:
         raise ConfigError(list(dict.fromkeys(problems)), located=True)
-    return Campaign(config, path, mission_path, trials, quick)
+    return Campaign(config, path, mission_path, specs, quick)
 
 
 def _unique_cells(trials: list[TrialSpec]) -> list[TrialSpec]:
