@@ -174,6 +174,17 @@ def test_a_trial_past_its_wall_time_is_stopped_through_the_chart():
     assert row["final_state"] == "Aborted"
 
 
+def test_record_failed_keeps_the_log_of_a_failed_trial_only_and_it_replays(tmp_path):
+    mission = str(DATA / "fake_mission.yaml")
+    ok = run_trial(TrialTask("ok#0", mission, {}, 1, 60.0, "failed", str(tmp_path)))
+    cut = run_trial(TrialTask("cut#0", mission, {"limits.max_sim_time_s": 3.0}, 1, 60.0, "failed", str(tmp_path)))
+    assert ok["outcome"] == "done" and ok["log_path"] is None
+    assert cut["outcome"] == "aborted" and cut["log_path"] == "cut_0.mcap"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cut_0.mcap"]  # nothing half written left
+    result = CliRunner().invoke(main, ["replay", str(tmp_path / "cut_0.mcap")])
+    assert result.exit_code == 0, result.output
+
+
 # ----------------------------------------------------------------------- the runner and the store
 
 

@@ -228,6 +228,7 @@ class MissionRun:
             "final_state": m.final_state,
             "objects": objects,
             "placed": len(placed),
+            "objects_wanted": wanted,  # all of them, or limits.max_objects
             # Done with objects left means the controller stopped seeing them, not success.
             "objects_left": None if wanted is None else max(0, wanted - len(placed)),
             "failures_detected": dict(tally.phases),

@@ -19,7 +19,6 @@ from the first grasp planning to the final successful placement.
 from __future__ import annotations
 
 import os
-import tempfile
 import threading
 import time
 import traceback
@@ -111,6 +110,7 @@ def _run(task: TrialTask) -> dict[str, Any]:
     if run.closing_errors:
         row["error"] = "; ".join(run.closing_errors)
     row["log_path"] = _keep_log(log_path, task, row)
+    del row["failed"]
     return row
 
 
@@ -127,8 +127,12 @@ def trial_row(summary: dict[str, Any], attempts: list[dict[str, Any]]) -> dict[s
     per_object = summary.get("per_object", [])
     successes = first_try_successes(per_object, summary.get("in_bin_by_category"))
     times = [p["cycle_time_s"] for p in successes]
+    wanted = summary.get("objects_wanted", objects)
     return {
         "outcome": outcome,
+        # A failed trial (its log kept by --record failed): the mission did not end Done with the
+        # objects it was asked for in their bins (a failure it recovered from is not one).
+        "failed": outcome != "done" or (wanted is not None and (summary.get("correct_bin") or 0) < wanted),
         "final_state": final,
         "objects": objects,
         "placed": placed,
@@ -182,20 +186,18 @@ def _attach_recorder(run: Any, task: TrialTask) -> Path | None:
         return None
     from pickfsm.recording.recorder import McapRecorder
 
-    fd, name = tempfile.mkstemp(suffix=".mcap.part", dir=task.record_dir)
-    os.close(fd)
-    recorder = McapRecorder(name, on_error=lambda why: run.request_stop(f"recording failed: {why}", "recording_failed"))
+    path = Path(task.record_dir) / (log_file_name(task.trial_id) + ".part")
+    recorder = McapRecorder(path, on_error=lambda why: run.request_stop(f"recording failed: {why}", "recording_failed"))
     recorder.attach(run)
     run.closing.append(recorder.close)
-    return Path(name)
+    return path
 
 
 def _keep_log(path: Path | None, task: TrialTask, row: dict[str, Any]) -> str | None:
     """The trial's MCAP log under its id when the record mode keeps it; deleted otherwise."""
     if path is None:
         return None
-    failed = row["outcome"] != "done" or row["first_try_successes"] < row["targets"]
-    if task.record == "all" or (task.record == "failed" and failed):
+    if task.record == "all" or (task.record == "failed" and row["failed"]):
         final = path.with_name(log_file_name(task.trial_id))
         os.replace(path, final)
         return final.name
