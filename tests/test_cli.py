@@ -31,7 +31,7 @@ BROKEN = {
     "out_of_range.yaml": ["components.contact.sigma_n: must be > 0"],
     "unknown_component.yaml": [
         "components.contact.name: unknown contact estimator 'quasi' (did you mean 'quasistatic'?); "
-        "known: momentum_observer, quasistatic"
+        "known: finger_position, momentum_observer, quasistatic"
     ],
     "unknown_failure.yaml": ["scenario.failures[0].kind: unknown kind 'explode' (one of: 'displace'"],
     "unknown_key.yaml": ["retries.relocat: unknown key (did you mean 'relocate'?"],

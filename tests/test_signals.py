@@ -32,9 +32,12 @@ def _start(args: list[str]) -> subprocess.Popen[str]:
 
 
 def _long_mission(tmp_path: Path) -> Path:
+    """A fake mission whose run outlasts the signals' delays: at a 10 ms tick the whole command
+    ended within 0.9 s on a fast machine; at 2 ms its run alone takes over a second."""
     path = tmp_path / "long.yaml"
     objects = [M6, M8, CUBOID, {**M6, "position_m": [0.40, -0.12]}, {**M8, "position_m": [0.55, 0.12]}]
-    path.write_text(yaml.safe_dump(fake_mission(objects)), encoding="utf-8")
+    limits = {"max_sim_time_s": 300, "tick_s": 0.002}
+    path.write_text(yaml.safe_dump(fake_mission(objects, limits=limits)), encoding="utf-8")
     return path
 
 
