@@ -117,6 +117,21 @@ def test_the_failure_handling_report_gives_the_papers_improvement_figure(tmp_pat
     assert "| drop | on | 2 |" in text  # the generic table too
 
 
+def test_an_object_never_attempted_is_a_failed_grasp():
+    missed = {**_row("a#1", {"x": "1"}, None, successes=0), "targets": 0, "objects_wanted": 1}
+    rows = [_row("a#0", {"x": "1"}, 9.0), missed]
+    assert build_report({"name": "t"}, rows)["grasp_success"]["n"] == 2
+    # Three picks asked of a scene of five (limits.max_objects): three grasps, not five.
+    scene = {**_row("b#0", {"x": "1"}, 9.0), "objects": 5, "objects_wanted": 3, "targets": 3, "first_try_successes": 3}
+    assert build_report({"name": "t"}, [scene])["grasp_success"] == {
+        "k": 3,
+        "n": 3,
+        "value": 1.0,
+        "low": pytest.approx(0.4385, abs=1e-4),
+        "high": 1.0,
+    }
+
+
 def test_a_layout_whose_factors_are_missing_falls_back_to_the_generic_table():
     report = build_report({"name": "t", "report": "seed001_table6"}, [_row("a#0", {"x": "1"}, 9.0)])
     assert "figures" not in report and "no factor" in report["notes"][0]

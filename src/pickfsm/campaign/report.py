@@ -14,7 +14,8 @@ Layouts (the campaign file's `report`), and the factors each reads:
   difference of rates and its 95 % interval, and success by number of visible bolts.
 
 Definitions (`pickfsm.campaign.trial`): grasp success = targets whose first attempt ends
-released with the object in its bin, over targets; task time = selection to release of
+released with the object in its bin, over the objects the missions were asked for (one
+never attempted is a failure); task time = selection to release of
 those targets; time-cost = first grasp planning to the final successful placement, for
 one-object trials that end with the object in its bin. Trials that raised (`error`) are
 counted apart and enter no rate.
@@ -58,8 +59,18 @@ def counted(rows: Iterable[Row]) -> list[Row]:
 
 
 def grasp_success(rows: Iterable[Row]) -> Rate:
+    """First-try successes over the grasps the missions were asked for (an object never
+    attempted, because nothing detected it, is a failed grasp)."""
     rows = counted(rows)
-    return wilson(sum(r["first_try_successes"] or 0 for r in rows), sum(r["targets"] or 0 for r in rows))
+    return wilson(sum(r["first_try_successes"] or 0 for r in rows), sum(grasps_wanted(r) for r in rows))
+
+
+def grasps_wanted(row: Row) -> int:
+    """The grasps a trial was asked for."""
+    wanted = row.get("objects_wanted")
+    if wanted is None:  # a store from before the column (no limits.max_objects then): every object
+        wanted = row["objects"] if row.get("objects") is not None else row["targets"]
+    return max(int(wanted or 0), row["first_try_successes"] or 0)
 
 
 def task_times(rows: Iterable[Row]) -> list[float]:

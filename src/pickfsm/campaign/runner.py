@@ -36,6 +36,7 @@ from typing import Any
 
 from pickfsm import __version__
 
+from .report import grasps_wanted
 from .spec import Campaign, TrialSpec
 from .store import ResultStore
 from .trial import TrialTask, run_trial
@@ -124,7 +125,7 @@ def run_campaign(
         full = {**complete_row(row, spec, version), "spec_hash": hashes[spec.trial_id]}
         store.add(full)
         progress.done += 1
-        progress.targets += full.get("targets") or 0
+        progress.targets += grasps_wanted(full) if full["outcome"] != "error" else 0
         progress.successes += full.get("first_try_successes") or 0
         progress.errors += full["outcome"] in ("error", "timeout")
         if on_row is not None:

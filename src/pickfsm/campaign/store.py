@@ -11,7 +11,8 @@ grown by more trials or levels resumes into the same store.
 The `trials` columns (lists and mappings as JSON text):
 
     trial_id, cell (factor -> level), trial_index, seed, outcome (done, incomplete,
-    aborted, timeout, error), final_state, objects, placed, correct_bin, targets,
+    aborted, timeout, error), final_state, objects, objects_wanted (all, or limits.max_objects),
+    placed, correct_bin, targets,
     first_try_successes, attempts, phase1, phase2, phase3 (failures detected),
     recoveries, sim_time_s, time_cost_s, task_times_s (of the first-try successes), per_object,
     attempt_log, error, log_path,
@@ -42,6 +43,7 @@ COLUMNS: dict[str, str] = {
     "outcome": "TEXT NOT NULL",
     "final_state": "TEXT",
     "objects": "INTEGER",
+    "objects_wanted": "INTEGER",
     "placed": "INTEGER",
     "correct_bin": "INTEGER",
     "targets": "INTEGER",

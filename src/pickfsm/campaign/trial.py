@@ -11,7 +11,9 @@ target is selected (or found again after a recovery) and ends when it is
 released over a bin, when a detection phase reports a failure, or when the run
 ends. A target is a *first-try success* when its first attempt ends released and
 the object lies in its bin at the end (the bin check is the oracle's, for
-evaluation only). The *task time* of a placed target is from its selection
+evaluation only). The objects a mission is asked for (`objects_wanted`: all, or
+`limits.max_objects`) are the grasps it should make: one it never attempts (the
+detector missed it) is a failed grasp too. The *task time* of a placed target is from its selection
 (pose estimation complete) to its release; the *time-cost* of seed 000 §4.4 is
 from the first grasp planning to the final successful placement.
 """
@@ -135,6 +137,7 @@ def trial_row(summary: dict[str, Any], attempts: list[dict[str, Any]]) -> dict[s
         "failed": outcome != "done" or (wanted is not None and (summary.get("correct_bin") or 0) < wanted),
         "final_state": final,
         "objects": objects,
+        "objects_wanted": wanted,
         "placed": placed,
         "correct_bin": summary.get("correct_bin"),
         "targets": len(targets),
