@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import sys
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -133,7 +134,7 @@ def _run(camp: Any, store: Any, workers: int, ray_address: str | None, record: s
     todo = len(set(camp.spec_hashes()) - store.done_ids())
     where = f"{len(camp.trials)} trials, {todo} to run, on {'Ray' if ray_address else f'{workers} worker(s)'}"
     click.echo(f"campaign {camp.config.name}: {where}", err=True)
-    bar = Progress(todo, "trials")
+    bar, lines = Progress(todo, "trials"), _Lines(todo)
     signals.attach(lambda reason, event: stop.set())
     try:
         with bar.run():
@@ -143,7 +144,7 @@ def _run(camp: Any, store: Any, workers: int, ray_address: str | None, record: s
                 executor,
                 record=record,
                 record_dir=record_dir,
-                on_row=lambda row, p: _on_row(bar, row, p),
+                on_row=lambda row, p: _on_row(bar, lines, row, p),
                 stop=stop,
             )
     finally:
@@ -160,10 +161,29 @@ def _run(camp: Any, store: Any, workers: int, ray_address: str | None, record: s
     return 0
 
 
-def _on_row(bar: Progress, row: dict[str, Any], progress: Any) -> None:
+class _Lines:
+    """Without a terminal (a log file, CI) the bar shows nothing: a line at most every `every_s`."""
+
+    def __init__(self, todo: int, every_s: float = 30.0) -> None:
+        self.todo, self.every_s = todo, every_s
+        self.t0 = self.last = time.monotonic()
+        self.ran = 0
+
+    def __call__(self, progress: Any) -> None:
+        self.ran += 1
+        now = time.monotonic()
+        if sys.stderr.isatty() or (now - self.last < self.every_s and self.ran < self.todo):
+            return
+        self.last = now
+        eta = (now - self.t0) / self.ran * (self.todo - self.ran)
+        click.echo(f"trials {progress.done}/{progress.total}, {progress.note()}, ETA {eta / 60:.0f} min", err=True)
+
+
+def _on_row(bar: Progress, lines: _Lines, row: dict[str, Any], progress: Any) -> None:
     if row["outcome"] in ("error", "timeout"):
         bar.say(f"{row['trial_id']}: {row['outcome']}: {row.get('error')}")
     bar.advance(progress.note())
+    lines(progress)
 
 
 @campaign.command("report")
