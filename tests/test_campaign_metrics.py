@@ -132,6 +132,18 @@ def test_an_object_never_attempted_is_a_failed_grasp():
     }
 
 
+def test_the_report_keeps_the_campaign_files_order_of_factors_and_levels():
+    text = (
+        "name: t\nmission: m.yaml\ntrials: 1\n"
+        "factors:\n  size: {key: k, levels: [M12, M4]}\n  g: {key: j, levels: [soft, rigid]}\n"
+    )
+    cells = [{"g": g, "size": size} for g in ("rigid", "soft") for size in ("M4", "M12")]
+    rows = [_row(f"r#{i}", cell, 9.0) for i, cell in enumerate(cells)]
+    table = build_report({"name": "t", "campaign_text": text}, rows)["tables"][-1]
+    assert table["columns"][:2] == ["size", "g"]
+    assert [r[:2] for r in table["rows"]] == [["M12", "soft"], ["M12", "rigid"], ["M4", "soft"], ["M4", "rigid"]]
+
+
 def test_a_layout_whose_factors_are_missing_falls_back_to_the_generic_table():
     report = build_report({"name": "t", "report": "seed001_table6"}, [_row("a#0", {"x": "1"}, 9.0)])
     assert "figures" not in report and "no factor" in report["notes"][0]

@@ -209,7 +209,7 @@ def report_command(folder: Path, fmt: str, out_path: Path | None, plots: bool) -
         from pickfsm.campaign.plots import write_plots
 
         (folder / "plots").mkdir(exist_ok=True)
-        report["plots"] = [str(p) for p in write_plots(rows, folder / "plots", str(meta.get("name")))]
+        report["plots"] = [str(p) for p in write_plots(meta, rows, folder / "plots")]
     text = json.dumps(report, indent=2, ensure_ascii=False) + "\n" if fmt == "json" else markdown(report)
     if out_path is None:
         click.echo(text, nl=False)

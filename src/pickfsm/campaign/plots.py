@@ -6,20 +6,21 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from .report import grasp_success, group, task_times, time_costs
+from .report import grasp_success, group, in_file_order, task_times, time_costs
 from .spec import cell_key
 
 Row = dict[str, Any]
 
 
-def write_plots(rows: list[Row], out_dir: Path, title: str) -> list[Path]:
-    """success.png and times.png in out_dir; returns the paths written."""
+def write_plots(meta: dict[str, str], rows: list[Row], out_dir: Path) -> list[Path]:
+    """success.png and times.png in out_dir, cells in the campaign file's order; the paths written."""
     import matplotlib
 
     matplotlib.use("Agg")  # no screen; set before pyplot loads
     import matplotlib.pyplot as plt
 
-    factors = list(dict.fromkeys(f for r in rows for f in r["cell"]))
+    title = str(meta.get("name"))
+    factors, rows = in_file_order(meta, rows)
     cells = group(rows, factors)
     labels = [cell_key(dict(zip(factors, k, strict=True))) or "all" for k in cells]
     written = [_success_plot(plt, cells, labels, out_dir / "success.png", title)]

@@ -254,10 +254,40 @@ LAYOUTS: dict[str, tuple[tuple[str, ...], Callable[[list[Row]], tuple[list[Table
 # ----------------------------------------------------------------------- the report
 
 
+def in_file_order(meta: dict[str, str], rows: list[Row]) -> tuple[list[str], list[Row]]:
+    """The factors, and the rows sorted, as the campaign file orders them (factors, their levels,
+    then the trial index); what the file does not name comes after, by name."""
+    levels = _file_levels(meta.get("campaign_text", ""))
+    factors = list(levels) + sorted({f for r in rows for f in r["cell"]} - set(levels))
+
+    def key(row: Row) -> tuple[Any, ...]:
+        ranks = []
+        for f in factors:
+            value, known = row["cell"].get(f, ""), levels.get(f, [])
+            ranks.append((known.index(value), "") if value in known else (len(known), value))
+        return (*ranks, row["trial_index"] or 0)
+
+    return factors, sorted(rows, key=key)
+
+
+def _file_levels(text: str) -> dict[str, list[str]]:
+    from pydantic import ValidationError
+
+    from pickfsm.yamlfile import YamlProblem, load_yaml
+
+    from .spec import CampaignConfig
+
+    try:
+        config = CampaignConfig.model_validate(load_yaml(text))
+    except (YamlProblem, ValidationError, ValueError):
+        return {}
+    return {name: list(f.overrides()) for name, f in config.factors.items()}
+
+
 def build_report(meta: dict[str, str], rows: list[Row]) -> dict[str, Any]:
     """The report as data (`--format json`); `markdown()` renders it."""
     layout = meta.get("report", "generic")
-    factors = list(dict.fromkeys(f for r in rows for f in r["cell"]))
+    factors, rows = in_file_order(meta, rows)
     report: dict[str, Any] = {
         "campaign": meta.get("name"),
         "scale": meta.get("scale"),
