@@ -75,7 +75,7 @@ class AttemptLog:
 def run_trial(task: TrialTask) -> dict[str, Any]:
     """Run one trial; always returns its row (see the module's doc)."""
     t0 = time.perf_counter()
-    row: dict[str, Any] = {"trial_id": task.trial_id, "seed": task.seed, "pid": os.getpid()}
+    row: dict[str, Any] = {"trial_id": task.trial_id, "seed": task.seed}
     try:
         row.update(_run(task))
     except Exception as exc:  # noqa: BLE001 - a trial that raises is a row, never the campaign's end
