@@ -312,11 +312,11 @@ def build_report(meta: dict[str, str], rows: list[Row]) -> dict[str, Any]:
             tables += paper_tables
             report["figures"] = figures
     tables += generic_tables(rows, factors)
-    errors = [r for r in rows if r["outcome"] in ("error", "timeout")][:20]
+    errors = [r for r in rows if r["outcome"] != "done"][:20]
     if errors:
         tables.append(
             {
-                "title": "Trials that raised or timed out (first 20)",
+                "title": "Trials that did not end done, and why (first 20)",
                 "columns": ["trial", "outcome", "error"],
                 "rows": [[r["trial_id"], r["outcome"], (r["error"] or "")[:200]] for r in errors],
                 "notes": [],

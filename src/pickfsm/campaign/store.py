@@ -15,7 +15,7 @@ The `trials` columns (lists and mappings as JSON text):
     placed, correct_bin, targets,
     first_try_successes, attempts, phase1, phase2, phase3 (failures detected),
     recoveries, sim_time_s, time_cost_s, task_times_s (of the first-try successes), per_object,
-    attempt_log, error, log_path,
+    attempt_log, error (why it did not end done), log_path,
     code_version, spec_hash (what the trial ran), wall_time_s, finished_at
 
 Query it with any SQLite tool: `sqlite3 DIR/results.sqlite "select outcome, count(*)

@@ -152,7 +152,8 @@ def trial_row(summary: dict[str, Any], attempts: list[dict[str, Any]]) -> dict[s
         "time_cost_s": time_cost(summary, attempts),
         "per_object": per_object,
         "attempt_log": attempts,
-        "error": summary.get("abort_reason") if outcome == "aborted" else None,
+        # Why it did not end done: the abort's reason, or what the last survey left and why.
+        "error": summary.get("abort_reason") if outcome == "aborted" else summary.get("incomplete_reason"),
     }
 
 
