@@ -1,5 +1,6 @@
-"""The pybullet cell: a Panda arm with the proprioceptive soft gripper, an eye-in-hand RGB-D
-camera, bins, bolts and parts, with physically injected failures. Headless by default."""
+"""The pybullet cell: a Panda arm with the proprioceptive soft gripper (or a rigid parallel
+gripper: `gripper: rigid`), an eye-in-hand RGB-D camera, bins, bolts and parts, with
+physically injected failures. Headless by default."""
 
 from __future__ import annotations
 
