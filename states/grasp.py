@@ -28,6 +28,13 @@ def grasp_reading(ctx: ContextView) -> ContactReading | None:
     return r
 
 
+def start_closing(state: CellState, ctx: ContextView) -> None:
+    """A fresh contact estimate, then the fingers closing with the commanded force."""
+    state.cell.contact.reset()
+    ctx.f_max_n = 0.0
+    state.cell.gripper.close(ctx.grasp_force_n)
+
+
 class Close(CellState):
     """Close with the commanded force; contact when F_g > σ (eq. 11).
 
@@ -40,11 +47,9 @@ class Close(CellState):
     writes = keys("f_max_n", "track_box0")
 
     def on_entry(self, ctx: ContextView) -> EventLike:
-        self.cell.contact.reset()
-        ctx.f_max_n = 0.0
         track = ctx.track
         ctx.track_box0 = track.box if track is not None and track.box is not None else ctx.target.detection.box
-        self.cell.gripper.close(ctx.grasp_force_n)
+        start_closing(self, ctx)
         return None
 
     def on_tick(self, ctx: ContextView) -> EventLike:
@@ -79,9 +84,7 @@ class CloseAndCarryOn(CellState):
     scratch = ContactSince
 
     def on_entry(self, ctx: ContextView) -> EventLike:
-        self.cell.contact.reset()
-        ctx.f_max_n = 0.0
-        self.cell.gripper.close(ctx.grasp_force_n)
+        start_closing(self, ctx)
         return None
 
     def on_tick(self, ctx: ContextView) -> EventLike:

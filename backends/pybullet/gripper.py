@@ -34,7 +34,22 @@ from pickfsm.proprioception.gripper_model import KPA, GripperModel
 ATMOSPHERE_KPA = 101.325
 
 
-class BellowsActuator:
+class GripperCommand:
+    """What the controller last asked of the gripper: close with a force, or open."""
+
+    def __init__(self) -> None:
+        self.f_cmd = 0.0
+        self.closing = False
+
+    def close(self, force_n: float) -> None:
+        self.closing = True
+        self.f_cmd = float(force_n)
+
+    def open(self) -> None:
+        self.closing = False
+
+
+class BellowsActuator(GripperCommand):
     def __init__(
         self,
         model: GripperModel,
@@ -51,15 +66,7 @@ class BellowsActuator:
         self.length = bellows_length_m
         self.p1 = 0.0
         self.p2 = model.p2_kpa
-        self.f_cmd = 0.0
-        self.closing = False
-
-    def close(self, force_n: float) -> None:
-        self.closing = True
-        self.f_cmd = float(force_n)
-
-    def open(self) -> None:
-        self.closing = False
+        super().__init__()
 
     def displacement(self, x_f: float) -> float:
         m = self.m
@@ -105,7 +112,7 @@ def finger_closing_speed(model: GripperModel, fill_rate_kpa_s: float) -> float:
     return dy_dt * model.r_x_m_per_rad / model.r_y_m_per_rad if math.isfinite(dy_dt) else 0.0
 
 
-class RigidFingers:
+class RigidFingers(GripperCommand):
     """A rigid parallel gripper: the Panda's own fingers under position control with a force
     limit (the world sends the commands). Closing drives both fingers towards 0 at `speed_m_s`
     until the part stops them at the commanded force; opening drives them back to `x_open_m`.
@@ -118,15 +125,7 @@ class RigidFingers:
         self.speed_m_s = speed_m_s
         self.open_force_n = open_force_n
         self.x_open_m = x_open_m
-        self.f_cmd = 0.0
-        self.closing = False
-
-    def close(self, force_n: float) -> None:
-        self.closing = True
-        self.f_cmd = float(force_n)
-
-    def open(self) -> None:
-        self.closing = False
+        super().__init__()
 
     def target(self) -> tuple[float, float]:
         """(finger position target, force limit) of the command now."""
