@@ -10,6 +10,8 @@ sim/wall factor: sim time over the wall time of the trials of the 1-worker run, 
 trial on one core (goal >= 3).
 
     python benchmarks/campaign.py [CAMPAIGN] [--full] [--trials N] [--no-ray]
+
+(`--full --trials 4`: 40 trials, the figures in the README.)
 """
 
 from __future__ import annotations
@@ -52,13 +54,11 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("campaign", nargs="?", default=str(ROOT / "campaigns" / "seed000_failure_handling.yaml"))
     ap.add_argument("--full", action="store_true", help="the full scale, not --quick")
-    ap.add_argument("--trials", type=int, default=None, help="only the first N trials")
+    ap.add_argument("--trials", type=int, default=None, help="only the first N trials of each cell")
     ap.add_argument("--no-ray", action="store_true", help="leave Ray out")
     args = ap.parse_args()
 
-    camp = load_campaign(args.campaign, load_registry(), quick=not args.full)
-    if args.trials:
-        camp = type(camp)(camp.config, camp.path, camp.mission_path, camp.trials[: args.trials], camp.quick)
+    camp = load_campaign(args.campaign, load_registry(), quick=not args.full, trials=args.trials)
     n = len(camp.trials)
     print(f"{camp.config.name}: {n} trials ({'full' if args.full else 'quick'} scale)")
     runs: dict[str, tuple[float, list[dict]]] = {}
