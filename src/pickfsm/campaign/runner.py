@@ -108,6 +108,10 @@ def run_campaign(
     done = store.done_ids() & set(hashes)
     specs = {t.trial_id: t for t in campaign.trials if t.trial_id not in done}
     progress = CampaignProgress(total=len(campaign.trials), done=len(done))
+    for row in store.rows():  # a resumed campaign's tally starts from what it already has
+        if row["trial_id"] in done and row["outcome"] != "error":
+            progress.targets += grasps_wanted(row)
+            progress.successes += row["first_try_successes"] or 0
     tasks = [
         TrialTask(
             t.trial_id,
@@ -297,7 +301,11 @@ class RayPool(Executor):
                 kwargs["address"] = address
             elif workers:
                 kwargs["num_cpus"] = workers
-            ray.init(**kwargs)
+            try:
+                ray.init(**kwargs)
+            except Exception as exc:  # noqa: BLE001 - Ray raises many kinds (connection, bad address)
+                where = f"the Ray cluster at {address}" if address else "a local Ray"
+                raise RuntimeError(f"--ray: cannot start {where}: {type(exc).__name__}: {exc}") from None
             self._started = True
         self._remote = ray.remote(num_cpus=1, max_retries=1)(run_trial)
         self.slots = max(1, int(ray.cluster_resources().get("CPU", 1)))

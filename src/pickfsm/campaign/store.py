@@ -98,7 +98,7 @@ class ResultStore:
         store = cls(folder / STORE_NAME)
         try:
             old = store.meta()
-            if old:
+            if old and store.done_ids():  # a store that never got a row (a failed start) is new
                 store._check(folder, old, meta, trials, resume)
             store._write_meta({**old, **meta, "schema": SCHEMA_VERSION})
         except BaseException:
