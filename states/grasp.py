@@ -96,7 +96,8 @@ class CloseAndCarryOn(CellState):
         if r.contact and ctx.local.t is None:
             ctx.local.t = ctx.now
         if ctx.local.t is not None and ctx.now - ctx.local.t >= self.cell.config.monitors.verify_s:
-            return Event("closed", f"F_g {r.f_g_n:.2f} N; no failure handling: carry on")
+            held = f"F_g {r.f_g_n:.2f} N" if self.measures_force else f"fingers at x_f {1000 * r.x_f_m:.1f} mm"
+            return Event("closed", f"{held}; no failure handling: carry on")
         return None
 
 
