@@ -245,6 +245,14 @@ def test_a_dead_worker_and_a_hung_trial_are_recorded_and_the_others_run():
     assert all(rows[k]["outcome"] == "done" for k in ("a#0", "b#0", "c#0"))
 
 
+def test_a_row_the_pool_made_for_a_killed_trial_enters_the_tally():
+    from pickfsm.campaign.runner import CampaignProgress, failed_row
+
+    progress = CampaignProgress(total=1)
+    progress.count(failed_row(TrialTask("hangs#0", "unused.yaml", {}, 1, 0.5), "timeout", "killed"))
+    assert (progress.targets, progress.successes) == (0, 0)
+
+
 def _campaign_process(out: Path, *extra: str) -> subprocess.Popen[str]:
     cmd = [sys.executable, "-m", "pickfsm", "campaign", "run", str(CAMPAIGN), "--out", str(out), "--record", "none"]
     return subprocess.Popen(

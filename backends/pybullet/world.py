@@ -226,6 +226,7 @@ class PybulletWorld(ScriptedWorld):
         signs = tuple(float(s) for s in self.rng.choice([-1.0, 1.0], size=3))
         self.gripper_model = mismatched(cell.gripper, scenario.gripper_mismatch, signs)  # type: ignore[arg-type]
         self.actuator: BellowsActuator | RigidFingers
+        self._finger_command: tuple[float, float] | None = None  # the rigid fingers' last (target, limit)
         if p.gripper == "rigid":
             self.actuator = RigidFingers(p.rigid_speed_m_s, p.rigid_open_force_n, self.gripper_model.x_open_m)
         else:
@@ -616,7 +617,11 @@ class PybulletWorld(ScriptedWorld):
     def _drive_fingers(self, x_f: float, v_f: float) -> None:
         c, fingers = self.cid, self.finger_joints
         if isinstance(self.actuator, RigidFingers):
-            target, limit = self.actuator.target()
+            command = self.actuator.target()
+            if command == self._finger_command:
+                return  # pybullet's motors keep their last command: set it only when it changes
+            self._finger_command = command
+            target, limit = command
             for j in fingers:
                 pb.setJointMotorControl2(
                     self.robot,

@@ -69,8 +69,8 @@ def grasps_wanted(row: Row) -> int:
     """The grasps a trial was asked for."""
     wanted = row.get("objects_wanted")
     if wanted is None:  # a store from before the column (no limits.max_objects then): every object
-        wanted = row["objects"] if row.get("objects") is not None else row["targets"]
-    return max(int(wanted or 0), row["first_try_successes"] or 0)
+        wanted = row.get("objects") if row.get("objects") is not None else row.get("targets")
+    return max(int(wanted or 0), row.get("first_try_successes") or 0)
 
 
 def task_times(rows: Iterable[Row]) -> list[float]:
@@ -125,8 +125,8 @@ def seed000_tables(rows: list[Row]) -> tuple[list[Table], dict[str, Any]]:
         on, off = (mean_sd(time_costs(by.get((failure, h), []))) for h in ("on", "off"))
         placed_on, placed_off = (_placed_rate(by.get((failure, h), [])) for h in ("on", "off"))
         table_rows.append([failure, on.text(), placed_on.text(), off.text(), placed_off.text()])
-    t_on = mean_sd(time_costs(r for r in rows if r["cell"].get("handling") == "on"))
-    t_off = mean_sd(time_costs(r for r in rows if r["cell"].get("handling") == "off"))
+    by_handling = group(rows, ["handling"])
+    t_on, t_off = (mean_sd(time_costs(by_handling.get((h,), []))) for h in ("on", "off"))
     improvement = (t_off.mean - t_on.mean) / t_on.mean if t_on.n and t_off.n else None
     table_rows.append(["all", t_on.text(), "", t_off.text(), ""])
     table_rows.append(
@@ -139,10 +139,7 @@ def seed000_tables(rows: list[Row]) -> tuple[list[Table], dict[str, Any]]:
         ]
     )
     improved = "-" if improvement is None else f"{100 * improvement:.1f} %"
-    unplaced = {
-        h: sum(1 for r in counted(rows) if r["cell"].get("handling") == h and r["time_cost_s"] is None)
-        for h in ("on", "off")
-    }
+    unplaced = {h: sum(r["time_cost_s"] is None for r in counted(by_handling.get((h,), []))) for h in ("on", "off")}
     notes = [
         f"Improvement (T_off − T_on) / T_on: ours {improved}, paper {100 * PAPER_SEED000['improvement']:.1f} %.",
         "Time-cost: from the first grasp planning to the final successful placement, over the trials whose "

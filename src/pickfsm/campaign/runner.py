@@ -53,6 +53,12 @@ class CampaignProgress:
     successes: int = 0
     errors: int = 0
 
+    def count(self, row: dict[str, Any]) -> None:
+        """One trial's row into the tally (a trial that raised asked for no grasp)."""
+        if row["outcome"] != "error":
+            self.targets += grasps_wanted(row)
+            self.successes += row.get("first_try_successes") or 0
+
     def note(self) -> str:
         rate = f"{100 * self.successes / self.targets:.1f}%" if self.targets else "-"
         return f"success {self.successes}/{self.targets} ({rate})" + (f", {self.errors} errors" if self.errors else "")
@@ -86,7 +92,7 @@ def campaign_meta(campaign: Campaign) -> dict[str, str]:
         "campaign_text": campaign.path.read_text(encoding="utf-8"),
         "mission_file": str(campaign.mission_path),
         "report": campaign.config.report,
-        "scale": "quick" if campaign.quick else "full",
+        "scale": campaign.scale,
         "trials": str(len(campaign.trials)),
     }
 
@@ -109,9 +115,8 @@ def run_campaign(
     specs = {t.trial_id: t for t in campaign.trials if t.trial_id not in done}
     progress = CampaignProgress(total=len(campaign.trials), done=len(done))
     for row in store.rows():  # a resumed campaign's tally starts from what it already has
-        if row["trial_id"] in done and row["outcome"] != "error":
-            progress.targets += grasps_wanted(row)
-            progress.successes += row["first_try_successes"] or 0
+        if row["trial_id"] in done:
+            progress.count(row)
     tasks = [
         TrialTask(
             t.trial_id,
@@ -126,19 +131,26 @@ def run_campaign(
     ]
     for row in executor.run(tasks, stop or threading.Event()):
         spec = specs[row["trial_id"]]
-        full = {**complete_row(row, spec, version), "spec_hash": hashes[spec.trial_id]}
+        full = complete_row(row, spec, version, hashes[spec.trial_id])
         store.add(full)
         progress.done += 1
-        progress.targets += grasps_wanted(full) if full["outcome"] != "error" else 0
-        progress.successes += full.get("first_try_successes") or 0
+        progress.count(full)
         progress.errors += full["outcome"] in ("error", "timeout")
         if on_row is not None:
             on_row(full, progress)
     return progress
 
 
-def complete_row(row: dict[str, Any], spec: TrialSpec, version: str) -> dict[str, Any]:
-    return {**row, "cell": spec.cell, "trial_index": spec.index, "seed": spec.seed, "code_version": version}
+def complete_row(row: dict[str, Any], spec: TrialSpec, version: str, spec_hash: str) -> dict[str, Any]:
+    """A worker's row with what the coordinator knows of its trial."""
+    return {
+        **row,
+        "cell": spec.cell,
+        "trial_index": spec.index,
+        "seed": spec.seed,
+        "code_version": version,
+        "spec_hash": spec_hash,
+    }
 
 
 class Executor:

@@ -31,6 +31,7 @@ import hashlib
 import itertools
 import json
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any, Literal
 
@@ -42,8 +43,6 @@ from pickfsm.registry import Registry
 
 MAX_LEVELS = 100
 MAX_TRIALS = 1_000_000
-REPORTS = ("generic", "seed000_failure_handling", "seed001_table5", "seed001_table6")
-RECORD = ("failed", "all", "none")
 Scalar = StrictStr | StrictBool | StrictInt | StrictFloat
 
 
@@ -142,13 +141,19 @@ class Campaign:
 
     @property
     def cells(self) -> list[dict[str, str]]:
-        seen: dict[str, dict[str, str]] = {}
-        for t in self.trials:
-            seen.setdefault(cell_key(t.cell), t.cell)
-        return list(seen.values())
+        return [t.cell for t in _unique_cells(self.trials)]
 
     @property
+    def scale(self) -> str:
+        """How much of the campaign this is: its quick scale, its first trials of each cell, or all."""
+        if self.quick:
+            return "quick"
+        per_cell = len(self.trials) // max(1, len(self.cells))
+        return "full" if per_cell >= self.config.trials else f"first {per_cell} of {self.config.trials} trials a cell"
+
+    @cached_property
     def mission_sha(self) -> str:
+        """The base mission file's hash, read once (it is in every trial's spec hash)."""
         return hashlib.sha256(self.mission_path.read_bytes()).hexdigest()[:16]
 
     def spec_hashes(self) -> dict[str, str]:

@@ -32,7 +32,6 @@ from typing import Any
 from pickfsm.engine import TransitionRecord
 from pickfsm.states import FAILURE_PHASE
 
-OUTCOMES = ("done", "incomplete", "aborted", "timeout", "error")
 START_EVENTS = ("selected", "found")
 
 
@@ -112,7 +111,6 @@ def _run(task: TrialTask) -> dict[str, Any]:
     if run.closing_errors:
         row["error"] = "; ".join(run.closing_errors)
     row["log_path"] = _keep_log(log_path, task, row)
-    del row["failed"]
     return row
 
 
@@ -132,9 +130,6 @@ def trial_row(summary: dict[str, Any], attempts: list[dict[str, Any]]) -> dict[s
     wanted = summary.get("objects_wanted", objects)
     return {
         "outcome": outcome,
-        # A failed trial (its log kept by --record failed): the mission did not end Done with the
-        # objects it was asked for in their bins (a failure it recovered from is not one).
-        "failed": outcome != "done" or (wanted is not None and (summary.get("correct_bin") or 0) < wanted),
         "final_state": final,
         "objects": objects,
         "objects_wanted": wanted,
@@ -201,12 +196,19 @@ def _keep_log(path: Path | None, task: TrialTask, row: dict[str, Any]) -> str | 
     """The trial's MCAP log under its id when the record mode keeps it; deleted otherwise."""
     if path is None:
         return None
-    if task.record == "all" or (task.record == "failed" and row["failed"]):
+    if task.record == "all" or (task.record == "failed" and trial_failed(row)):
         final = path.with_name(log_file_name(task.trial_id))
         os.replace(path, final)
         return final.name
     path.unlink(missing_ok=True)
     return None
+
+
+def trial_failed(row: dict[str, Any]) -> bool:
+    """The mission did not end Done with the objects it was asked for in their bins (a failure
+    it recovered from is not one): its log is kept by `--record failed`."""
+    wanted = row["objects_wanted"]
+    return row["outcome"] != "done" or (wanted is not None and (row["correct_bin"] or 0) < wanted)
 
 
 def log_file_name(trial_id: str) -> str:
