@@ -190,7 +190,7 @@ def _mission(registry: Any, failures: list[dict[str, Any]], mismatch: float | No
     """(loaded mission, build context) of the benchmark's cell: every part on the table, one bin,
     the scripted `failures`. The harness drives the cell itself: the components are never built."""
     from pickfsm.build import BuildContext, bins_from_config
-    from pickfsm.config import mission_from_data
+    from pickfsm.config import mission_from_data, read_yaml
 
     scenario: dict[str, Any] = {
         "parts": [
@@ -205,10 +205,12 @@ def _mission(registry: Any, failures: list[dict[str, Any]], mismatch: float | No
     }
     if mismatch is not None:
         scenario["gripper_mismatch"] = mismatch
+    cell = read_yaml(CELL)
+    cell["backend"]["true_force_log"] = True  # the oracle's force beside the estimates
     data = {
         "version": 1,
         "name": "proprio-benchmark",
-        "cell": str(CELL),
+        "cell": cell,
         "scenario": scenario,
         "components": {"pose": {"name": "table_plane"}},  # the benchmark builds no detector or tracker
         "bins": {"all": BIN},

@@ -142,14 +142,12 @@ def test_cartesian_segments_are_straight_and_vertical(
         assert speed.max() <= planner.p.cartesian_speed_m_s * 1.01, name
 
 
-def test_ruckig_shortens_the_joint_segments_only(plans: dict[str, PickPlacePlan]) -> None:
+def test_ruckig_shortens_every_segment_on_the_same_paths(plans: dict[str, PickPlacePlan]) -> None:
     q, r = plans["quintic"], plans["ruckig"]
-    for name in JOINT:
+    for name in JOINT + CARTESIAN:
         assert r.segment(name).duration < 0.9 * q.segment(name).duration, name
         assert np.allclose(r.segment(name).q[-1], q.segment(name).q[-1], atol=1e-9)
-    for name in CARTESIAN:
-        assert r.segment(name).duration == pytest.approx(q.segment(name).duration)
-    assert r.duration < q.duration and r.path_length == pytest.approx(q.path_length)
+    assert r.duration < 0.75 * q.duration and r.path_length == pytest.approx(q.path_length, rel=1e-3)
 
 
 def test_symmetric_grasp_picks_the_wrist_angle_nearer_the_current_one(planner: ArmPlanner) -> None:

@@ -148,3 +148,40 @@ def test_time_line_respects_cartesian_and_joint_limits() -> None:
         s_dot = traj.qd[:, 0] / k[0]
         assert np.abs(s_dot).max() <= v_cart * (1 + 1e-9)
         assert np.allclose(traj.q, (traj.q[:, :1] / k[0]) * k, atol=1e-9)  # stays on the path
+
+
+@pytest.mark.parametrize("bend", [0.0, 60.0])
+def test_ruckig_line_timing_is_shorter_within_the_same_limits(bend: float) -> None:
+    # q(s) = s·k + s²·c: a straight joint path, or one whose curvature loads the accelerations.
+    k = np.array([4.0, 0.0, -2.0, 0.0, 0.0, 1.0, 0.0])  # rad per metre
+    c = bend * np.array([1.0, 0.5, 0.0, -1.0, 0.0, 0.0, 0.0])  # rad per metre²
+    length = 0.19
+    s = np.linspace(0.0, length, 39)[:, None]
+    Q = s * k + s**2 * c
+    for v_cart, a_cart in ((0.15, 0.5), (0.5, 0.5), (0.05, 5.0)):
+        timed = {
+            profile: time_line(
+                Q,
+                length,
+                LIMITS,
+                cartesian_speed=v_cart,
+                cartesian_acc=a_cart,
+                dt=DT,
+                joint_names=PANDA_JOINTS,
+                label="line",
+                profile=profile,
+            )
+            for profile in ("quintic", "ruckig")
+        }
+        fast = timed["ruckig"]
+        assert_rest_to_rest(fast, Q[0], Q[-1])
+        assert_within(fast, LIMITS, jerk=False)
+        assert_continuous(fast, LIMITS)
+        assert fast.duration < 0.9 * timed["quintic"].duration
+        # On the path: the path parameter found from joint 6 (linear in s) gives the other joints.
+        s_of_t = fast.q[:, 5] / k[5]
+        assert np.allclose(fast.q, s_of_t[:, None] * k + s_of_t[:, None] ** 2 * c, atol=1e-6)
+        tool_speed = np.abs(fast.qd[:, 5] / k[5])
+        assert tool_speed.max() <= v_cart * (1 + 1e-6)
+        tool_acc = np.abs(np.diff(fast.qd[:, 5] / k[5])) / DT
+        assert tool_acc.max() <= a_cart * (1 + 1e-3)

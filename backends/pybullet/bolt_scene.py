@@ -246,6 +246,7 @@ class BoltScene:
 
     def __init__(self, world: PybulletWorld, rng: np.random.Generator) -> None:
         self.world = world
+        world.table_renderer = None  # its lights and table patches change how the table looks
         self._rng = rng  # the camera's noise
         self._q_survey = np.asarray(world.q_hold, dtype=float).copy()
         self._light = Light()

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from pickfsm.depthpng import encode_z16_png
+
 from .quiet import pb
 from .scenario import DepthNoise
 
@@ -163,15 +165,24 @@ class EncodedFrame:
 
     A real D435 streams 16-bit depth in `depth_unit_m` steps and the colour image
     compressed; the frame the controller gets is decoded from exactly these bytes,
-    so a recording of them replays bit for bit."""
+    so a recording of them replays bit for bit. The depth PNG is lossless: the
+    controller's depth is the z16 steps themselves, and the PNG is made only when a
+    recorder asks for it."""
 
-    __slots__ = ("rgb_format", "rgb_bytes", "depth_png", "depth_unit_m")
+    __slots__ = ("rgb_format", "rgb_bytes", "z16", "depth_unit_m", "_depth_png")
 
-    def __init__(self, rgb_format: str, rgb_bytes: bytes, depth_png: bytes, depth_unit_m: float) -> None:
+    def __init__(self, rgb_format: str, rgb_bytes: bytes, z16: np.ndarray, depth_unit_m: float) -> None:
         self.rgb_format = rgb_format
         self.rgb_bytes = rgb_bytes
-        self.depth_png = depth_png
+        self.z16 = z16
         self.depth_unit_m = depth_unit_m
+        self._depth_png: bytes | None = None
+
+    @property
+    def depth_png(self) -> bytes:
+        if self._depth_png is None:
+            self._depth_png = encode_z16_png(self.z16)
+        return self._depth_png
 
 
 def encode_rgb(rgb: np.ndarray, jpeg_quality: int | None) -> tuple[str, bytes]:

@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from pickfsm.backends.simdevices import SimBackend, SimCamera
-from pickfsm.depthpng import decode_depth_png, encode_depth_png
+from pickfsm.depthpng import depth_to_z16, z16_to_depth
 from pickfsm.types import Frame
 
 from .bolt_scene import BoltScene
@@ -36,9 +36,9 @@ class PybulletCamera(SimCamera[PybulletWorld]):
         # The stream: compressed colour, z16 depth; the controller gets what decodes from it.
         p = w.params
         fmt, rgb_bytes = encode_rgb(rgb, p.jpeg_quality)
-        depth_png = encode_depth_png(depth, p.depth_unit_m)
-        self.last_encoded = EncodedFrame(fmt, rgb_bytes, depth_png, p.depth_unit_m)
-        rgb, depth = decode_rgb(rgb_bytes), decode_depth_png(depth_png, p.depth_unit_m)
+        z16 = depth_to_z16(depth, p.depth_unit_m)
+        self.last_encoded = EncodedFrame(fmt, rgb_bytes, z16, p.depth_unit_m)
+        rgb, depth = decode_rgb(rgb_bytes), z16_to_depth(z16, p.depth_unit_m)
         # The pose a real system would report: arm kinematics times the (calibrated) mount.
         return Frame(
             rgb,

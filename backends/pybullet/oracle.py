@@ -58,6 +58,8 @@ class PybulletOracle:
 
     def true_force_log(self) -> np.ndarray:
         """(t, true force) at every physics step while the gripper was acting."""
+        if not self._w.params.true_force_log:
+            raise RuntimeError("the true grip force is logged only with backend.true_force_log: true")
         return np.array(self._w._truth).reshape(-1, 2)
 
     # -------------------------------------------------------------- images of the last frame

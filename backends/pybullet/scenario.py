@@ -175,6 +175,11 @@ class PybulletBackendParams(_Strict):
         1e-4, ge=1e-5, le=0.01, description="z16 depth step (D435 default 1 mm; 0.1 mm here)"
     )
     settle_s: StrictFloat = Field(0.5, ge=0, le=60)
+    true_force_log: bool = Field(
+        False,
+        description="log the true grip force at every physics step while the gripper acts (the oracle's "
+        "true_force_log, for benchmarks/proprio.py; about 45 µs a step)",
+    )
     gripper: Literal["soft", "rigid"] = Field(
         "soft",
         description="soft: the proprioceptive pneumatic gripper of seed 000; rigid: the Panda's own fingers "

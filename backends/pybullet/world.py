@@ -35,12 +35,14 @@ from .bolts import CATEGORIES, BoltCategory, grasp_point_local, resting_height, 
 from .camera import RenderedView, render
 from .gripper import BellowsActuator, RigidFingers, mismatched
 from .quiet import pb
-from .scenario import PartSpec, PybulletBackendParams, PybulletScenario
+from .scenario import TABLE_X_M, TABLE_Y_M, PartSpec, PybulletBackendParams, PybulletScenario
+from .table_render import TableRenderer, probe_table
 
 DEFAULT_URDF = str(Path(pybullet_data.getDataPath()) / "franka_panda" / "panda.urdf")
 DEFAULT_FLANGE = "panda_link8"
 DEFAULT_TOOL = "panda_grasptarget"
 METAL_RGBA = (0.63, 0.64, 0.67, 1.0)
+TABLE_RGBA = (0.36, 0.37, 0.40, 1.0)
 BIN_COLOURS = [
     (0.85, 0.35, 0.25, 1),
     (0.25, 0.55, 0.85, 1),
@@ -132,6 +134,9 @@ class PybulletWorld(ScriptedWorld):
         cam = cell.camera
         self.K = cam.K
         self.size = (cam.width, cam.height)
+        self.table_renderer = (
+            TableRenderer(self.cid, self.K, self.size, self._renderer, self.plain_table) if self.plain_table else None
+        )
         self._check_camera_view()
         self._build_gripper(cell, scenario)
         self._build_bins()
@@ -171,10 +176,16 @@ class PybulletWorld(ScriptedWorld):
         c = self.cid
         table = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[0.6, 0.75, 0.02], physicsClientId=c)
         table_vis = pb.createVisualShape(
-            pb.GEOM_BOX, halfExtents=[0.6, 0.75, 0.02], rgbaColor=[0.36, 0.37, 0.40, 1], physicsClientId=c
+            pb.GEOM_BOX, halfExtents=[0.6, 0.75, 0.02], rgbaColor=TABLE_RGBA, physicsClientId=c
         )
         self.table = pb.createMultiBody(0, table, table_vis, [0.35, 0.0, -0.02], physicsClientId=c)
         pb.changeDynamics(self.table, -1, lateralFriction=0.6, physicsClientId=c)
+        # Drawn by arithmetic where the renderer's own light shows it plain (nothing else exists yet).
+        p = self.params
+        plain = self._renderer == pb.ER_TINY_RENDERER and not (p.gui or p.shadows)
+        self.plain_table = (
+            probe_table(c, self.table, TABLE_RGBA, 0.0, TABLE_X_M, TABLE_Y_M, self._renderer) if plain else None
+        )
 
     def _load_robot(self, cell: CellConfig, cell_dir: Path) -> np.ndarray:
         """The arm and its gripper (and their kinematic copy), at the survey pose; returns that pose."""
@@ -611,7 +622,7 @@ class PybulletWorld(ScriptedWorld):
         self.t = t
         if record:
             self._samples.append((t, self.actuator.p1, self.actuator.p2, x_f))
-            if self.actuator.closing or self._truth_open_until > t:
+            if self.params.true_force_log and (self.actuator.closing or self._truth_open_until > t):
                 self._truth.append((t, self.finger_contact_force()))
 
     def _drive_fingers(self, x_f: float, v_f: float) -> None:
@@ -742,7 +753,11 @@ class PybulletWorld(ScriptedWorld):
 
     def render(self) -> RenderedView:
         T = self.camera_pose()
-        view = render(self.cid, self.K, self.size, T, self._renderer, self.params.shadows)
+        fast = self.table_renderer
+        if fast is not None and fast.sees_only_top(T):
+            view = fast.render(T)
+        else:
+            view = render(self.cid, self.K, self.size, T, self._renderer, self.params.shadows)
         self.last_view, self.last_view_pose = view, T
         return view
 

@@ -72,7 +72,11 @@ class ArmPlannerParams(Params):
     speed_scale: StrictFloat = Field(0.3, gt=0, le=1, description="fraction of the joint limits planned for")
     cartesian_speed_m_s: StrictFloat = Field(0.15, gt=0, le=10.0, description="tool speed on straight lines")
     cartesian_acc_m_s2: StrictFloat = Field(0.5, gt=0, le=100.0)
-    profile: Literal["quintic", "ruckig"] = Field("quintic", description="joint-space segments")
+    profile: Literal["quintic", "ruckig"] = Field(
+        "quintic",
+        description="time law of every segment: the paper's quintic, or ruckig's time-optimal jerk-limited one "
+        "on the same paths",
+    )
     dt_s: StrictFloat = Field(0.01, ge=1e-4, le=1.0, description="trajectory sample period (as the mission's tick_s)")
 
     line_step_m: StrictFloat = Field(

@@ -284,6 +284,7 @@ class ArmPlanner:
             dt=p.dt_s,
             joint_names=self.joint_names,
             label=label,
+            profile=p.profile,
         )
 
     # ------------------------------------------------------------------ feasibility

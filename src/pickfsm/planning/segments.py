@@ -193,8 +193,11 @@ def time_line(
     dt: float,
     joint_names: tuple[str, ...],
     label: str,
+    profile: str = "quintic",
 ) -> Trajectory:
-    """Time-parameterise the joint samples Q of a straight line of `length` metres."""
+    """Time-parameterise the joint samples Q of a straight line of `length` metres: s(t) the
+    rest-to-rest quintic, or (profile "ruckig") ruckig's time-optimal jerk-limited profile, both
+    under the Cartesian speed and acceleration and, through dq/ds and d²q/ds², the joint limits."""
     if length <= 1e-9:
         return stationary(Q[-1], joint_names, label)
     spline = CubicSpline(Q, length)
@@ -202,19 +205,54 @@ def time_line(
     s_fine = np.linspace(0.0, length, 8 * (len(Q) - 1) + 1)
     _, d1, d2 = spline(s_fine)
     d1, d2 = np.abs(d1).max(axis=0), np.abs(d2).max(axis=0)
-    L = length
-    t_vel = QUINTIC_PEAK_VEL * L * max(1.0 / cartesian_speed, float(np.max(d1 / limits.velocity)))
-    t_acc_cart = math.sqrt(QUINTIC_PEAK_ACC * L / cartesian_acc)
-    # q̈ = q''·ṡ² + q'·s̈ with |ṡ| ≤ 15/8·L/T and |s̈| ≤ 10/√3·L/T².
-    need = (d2 * (QUINTIC_PEAK_VEL * L) ** 2 + d1 * QUINTIC_PEAK_ACC * L) / limits.acceleration
-    t_acc_joint = float(np.sqrt(np.max(need)))
-    T = 1.02 * max(t_vel, t_acc_cart, t_acc_joint)  # 2 %: the fine grid only samples dq/ds
-    n = max(2, int(math.ceil(T / dt)) + 1)
-    t = np.linspace(0.0, T, n)
-    sig, dsig, ddsig = quintic_scaling(t / T)
-    s, sd, sdd = L * sig, L * dsig / T, L * ddsig / T**2
+    timing = _ruckig_path if profile == "ruckig" else _quintic_path
+    t, s, sd, sdd = timing(length, d1, d2, limits, cartesian_speed, cartesian_acc, dt, label)
     q, dq, ddq = spline(s)
     q[0], q[-1] = Q[0], Q[-1]
     qd = dq * sd[:, None]
     qdd = ddq * sd[:, None] ** 2 + dq * sdd[:, None]
     return Trajectory(joint_names, t, q, qd, qdd, label)
+
+
+PathTiming = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # t, s, ds/dt, d²s/dt²
+LINE_MARGIN = 1.02  # the fine grid only samples dq/ds: 2 % in hand
+
+
+def _quintic_path(
+    L: float, d1: np.ndarray, d2: np.ndarray, limits: JointLimits, v_cart: float, a_cart: float, dt: float, label: str
+) -> PathTiming:
+    t_vel = QUINTIC_PEAK_VEL * L * max(1.0 / v_cart, float(np.max(d1 / limits.velocity)))
+    t_acc_cart = math.sqrt(QUINTIC_PEAK_ACC * L / a_cart)
+    # q̈ = q''·ṡ² + q'·s̈ with |ṡ| ≤ 15/8·L/T and |s̈| ≤ 10/√3·L/T².
+    need = (d2 * (QUINTIC_PEAK_VEL * L) ** 2 + d1 * QUINTIC_PEAK_ACC * L) / limits.acceleration
+    t_acc_joint = float(np.sqrt(np.max(need)))
+    T = LINE_MARGIN * max(t_vel, t_acc_cart, t_acc_joint)
+    t = np.linspace(0.0, T, max(2, int(math.ceil(T / dt)) + 1))
+    sig, dsig, ddsig = quintic_scaling(t / T)
+    return t, L * sig, L * dsig / T, L * ddsig / T**2
+
+
+def _ruckig_path(
+    L: float, d1: np.ndarray, d2: np.ndarray, limits: JointLimits, v_cart: float, a_cart: float, dt: float, label: str
+) -> PathTiming:
+    """s(t) by ruckig under path limits that keep every joint within its own (q̈ = q''·ṡ² + q'·s̈):
+    ṡ by the speeds and by half of each joint's acceleration for the curvature term, s̈ by what
+    is left, the jerk through q' only (the quintic's timing leaves the joint jerk out altogether)."""
+    moving, curved = d1 > 1e-12, d2 > 1e-12
+    v = min(v_cart, float(np.min(limits.velocity[moving] / d1[moving]))) if moving.any() else v_cart
+    if curved.any():
+        v = min(v, float(np.min(np.sqrt(0.5 * limits.acceleration[curved] / d2[curved]))))
+    room = limits.acceleration - d2 * v * v
+    a = min(a_cart, float(np.min(room[moving] / d1[moving]))) if moving.any() else a_cart
+    jerk = float(np.min(limits.jerk[moving] / d1[moving])) if moving.any() else 1e6
+    otg, inp, traj = ruckig.Ruckig(1), ruckig.InputParameter(1), ruckig.Trajectory(1)
+    inp.current_position, inp.target_position = [0.0], [L]
+    inp.max_velocity, inp.max_acceleration = [v / LINE_MARGIN], [a / LINE_MARGIN**2]
+    inp.max_jerk = [jerk / LINE_MARGIN**3]
+    if otg.calculate(inp, traj) not in (ruckig.Result.Working, ruckig.Result.Finished):
+        raise PlanningError(f"{label}: ruckig found no timing for the {L:.3f} m line")
+    T = float(traj.duration)
+    t = np.linspace(0.0, T, max(2, int(math.ceil(T / dt)) + 1))
+    samples = np.array([[x[0] for x in traj.at_time(float(ti))] for ti in t])  # position, velocity, acceleration
+    samples[0], samples[-1] = (0.0, 0.0, 0.0), (L, 0.0, 0.0)
+    return t, np.clip(samples[:, 0], 0.0, L), samples[:, 1], samples[:, 2]
