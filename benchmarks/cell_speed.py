@@ -7,7 +7,7 @@ planning (every planner call) and the rest (states, engine, estimators).
 Prints the table and, as its last line, `sim/wall: X` (X > 1 is faster than
 real time).
 
-    python benchmarks/cell_speed.py [MISSION] [--seed N]
+    python benchmarks/cell_speed.py [MISSION] [--seed N] [--set KEY=VALUE ...]
 """
 
 from __future__ import annotations
@@ -18,7 +18,8 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
-from pickfsm.config import load_mission
+from pickfsm.cliutil import parse_sets
+from pickfsm.config import mission_from_data, read_yaml
 from pickfsm.mission import MissionRun
 from pickfsm.registry import load_registry
 
@@ -42,9 +43,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("mission", nargs="?", default=str(ROOT / "examples" / "bolt_sorting.yaml"))
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a mission value")
     args = ap.parse_args()
 
-    loaded = load_mission(args.mission, load_registry())
+    path = Path(args.mission)
+    loaded = mission_from_data(read_yaml(path), load_registry(), path=path, overrides=parse_sets(tuple(args.set)))
     run = MissionRun(loaded, seed=args.seed)
     totals: dict[str, float] = defaultdict(float)
     counts: dict[str, int] = defaultdict(int)

@@ -6,6 +6,12 @@
 # fingers under position control with a force limit, finger position only), which stands
 # beside the paper's parallel gripper. 5 x 2 x 2 x 50 = 1000 trials, as in the paper.
 #
+# The paper's pipeline: the learned detector (YOLOv8n-BoltLite, seed 001 §3.1) and its box
+# turned into a grasp (§3.2). Segments timed by ruckig on the paper's paths (the quintic's
+# 12.4 s task time here is that of an arm planned at 0.3 of the Panda's limits); the camera at
+# 15 Hz, a D435 rate, since at the cell's 10 Hz the faster approach leaves the phase 1 tracker
+# 20-30 px a frame to follow and it loses small bolts (false 'moved' alarms).
+#
 #   pickfsm campaign run campaigns/seed001_table5.yaml --out runs/table5 --workers 2
 #   pickfsm campaign report runs/table5
 version: 1
@@ -16,6 +22,11 @@ seed: 0
 trials: 50
 timeout_s: 900
 report: seed001_table5
+set:
+  components.detector: {name: boltlite}
+  components.pose: {name: box_depth}
+  components.planner.profile: ruckig
+  cell.camera.rate_hz: 15
 factors:
   gripper:
     levels:
