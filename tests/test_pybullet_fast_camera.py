@@ -90,6 +90,18 @@ def test_the_camera_depth_is_its_depth_stream_decoded(mission) -> None:  # type:
     np.testing.assert_array_equal(np.nan_to_num(frame.depth), np.nan_to_num(decoded))
 
 
-def test_the_true_force_log_is_kept_only_when_asked(mission) -> None:  # type: ignore[no-untyped-def]
+def test_the_true_force_log_is_kept_only_when_asked(mission, registry) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(RuntimeError, match="true_force_log"):
         mission.backend.oracle().true_force_log()
+    loaded = mission_from_data(
+        MISSION, registry, path=ROOT / "tests" / "mission.yaml", overrides={"cell.backend.true_force_log": True}
+    )
+    logged = MissionRun(loaded, seed=0)
+    try:
+        logged.backend.gripper.close(4.0)
+        for _ in range(20):
+            logged.backend.step(0.01)
+        log = logged.backend.oracle().true_force_log()
+    finally:
+        logged.backend.close()
+    assert len(log) == 200 and np.all(np.diff(log[:, 0]) > 0)  # every 1 kHz step while closing
