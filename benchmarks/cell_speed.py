@@ -19,7 +19,7 @@ from collections import defaultdict
 from pathlib import Path
 
 from pickfsm.cliutil import parse_sets
-from pickfsm.config import mission_from_data, read_yaml
+from pickfsm.config import load_mission
 from pickfsm.mission import MissionRun
 from pickfsm.registry import load_registry
 
@@ -46,8 +46,7 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a mission value")
     args = ap.parse_args()
 
-    path = Path(args.mission)
-    loaded = mission_from_data(read_yaml(path), load_registry(), path=path, overrides=parse_sets(tuple(args.set)))
+    loaded = load_mission(args.mission, load_registry(), parse_sets(tuple(args.set)))
     run = MissionRun(loaded, seed=args.seed)
     totals: dict[str, float] = defaultdict(float)
     counts: dict[str, int] = defaultdict(int)

@@ -31,6 +31,7 @@ from pickfsm.config import (
     ConfigError,
     LoadedMission,
     format_errors,
+    load_mission,
     mission_from_data,
     read_yaml,
 )
@@ -46,8 +47,7 @@ def _fail_config(exc: ConfigError, path: str) -> NoReturn:
 def _load(path: str, registry: Registry, sets: tuple[str, ...] = ()) -> LoadedMission:
     overrides = parse_sets(sets)
     try:
-        data = read_yaml(Path(path))
-        return mission_from_data(data, registry, path=Path(path), overrides=overrides)
+        return load_mission(path, registry, overrides)
     except ConfigError as exc:
         _fail_config(exc, path)
         raise  # unreachable

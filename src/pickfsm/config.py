@@ -326,10 +326,10 @@ def read_yaml(path: Path) -> Any:
         raise ConfigError([f"{where}{exc}"], located=True) from None
 
 
-def load_mission(path: str | Path, registry: Registry) -> LoadedMission:
+def load_mission(path: str | Path, registry: Registry, overrides: dict[str, Any] | None = None) -> LoadedMission:
+    """A mission file read, with `--set`-style `overrides` (dotted key: value), and resolved."""
     path = Path(path)
-    data = read_yaml(path)
-    return mission_from_data(data, registry, path=path)
+    return mission_from_data(read_yaml(path), registry, path=path, overrides=overrides)
 
 
 def mission_from_data(

@@ -84,13 +84,12 @@ def run_trial(task: TrialTask) -> dict[str, Any]:
 
 
 def _run(task: TrialTask) -> dict[str, Any]:
-    from pickfsm.config import ConfigError, mission_from_data, read_yaml
+    from pickfsm.config import ConfigError, load_mission
     from pickfsm.mission import MissionRun
     from pickfsm.registry import load_registry
 
-    path = Path(task.mission_path)
     try:
-        loaded = mission_from_data(read_yaml(path), load_registry(), path=path, overrides=task.overrides)
+        loaded = load_mission(task.mission_path, load_registry(), task.overrides)
     except ConfigError as exc:
         return {"outcome": "error", "error": "; ".join(exc.problems)}
     log = AttemptLog()
